@@ -1,0 +1,192 @@
+"""Lagrangian attitude model in MRP coordinates (eq. 20), backed by Pinocchio.
+
+The spacecraft MJCF is parsed by Pinocchio; its free-flyer body-frame dynamics give the inertia
+(``crba``), the Coriolis term (``rnea``) and the body regressor (``computeJointTorqueRegressor``).
+They are mapped to MRP coordinates through Z(q).
+
+Parameters: theta are the six distinct entries of J in the order of ``THETA_NAMES`` (MJCF
+``fullinertia`` order). Pinocchio stores them as [Ixx, Ixy, Iyy, Ixz, Iyz, Izz]; conversion happens
+only in this module.
+
+Coriolis matrix: we use the Christoffel-symbol C of M(q) = Z^-T J Z^-1, which is the unique C that is
+symmetric in its two velocity arguments, C(q, a) b = C(q, b) a. It satisfies C(q, q_dot) q_dot = true
+Coriolis term and skew-symmetry of M_dot - 2C (Property 2), so by polarisation
+C(q, a) b = (Q(q, a + b) - Q(q, a - b)) / 4 with Q(q, x) = C(q, x) x, and Q's regressor is Pinocchio's.
+(The paper's printed C of eq. (20) is wrong; see ``closed_form_coriolis`` for the corrected one.)
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike
+
+from .attitude import Array, Z, Z_dot, Z_inv, skew
+from .errors import ModelError
+
+MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "spacecraft.xml"
+if not MODEL_PATH.exists():  # installed as a wheel: the models folder ships inside the package
+    MODEL_PATH = Path(__file__).resolve().parent / "models" / "spacecraft.xml"
+
+THETA_NAMES: tuple[str, ...] = ("Jxx", "Jyy", "Jzz", "Jxy", "Jxz", "Jyz")
+# Pinocchio dynamic parameters: [m, mcx, mcy, mcz, Ixx, Ixy, Iyy, Ixz, Iyz, Izz].
+_PIN_COLUMNS = np.array([4, 6, 9, 5, 7, 8])  # columns of Pinocchio's regressor in THETA_NAMES order
+
+
+def inertia_from_theta(theta: ArrayLike) -> Array:
+    """J (..., 3, 3) from theta (..., 6) in THETA_NAMES order."""
+    t = np.asarray(theta, dtype=float)
+    xx, yy, zz, xy, xz, yz = np.moveaxis(t, -1, 0)
+    return np.stack(
+        [np.stack([xx, xy, xz], -1), np.stack([xy, yy, yz], -1), np.stack([xz, yz, zz], -1)], -2
+    )
+
+
+def theta_from_inertia(J: ArrayLike) -> Array:
+    """theta (..., 6) in THETA_NAMES order from J (..., 3, 3)."""
+    J = np.asarray(J, dtype=float)
+    return np.stack(
+        [J[..., 0, 0], J[..., 1, 1], J[..., 2, 2], J[..., 0, 1], J[..., 0, 2], J[..., 1, 2]], -1
+    )
+
+
+def check_inertia(theta: ArrayLike, where: str = "inertia") -> Array:
+    """Reject an inertia that is not a physical rigid body (symmetric positive definite with
+    principal moments obeying the triangle inequality), before MuJoCo or Pinocchio see it."""
+    t = np.asarray(theta, dtype=float)
+    if t.shape != (6,) or not np.all(np.isfinite(t)):
+        raise ModelError(f"{where}: expected six finite numbers {THETA_NAMES}, got {t.tolist()}")
+    eig = np.linalg.eigvalsh(inertia_from_theta(t))
+    if eig[0] <= 0.0:
+        raise ModelError(
+            f"{where}: J is not positive definite (principal moments {np.round(eig, 6).tolist()}); "
+            "make the diagonal dominate the products of inertia"
+        )
+    if eig[0] + eig[1] < eig[2] * (1.0 - 1e-12):
+        raise ModelError(
+            f"{where}: principal moments {np.round(eig, 6).tolist()} violate the triangle inequality "
+            f"(I1 + I2 >= I3 for a rigid body); raise the two smaller moments"
+        )
+    return t
+
+
+class AttitudeModel:
+    """M(q), C(q, q_dot) and the regressor Y(q, q_dot, v, v_dot) of eq. (20), batched over agents.
+
+    Body-frame dynamics of a free body do not depend on its configuration, so every call evaluates
+    Pinocchio at the neutral configuration with the body-frame velocity and acceleration that the MRP
+    arguments map to. One single-body Pinocchio model is reused for all agents (a model with N bodies
+    would allocate nv^3).
+    """
+
+    def __init__(self, theta: ArrayLike, mass: float = 10.0, path: Path = MODEL_PATH) -> None:
+        self.pin_model = pin.buildModelFromMJCF(str(path))
+        self.pin_model.gravity = pin.Motion.Zero()
+        self.pin_data = self.pin_model.createData()
+        self.set_parameters(theta, mass)
+        self._q0 = pin.neutral(self.pin_model)
+        self._v6 = np.zeros(6)
+        self._a6 = np.zeros(6)
+
+    def set_parameters(self, theta: ArrayLike, mass: float) -> None:
+        """Set the true inertia (THETA_NAMES order) and mass of the Pinocchio body."""
+        theta = check_inertia(theta)
+        self.theta = theta
+        self.mass = float(mass)
+        body = self.pin_model.joints[-1].id
+        self.pin_model.inertias[body] = pin.Inertia(self.mass, np.zeros(3), inertia_from_theta(theta))
+
+    # --- body frame (Pinocchio) ---------------------------------------------------------------
+    def body_regressor(self, omega: ArrayLike, alpha: ArrayLike) -> Array:
+        """Rows of Pinocchio's joint-torque regressor for the rotation: R(omega, alpha) theta =
+        J alpha + omega x J omega, shape (N, 3, 6)."""
+        omega = np.atleast_2d(np.asarray(omega, dtype=float))
+        alpha = np.atleast_2d(np.asarray(alpha, dtype=float))
+        out = np.empty(omega.shape[:1] + (3, 6))
+        m, d, v6, a6 = self.pin_model, self.pin_data, self._v6, self._a6
+        for k in range(len(omega)):
+            v6[3:] = omega[k]
+            a6[3:] = alpha[k]
+            out[k] = pin.computeJointTorqueRegressor(m, d, self._q0, v6, a6)[3:, _PIN_COLUMNS]
+        return out
+
+    def body_inertia(self) -> Array:
+        """J from Pinocchio's composite-rigid-body algorithm (angular block of the 6x6 inertia)."""
+        return pin.crba(self.pin_model, self.pin_data, self._q0)[3:, 3:].copy()
+
+    # --- MRP coordinates ----------------------------------------------------------------------
+    def mass_matrix(self, q: ArrayLike) -> Array:
+        """M(q) = Z^-T J Z^-1 of eq. (20), shape (N, 3, 3)."""
+        Zi = Z_inv(q)
+        return np.swapaxes(Zi, -1, -2) @ self.body_inertia() @ Zi
+
+    def _coriolis_regressor(self, q: Array, x: Array, accel: Array) -> Array:
+        """Regressor of Z^T-mapped body dynamics at MRP rate x plus MRP acceleration term:
+        Q(q, x) + M(q) accel = Z^-T (J alpha + omega x J omega)."""
+        Zi = Z_inv(q)
+        omega = np.einsum("...ij,...j->...i", Zi, x)
+        # q_ddot = accel  =>  omega_dot = Z^-1 (accel - Z_dot omega)
+        alpha = np.einsum(
+            "...ij,...j->...i", Zi, accel - np.einsum("...ij,...j->...i", Z_dot(q, x), omega)
+        )
+        return np.swapaxes(Zi, -1, -2) @ self.body_regressor(omega, alpha)
+
+    def regressor(self, q: ArrayLike, q_dot: ArrayLike, v: ArrayLike, v_dot: ArrayLike) -> Array:
+        """Property 1 with four arguments: Y(q, q_dot, v, v_dot) theta = M(q) v_dot + C(q, q_dot) v,
+        shape (N, 3, 6)."""
+        q, qd, v, vd = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (q, q_dot, v, v_dot))
+        # Polarisation of the quadratic Coriolis term; M v_dot is split evenly across both calls.
+        plus = self._coriolis_regressor(q, qd + v, 2.0 * vd)
+        minus = self._coriolis_regressor(q, qd - v, -2.0 * vd)
+        return 0.25 * (plus - minus)
+
+    def coriolis_matrix(self, q: ArrayLike, q_dot: ArrayLike) -> Array:
+        """C(q, q_dot) (Christoffel symbols), shape (N, 3, 3): column k is Y(q, q_dot, e_k, 0) theta."""
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        qd = np.atleast_2d(np.asarray(q_dot, dtype=float))
+        zero = np.zeros_like(q)
+        cols = [
+            self.regressor(q, qd, np.broadcast_to(e, q.shape), zero) @ self.theta for e in np.eye(3)
+        ]
+        return np.stack(cols, axis=-1)
+
+    def forward_dynamics(self, q: ArrayLike, q_dot: ArrayLike, tau: ArrayLike) -> Array:
+        """q_ddot = M^-1 (tau - C q_dot) of eq. (20)."""
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        qd = np.atleast_2d(np.asarray(q_dot, dtype=float))
+        coriolis = self.regressor(q, qd, qd, np.zeros_like(q)) @ self.theta
+        return np.linalg.solve(self.mass_matrix(q), np.asarray(tau, dtype=float) - coriolis)
+
+    def regressor_tensors(self) -> tuple[Array, Array]:
+        """Exact tensors of the body regressor, extracted from Pinocchio on basis vectors:
+        R(omega, alpha) = sum_l alpha_l L[l] + sum_{l,m} omega_l omega_m G[l, m] (G symmetric).
+        For compiled backends that cannot call Pinocchio."""
+        E = np.eye(3)
+        zero = np.zeros((1, 3))
+        L = np.stack([self.body_regressor(zero, e[None])[0] for e in E])
+        diag = np.stack([self.body_regressor(e[None], zero)[0] for e in E])
+        G = np.zeros((3, 3, 3, 6))
+        for i in range(3):
+            G[i, i] = diag[i]
+            for j in range(i + 1, 3):
+                both = self.body_regressor((E[i] + E[j])[None], zero)[0]
+                G[i, j] = G[j, i] = 0.5 * (both - diag[i] - diag[j])
+        return L, G
+
+
+def closed_form_mass_matrix(q: ArrayLike, J: ArrayLike) -> Array:
+    """Eq. (20): M(q) = Z^-T J Z^-1, written out independently of Pinocchio."""
+    Zi = Z_inv(q)
+    return np.swapaxes(Zi, -1, -2) @ np.asarray(J) @ Zi
+
+
+def closed_form_coriolis(q: ArrayLike, q_dot: ArrayLike, J: ArrayLike) -> Array:
+    """Corrected eq. (20): C = -Z^-T J Z^-1 Z_dot Z^-1 - Z^-T S(J omega) Z^-1, omega = Z^-1 q_dot."""
+    q = np.asarray(q, dtype=float)
+    Zi = Z_inv(q)
+    ZiT = np.swapaxes(Zi, -1, -2)
+    J = np.asarray(J)
+    omega = np.einsum("...ij,...j->...i", Zi, q_dot)
+    return -ZiT @ J @ Zi @ Z_dot(q, q_dot) @ Zi - ZiT @ skew(np.einsum("ij,...j->...i", J, omega)) @ Zi

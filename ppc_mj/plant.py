@@ -1,0 +1,178 @@
+"""The physics plant: N spacecraft as MuJoCo free bodies built from ``models/spacecraft.xml``.
+
+The plant knows nothing of controllers. It builds the model, sets states, applies body-frame torques
+through the three joint motors of each free joint, steps MuJoCo, and installs whatever control
+callback the caller gives it (``mujoco.set_mjcb_control`` is process-global, so installation is a
+context manager that always restores the previous callback).
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .attitude import Array, mrp_to_quat, quat_to_mrp
+from .model import MODEL_PATH, THETA_NAMES, check_inertia, inertia_from_theta
+from .errors import ModelError
+
+INTEGRATORS = {
+    "Euler": mujoco.mjtIntegrator.mjINT_EULER,
+    "RK4": mujoco.mjtIntegrator.mjINT_RK4,
+    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+}
+# mjcb_control runs once per mj_forward; RK4 evaluates four stages per step (t, t+h/2, t+h/2, t+h).
+CALLS_PER_STEP = {"Euler": 1, "RK4": 4, "implicitfast": 1}
+RING_SPACING = 2.5  # [m] between neighbouring spacecraft on the viewing ring
+
+
+def ring_positions(n: int, spacing: float = RING_SPACING) -> Array:
+    """World positions (n, 3) of n spacecraft on a horizontal ring, ``spacing`` apart."""
+    if n == 1:
+        return np.zeros((1, 3))
+    radius = spacing / (2.0 * np.sin(np.pi / n))
+    phi = 2.0 * np.pi * np.arange(n) / n
+    return np.stack([radius * np.cos(phi), radius * np.sin(phi), np.zeros(n)], axis=-1)
+
+
+def build_spec(
+    n: int,
+    theta: ArrayLike,
+    mass: float = 10.0,
+    leader_ghost: bool = False,
+    timestep: float = 0.001,
+    integrator: str = "RK4",
+    path: str = str(MODEL_PATH),
+) -> mujoco.MjSpec:
+    """MjSpec of n spacecraft ``sc1..scN`` (bodies, motors ``scK/torque_x``...) on a ring, with the
+    true inertia ``theta`` (THETA_NAMES order) and mass; optionally a mocap ghost ``leader``."""
+    if n < 1:
+        raise ModelError(f"spacecraft.count: need at least one spacecraft, got {n}")
+    if not mass > 0.0 or not np.isfinite(mass):
+        raise ModelError(f"spacecraft.mass: must be a positive number of kg, got {mass}")
+    theta = check_inertia(theta, "spacecraft.inertia")
+    if integrator not in INTEGRATORS:
+        raise ModelError(f"integrator: '{integrator}' is not one of {sorted(INTEGRATORS)}")
+    with open(path) as fh:
+        xml = fh.read()
+    spec = mujoco.MjSpec.from_string(xml)
+    spec.modelfiledir = str(MODEL_PATH.parent)
+    spec.delete(spec.body("spacecraft"))
+    for actuator in list(spec.actuators):
+        spec.delete(actuator)
+    spec.option.timestep = timestep
+    spec.option.integrator = INTEGRATORS[integrator]
+    # Free bodies with visual-only geoms: no contacts or constraints to solve.
+    spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
+    fullinertia = theta[[0, 1, 2, 3, 4, 5]]  # THETA_NAMES order is MJCF fullinertia order
+    for k, pos in enumerate(ring_positions(n), start=1):
+        template = mujoco.MjSpec.from_string(xml)
+        body = template.body("spacecraft")
+        body.mass = mass
+        body.fullinertia = fullinertia
+        body.explicitinertial = True
+        frame = spec.worldbody.add_frame(pos=pos)
+        attached = frame.attach_body(body, f"sc{k}/", "")
+        attached.name = f"sc{k}"
+    if leader_ghost:
+        ghost = spec.worldbody.add_body(name="leader", mocap=True, pos=[0.0, 0.0, 1.5])
+        ghost.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.3, 0.2, 0.25], rgba=[0.2, 0.9, 0.3, 0.3],
+            contype=0, conaffinity=0,
+        )
+    return spec
+
+
+@dataclass
+class Plant:
+    """A compiled N-spacecraft model with its data and typed views of the attitude state."""
+
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    n: int
+    integrator: str
+
+    @classmethod
+    def build(cls, n: int, theta: ArrayLike, mass: float = 10.0, *, leader_ghost: bool = False,
+              timestep: float = 0.001, integrator: str = "RK4") -> Plant:
+        """Build and compile the plant (see ``build_spec``)."""
+        spec = build_spec(n, theta, mass, leader_ghost, timestep, integrator)
+        model = spec.compile()
+        return cls(model, mujoco.MjData(model), n, integrator)
+
+    # --- views: MuJoCo free joint qpos = [pos(3), quat wxyz(4)], qvel = [v_world(3), omega_body(3)]
+    @property
+    def quat(self) -> Array:
+        """Attitude quaternions (N, 4), wxyz, a view into mjData."""
+        return self.data.qpos.reshape(self.n, 7)[:, 3:7]
+
+    @property
+    def omega(self) -> Array:
+        """Body-frame angular velocities (N, 3), a view into mjData."""
+        return self.data.qvel.reshape(self.n, 6)[:, 3:6]
+
+    @property
+    def torque(self) -> Array:
+        """Body-frame torques u (N, 3) held on the motors, a view into mjData.ctrl."""
+        return self.data.ctrl[: 3 * self.n].reshape(self.n, 3)
+
+    @property
+    def calls_per_step(self) -> int:
+        """How often MuJoCo calls the control callback per mj_step with this integrator."""
+        return CALLS_PER_STEP[self.integrator]
+
+    def set_attitude(self, mrp: ArrayLike, omega: ArrayLike) -> None:
+        """Set attitudes (N, 3 MRP) and body rates (N, 3), then recompute derived quantities."""
+        self.quat[:] = mrp_to_quat(mrp)
+        self.omega[:] = omega
+        mujoco.mj_forward(self.model, self.data)
+
+    def mrp(self, reference: ArrayLike | None = None) -> Array:
+        """Attitudes as MRP (N, 3) on the branch nearest ``reference``."""
+        return quat_to_mrp(self.quat, reference)
+
+    def set_leader_ghost(self, mrp: ArrayLike) -> None:
+        """Pose the mocap leader ghost (if built) at the leader's attitude."""
+        if self.model.nmocap:
+            self.data.mocap_quat[0] = mrp_to_quat(mrp)
+
+    def body_inertia(self) -> Array:
+        """The inertia of each spacecraft as MuJoCo holds it, rotated back from its principal axes
+        to the body frame: J = R diag(body_inertia) R^T with R from ``body_iquat``; shape (N, 3, 3)."""
+        out = np.empty((self.n, 3, 3))
+        R = np.empty(9)
+        for k in range(self.n):
+            mujoco.mju_quat2Mat(R, self.model.body_iquat[k + 1])
+            Rm = R.reshape(3, 3)
+            out[k] = Rm @ np.diag(self.model.body_inertia[k + 1]) @ Rm.T
+        return out
+
+    def step(self, nstep: int = 1) -> None:
+        """Advance the physics by ``nstep`` steps in one call (the callback runs inside)."""
+        mujoco.mj_step(self.model, self.data, nstep=nstep)
+
+    def warnings(self) -> list[str]:
+        """MuJoCo warnings raised so far (NaN/Inf in state, instability), by name."""
+        return [
+            name for name, w in mujoco.mjtWarning.__members__.items()
+            if name != "mjNWARNING" and self.data.warning[int(w)].number > 0
+        ]
+
+
+@contextlib.contextmanager
+def control_callback(callback: Callable[[mujoco.MjModel, mujoco.MjData], None]) -> Iterator[None]:
+    """Install ``callback`` as MuJoCo's control callback for the duration of the block; the previous
+    callback is restored however the block ends (the callback is process-global)."""
+    previous = mujoco.get_mjcb_control()
+    mujoco.set_mjcb_control(callback)
+    try:
+        yield
+    finally:
+        mujoco.set_mjcb_control(previous)
+
+
+__all__ = ["Plant", "build_spec", "control_callback", "ring_positions", "THETA_NAMES", "inertia_from_theta"]
