@@ -91,9 +91,11 @@ def quat_to_mrp(quat_wxyz: ArrayLike, reference: ArrayLike | None = None) -> Arr
     q = sign * v / (1.0 + sign * w)
     if reference is None:
         return q
-    other = shadow(np.where(np.all(q == 0.0, axis=-1, keepdims=True), np.inf, q))
+    # The shadow of the identity (q = 0) lies at infinity: never choose it (and do not divide by 0).
+    identity = _dot(q, q) == 0.0
+    other = shadow(np.where(identity[..., None], 1.0, q))
     ref = np.asarray(reference, dtype=float)
-    closer = _dot(other - ref, other - ref) < _dot(q - ref, q - ref)
+    closer = ~identity & (_dot(other - ref, other - ref) < _dot(q - ref, q - ref))
     return np.where(closer[..., None], other, q)
 
 
@@ -140,3 +142,38 @@ def freejoint_attitude(qpos: ArrayLike, qvel: ArrayLike, n: int) -> tuple[Array,
     qpos = np.asarray(qpos).reshape(n, 7)
     qvel = np.asarray(qvel).reshape(n, 6)
     return qpos[:, 3:7], qvel[:, 3:6]
+
+
+def quat_multiply(a: ArrayLike, b: ArrayLike) -> Array:
+    """Hamilton product a * b of wxyz quaternions (rotation b first, then a)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    aw, av = a[..., :1], a[..., 1:]
+    bw, bv = b[..., :1], b[..., 1:]
+    return np.concatenate(
+        [aw * bw - _dot(av, bv)[..., None], aw * bv + bw * av + np.cross(av, bv)], axis=-1
+    )
+
+
+def axis_angle_to_quat(axis: ArrayLike, angle: ArrayLike) -> Array:
+    """Unit wxyz quaternion of a rotation by ``angle`` [rad] about ``axis``."""
+    axis = np.asarray(axis, dtype=float)
+    axis = axis / np.linalg.norm(axis, axis=-1, keepdims=True)
+    half = 0.5 * np.asarray(angle, dtype=float)[..., None]
+    return np.concatenate([np.cos(half), np.sin(half) * axis], axis=-1)
+
+
+def rotation_angle_between(qa: ArrayLike, qb: ArrayLike) -> Array:
+    """Angle [rad] of the rotation taking attitude qb to qa (wxyz quaternions)."""
+    qa, qb = np.asarray(qa, dtype=float), np.asarray(qb, dtype=float)
+    c = np.abs(_dot(qa, qb)) / (np.linalg.norm(qa, axis=-1) * np.linalg.norm(qb, axis=-1))
+    return 2.0 * np.arccos(np.clip(c, -1.0, 1.0))
+
+
+def small_rotation(rotvec: ArrayLike) -> Array:
+    """Unit wxyz quaternion of a rotation vector (rad), exact for any size."""
+    rotvec = np.asarray(rotvec, dtype=float)
+    angle = np.linalg.norm(rotvec, axis=-1)
+    half = 0.5 * angle[..., None]
+    scale = np.where(angle[..., None] > 1e-12, np.sin(half) / np.where(angle[..., None] > 0, angle[..., None], 1.0),
+                     0.5)
+    return np.concatenate([np.cos(half), scale * rotvec], axis=-1)

@@ -17,3 +17,17 @@ class ModelError(PPCError, ValueError):
 
 class GraphError(ScenarioError):
     """A communication graph breaks Assumption A or refers to agents that do not exist."""
+
+
+class EnvelopeBreach(PPCError):
+    """|xi_ij| >= 1: the error left its envelope and the log barrier of eq. (7a) is undefined."""
+
+    def __init__(self, t: float, agent: int, axis: int, xi: float) -> None:
+        self.t, self.agent, self.axis, self.xi = t, agent, axis, xi
+        super().__init__(
+            f"envelope breached at t = {t:.6f} s: agent {agent + 1} axis {'xyz'[axis]} has |xi| = {abs(xi):.4f} >= 1"
+        )
+
+
+class Diverged(PPCError):
+    """The simulated state became non-finite or MuJoCo flagged it unstable."""

@@ -23,7 +23,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike
 
-from .attitude import Array, Z, Z_dot, Z_inv, skew
+from .attitude import Array, Z_dot, Z_inv, skew
 from .errors import ModelError
 
 MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "spacecraft.xml"
@@ -157,7 +157,9 @@ class AttitudeModel:
         q = np.atleast_2d(np.asarray(q, dtype=float))
         qd = np.atleast_2d(np.asarray(q_dot, dtype=float))
         coriolis = self.regressor(q, qd, qd, np.zeros_like(q)) @ self.theta
-        return np.linalg.solve(self.mass_matrix(q), np.asarray(tau, dtype=float) - coriolis)
+        rhs = np.asarray(tau, dtype=float) - coriolis
+        # Explicit trailing axis: NumPy 2 treats a 2-D right-hand side as a matrix, not a stack of vectors.
+        return np.linalg.solve(self.mass_matrix(q), rhs[..., None])[..., 0]
 
     def regressor_tensors(self) -> tuple[Array, Array]:
         """Exact tensors of the body regressor, extracted from Pinocchio on basis vectors:

@@ -17,8 +17,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .attitude import Array, mrp_to_quat, quat_to_mrp
-from .model import MODEL_PATH, THETA_NAMES, check_inertia, inertia_from_theta
 from .errors import ModelError
+from .model import MODEL_PATH, THETA_NAMES, check_inertia, inertia_from_theta
 
 INTEGRATORS = {
     "Euler": mujoco.mjtIntegrator.mjINT_EULER,
@@ -46,6 +46,7 @@ def build_spec(
     leader_ghost: bool = False,
     timestep: float = 0.001,
     integrator: str = "RK4",
+    torque_limit: float | None = None,
     path: str = str(MODEL_PATH),
 ) -> mujoco.MjSpec:
     """MjSpec of n spacecraft ``sc1..scN`` (bodies, motors ``scK/torque_x``...) on a ring, with the
@@ -71,10 +72,18 @@ def build_spec(
     fullinertia = theta[[0, 1, 2, 3, 4, 5]]  # THETA_NAMES order is MJCF fullinertia order
     for k, pos in enumerate(ring_positions(n), start=1):
         template = mujoco.MjSpec.from_string(xml)
+        # Match the parent's options, or attach warns of a conflict for any non-default value.
+        template.option.timestep = spec.option.timestep
+        template.option.integrator = spec.option.integrator
+        template.option.disableflags = spec.option.disableflags
         body = template.body("spacecraft")
         body.mass = mass
         body.fullinertia = fullinertia
         body.explicitinertial = True
+        if torque_limit is not None:  # actuator saturation is the plant's, applied by MuJoCo
+            for motor in template.actuators:
+                motor.ctrllimited = True
+                motor.ctrlrange = [-torque_limit, torque_limit]
         frame = spec.worldbody.add_frame(pos=pos)
         attached = frame.attach_body(body, f"sc{k}/", "")
         attached.name = f"sc{k}"
@@ -98,9 +107,9 @@ class Plant:
 
     @classmethod
     def build(cls, n: int, theta: ArrayLike, mass: float = 10.0, *, leader_ghost: bool = False,
-              timestep: float = 0.001, integrator: str = "RK4") -> Plant:
+              timestep: float = 0.001, integrator: str = "RK4", torque_limit: float | None = None) -> Plant:
         """Build and compile the plant (see ``build_spec``)."""
-        spec = build_spec(n, theta, mass, leader_ghost, timestep, integrator)
+        spec = build_spec(n, theta, mass, leader_ghost, timestep, integrator, torque_limit)
         model = spec.compile()
         return cls(model, mujoco.MjData(model), n, integrator)
 
@@ -175,4 +184,4 @@ def control_callback(callback: Callable[[mujoco.MjModel, mujoco.MjData], None]) 
         mujoco.set_mjcb_control(previous)
 
 
-__all__ = ["Plant", "build_spec", "control_callback", "ring_positions", "THETA_NAMES", "inertia_from_theta"]
+__all__ = ["THETA_NAMES", "Plant", "build_spec", "control_callback", "inertia_from_theta", "ring_positions"]

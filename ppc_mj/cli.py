@@ -1,0 +1,126 @@
+"""Command line: ``ppc-mj run|validate|...`` (also ``python -m ppc_mj``).
+
+Exit codes: 0 the command did its job (a run completed, whatever its metrics), 2 bad input, 3 a run
+ended early (breach, divergence, controller error), 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from .errors import PPCError
+
+EXIT_OK, EXIT_BAD_INPUT, EXIT_EARLY, EXIT_INTERRUPTED = 0, 2, 3, 130
+# Modules that add sub-commands of their own through ``register(subparsers)``.
+COMMAND_MODULES: tuple[str, ...] = ()
+
+
+def _scenario_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", type=Path, help="scenario YAML file")
+    p.add_argument("--duration", type=float, help="override the simulated duration [s]")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
+                   help="override any scenario key (value in YAML), e.g. --set controller.backend=reference")
+
+
+def load(args: argparse.Namespace):
+    """The scenario named on the command line, with --duration and --set applied."""
+    from .scenario import load_scenario
+
+    overrides = list(args.overrides)
+    if args.duration is not None:
+        overrides.append(f"duration={args.duration!r}")
+    return load_scenario(args.scenario, overrides)
+
+
+def output_dir(out: Path | None, name: str, force: bool) -> Path:
+    """The run folder; an existing non-empty one is never overwritten silently."""
+    path = out if out is not None else Path("runs") / name
+    if path.exists() and any(path.iterdir()) and not force:
+        raise PPCError(f"--out: {path} already holds results; pass --force to overwrite them or choose "
+                       "another --out")
+    return path
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from .runner import feasibility
+
+    scn = load(args)
+    feas = feasibility(scn)
+    print(f"{args.scenario}: valid ({scn.n} spacecraft, {scn.steps} steps, controller {scn.controller.type}/"
+          f"{scn.controller.backend}, sigma_min(L+A0) = {scn.graph.sigma_min:.4g} "
+          f"(topology-free bound {scn.graph.sigma_min_lower_bound:.3g}))")
+    print(("" if feas.feasible else "warning: ") + feas.message())
+    return EXIT_OK
+
+
+def summary_lines(metrics: dict) -> list[str]:
+    """A short human summary of a run's metrics."""
+    m = metrics
+    lines = [f"status: {m['status']}" + (f" ({m['message']})" if m.get("message") else ""),
+             f"  end time {m['end_time']:.3f} s of {m['duration']:g} s, {m['steps']} steps, wall {m['wall_time_s']:.1f} s "
+             f"({m['real_time_factor']:.3g}x real time)",
+             f"  max |xi| {m['max_abs_xi']:.4f}  envelope violated: {m['envelope_violated']}",
+             f"  final max |e| {m['final_max_abs_error']:.3g}  max |u| {m['max_abs_torque']:.3g}",
+             f"  consensus spread {m['consensus_spread']:.3g}  parameter error {m['parameter_error']:.3g}"]
+    return lines
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .runner import feasibility, save, simulate
+
+    scn = load(args)
+    out = output_dir(args.out, scn.name, args.force)
+    feas = feasibility(scn)
+    if not feas.feasible:
+        print(f"warning: {feas.message()}", file=sys.stderr)
+    if not args.quiet:
+        print(f"running {scn.name}: {scn.n} spacecraft, {scn.duration:g} s, timestep {scn.timestep:g} s "
+              f"({scn.integrator}), control {scn.control_rate:g} Hz, backend {scn.controller.backend}",
+              file=sys.stderr)
+    result = simulate(scn, quiet=args.quiet)
+    save(result, scn, out)
+    for line in summary_lines(result.metrics):
+        print(line)
+    print(f"results in {out}/")
+    if result.status == "completed":
+        return EXIT_OK
+    return EXIT_INTERRUPTED if result.status == "interrupted" else EXIT_EARLY
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="ppc-mj", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("run", help="simulate a scenario headlessly and save its results")
+    _scenario_args(p)
+    p.add_argument("--out", type=Path, help="output folder (default runs/<name>/)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output folder")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(func=cmd_run)
+    p = sub.add_parser("validate", help="check a scenario file without running it")
+    _scenario_args(p)
+    p.set_defaults(func=cmd_validate)
+    for module in COMMAND_MODULES:
+        importlib.import_module(f"ppc_mj.{module}").register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``ppc-mj``."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except PPCError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

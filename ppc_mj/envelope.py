@@ -1,0 +1,58 @@
+"""Exponential performance envelopes rho_ij(t) of Section 3."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .attitude import Array
+from .errors import ScenarioError
+
+DEFAULT_RHO0_FACTOR = 2.0  # rho_ij(0) = max(factor |e_ij(0)|, floor) unless given explicitly
+DEFAULT_RHO0_FLOOR = 1.0
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """rho_ij(t) = (rho0_ij - rho_inf) exp(-l t) + rho_inf, per agent i and axis j."""
+
+    rho0: Array  # (N, 3)
+    rho_inf: float
+    decay: float  # l [1/s]
+
+    def rho(self, t: ArrayLike) -> Array:
+        """rho(t), shape t.shape + (N, 3)."""
+        f = np.exp(-self.decay * np.asarray(t, dtype=float))[..., None, None]
+        return (self.rho0 - self.rho_inf) * f + self.rho_inf
+
+    def rho_dot(self, t: ArrayLike) -> Array:
+        """d rho / dt, shape t.shape + (N, 3)."""
+        f = np.exp(-self.decay * np.asarray(t, dtype=float))[..., None, None]
+        return -self.decay * (self.rho0 - self.rho_inf) * f
+
+
+def initial_rho(
+    e0: ArrayLike,
+    rho_inf: float,
+    rho0: float | ArrayLike | None = None,
+    factor: float = DEFAULT_RHO0_FACTOR,
+    floor: float = DEFAULT_RHO0_FLOOR,
+    where: str = "controller.performance.rho0",
+) -> Array:
+    """rho_ij(0): the explicit value(s) if given (checked against |e_ij(0)|), else the default rule
+    max(factor |e_ij(0)|, floor, rho_inf). A generous rho(0) keeps s(0) = -v_d(0) and the initial
+    torque small; a tight one gives torque spikes (see the README)."""
+    e0 = np.abs(np.asarray(e0, dtype=float))
+    if rho0 is None:
+        return np.maximum(np.maximum(factor * e0, floor), rho_inf)
+    r = np.broadcast_to(np.asarray(rho0, dtype=float), e0.shape).copy()
+    bad = np.argwhere(r <= e0)
+    if len(bad):
+        i, j = bad[0]
+        raise ScenarioError(
+            f"{where}: rho0 = {r[i, j]:.6g} does not exceed |e| = {e0[i, j]:.6g} of agent {i + 1} "
+            f"axis {'xyz'[j]} at t = 0; raise rho0 or use 'auto'"
+        )
+    return r

@@ -1,0 +1,77 @@
+"""Virtual leader trajectories x0(t) in MRP, with analytic first and second derivatives."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .attitude import Array
+
+
+@dataclass(frozen=True)
+class Cone:
+    """Section 4 leader: x0 = scale [sin a_s cos a_c, sin a_s sin a_c, cos a_s] with
+    a_s = aperture sin(w t), a_c = aperture cos(w t); scale = tan(pi/4) = 1 in the paper."""
+
+    aperture: float = np.pi / 6
+    frequency: float = 0.1  # w [rad/s]
+    scale: float = 1.0
+
+    def evaluate(self, t: ArrayLike) -> tuple[Array, Array, Array]:
+        """(x0, x0_dot, x0_ddot), each of shape t.shape + (3,)."""
+        t = np.asarray(t, dtype=float)
+        a, w = self.aperture, self.frequency
+        al, be = a * np.sin(w * t), a * np.cos(w * t)
+        al1, be1 = w * be, -w * al  # derivatives of the two angles
+        al2, be2 = -w * w * al, -w * w * be
+        sa, ca, sb, cb = np.sin(al), np.cos(al), np.sin(be), np.cos(be)
+        x = np.stack([sa * cb, sa * sb, ca], -1)
+        xd = np.stack([ca * cb * al1 - sa * sb * be1, ca * sb * al1 + sa * cb * be1, -sa * al1], -1)
+        sq = al1**2 + be1**2
+        xdd = np.stack(
+            [
+                -sa * cb * sq - 2 * ca * sb * al1 * be1 + ca * cb * al2 - sa * sb * be2,
+                -sa * sb * sq + 2 * ca * cb * al1 * be1 + ca * sb * al2 + sa * cb * be2,
+                -ca * al1**2 - sa * al2,
+            ],
+            -1,
+        )
+        return self.scale * x, self.scale * xd, self.scale * xdd
+
+
+@dataclass(frozen=True)
+class MultiSine:
+    """Persistently exciting leader: x0_j(t) = offset_j + sum_k amplitude_kj sin(frequency_kj t + phase_kj)."""
+
+    offset: tuple[float, float, float]
+    amplitude: tuple[tuple[float, float, float], ...]  # (K, 3)
+    frequency: tuple[tuple[float, float, float], ...]  # (K, 3) [rad/s]
+    phase: tuple[tuple[float, float, float], ...]  # (K, 3) [rad]
+
+    def evaluate(self, t: ArrayLike) -> tuple[Array, Array, Array]:
+        """(x0, x0_dot, x0_ddot), each of shape t.shape + (3,)."""
+        t = np.asarray(t, dtype=float)[..., None, None]
+        A, w, p = (np.asarray(v, dtype=float) for v in (self.amplitude, self.frequency, self.phase))
+        arg = w * t + p
+        x = np.asarray(self.offset) + (A * np.sin(arg)).sum(-2)
+        xd = (A * w * np.cos(arg)).sum(-2)
+        xdd = -(A * w * w * np.sin(arg)).sum(-2)
+        return x, xd, xdd
+
+
+@dataclass(frozen=True)
+class Constant:
+    """A leader holding one attitude."""
+
+    value: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def evaluate(self, t: ArrayLike) -> tuple[Array, Array, Array]:
+        """(x0, 0, 0), each of shape t.shape + (3,)."""
+        t = np.asarray(t, dtype=float)
+        x = np.broadcast_to(np.asarray(self.value, dtype=float), t.shape + (3,)).copy()
+        return x, np.zeros_like(x), np.zeros_like(x)
+
+
+Leader = Cone | MultiSine | Constant

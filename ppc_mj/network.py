@@ -1,0 +1,50 @@
+"""What each agent receives from its neighbours: the relative-state exchange of Section 3.
+
+The controller only ever reads its neighbours' broadcasts through a ``Received`` bundle, ordered by the
+graph's edges (edge e carries agent ``src[e]``'s broadcast to agent ``dst[e]``). Communication faults
+(link loss, delay) live here, outside the controller's maths.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .attitude import Array
+from .graph import Graph
+
+
+@dataclass
+class Received:
+    """Neighbour broadcasts as seen by the receivers, one row per edge."""
+
+    x: Array  # (E, 3) neighbour MRP
+    x_dot: Array  # (E, 3) neighbour MRP rate
+    theta_hat: Array  # (E, Q) neighbour estimate
+    weight: Array  # (E,) a_ij (0 while the link is down)
+    s: Array | None = None  # (E, 3) neighbour velocity error, for controllers that exchange it
+
+
+class Network:
+    """Links that deliver agent src[e]'s broadcast over edge e, ``delay`` control periods late (the
+    oldest broadcast until that many exist), with per-edge weights (0 while a link is down)."""
+
+    def __init__(self, graph: Graph, delay: int = 0) -> None:
+        self.graph, self.delay = graph, delay
+        self.weight = np.ones(len(graph.src))
+        self._sent: list[tuple] = []
+
+    def exchange(self, t: float, x: Array, x_dot: Array, theta_hat: Array, s: Array | None = None,
+                 weight: Array | None = None) -> Received:
+        """Deliver each agent's broadcast (own MRP, rate, estimate) to the agents that listen to it."""
+        src = self.graph.src
+        sent = (x.copy(), x_dot.copy(), theta_hat.copy(), None if s is None else s.copy())
+        if self.delay:
+            self._sent.append(sent)
+            if len(self._sent) > self.delay + 1:
+                self._sent.pop(0)
+            sent = self._sent[0]
+        x, x_dot, theta_hat, s = sent
+        w = self.weight if weight is None else weight
+        return Received(x[src], x_dot[src], theta_hat[src], w, None if s is None else s[src])
