@@ -86,8 +86,11 @@ def test_mrp_to_quat_to_mrp_keeps_the_referenced_branch(record_property, random_
     assert shadow_angle < 1e-13
     # A reference on the other branch selects the shadow.
     np.testing.assert_allclose(quat_to_mrp(mrp_to_quat(q), reference=shadow(q)), shadow(q), rtol=1e-12)
-    # The identity has no shadow: it is returned whatever the reference.
-    assert np.all(quat_to_mrp(np.array([1.0, 0.0, 0.0, 0.0]), reference=np.array([0.0, 0.0, 9.0])) == 0.0)
+    # The identity has no shadow: it is returned whatever the reference, without a 0/0 on the way.
+    with np.errstate(all="raise"):
+        identity = quat_to_mrp(np.array([[1.0, 0.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0]]),
+                               reference=np.array([[0.0, 0.0, 9.0], [0.0, 0.0, 0.0]]))
+    assert np.all(identity == 0.0)
 
 
 def test_mrp_stays_continuous_through_180_degrees(record_property):

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ppc_mj.attitude import Z, Z_dot, Z_inv, skew
+from ppc_mj.attitude import Z_dot, Z_inv, skew
 from ppc_mj.errors import ModelError
 from ppc_mj.model import (
     THETA_NAMES,

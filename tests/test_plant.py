@@ -7,6 +7,8 @@ Each tolerance is the largest error measured on these seeds times a stated margi
 
 from __future__ import annotations
 
+import warnings
+
 import mujoco
 import numpy as np
 import pytest
@@ -224,11 +226,27 @@ def test_rk4_control_callback_sees_the_stage_times(theta):
     np.testing.assert_allclose(times, [0.0, 5e-4, 5e-4, 1e-3, 1e-3, 1.5e-3, 1.5e-3, 2e-3], atol=1e-15)
 
 
+@pytest.mark.parametrize(("integrator", "timestep"), [("RK4", 5e-4), ("Euler", 2e-3), ("implicitfast", 1e-3)])
+def test_build_applies_integrator_and_timestep_silently(theta, integrator, timestep):
+    """Plant.build sets the requested integrator and timestep, with contacts and constraints disabled,
+    and compiling raises no warning (no attach conflict between the template's options and the plant's)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        plant = Plant.build(2, theta, timestep=timestep, integrator=integrator)
+    opt = plant.model.opt
+    assert opt.timestep == timestep
+    assert opt.integrator == {"RK4": mujoco.mjtIntegrator.mjINT_RK4, "Euler": mujoco.mjtIntegrator.mjINT_EULER,
+                              "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST}[integrator]
+    assert opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
+    assert opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
+
+
 @pytest.mark.parametrize("inertia", ["paper", "asymmetric"])
 def test_mujoco_and_pinocchio_reproduce_the_given_inertia(record_property, theta, inertia):
     """MuJoCo diagonalises fullinertia into body_inertia + body_iquat; Plant.body_inertia rotates it back
     and reproduces J for every spacecraft, as does Pinocchio's crba (AttitudeModel.body_inertia); the
-    mass is the one given. Measured 2.6e-14 (MuJoCo, from its eigen-decomposition), 0 (Pinocchio); tolerance 1e-12 (~40x)."""
+    mass is the one given. Measured 2.6e-14 (MuJoCo, from its eigen-decomposition), 0 (Pinocchio);
+    tolerance 1e-12 (~40x)."""
     th = theta if inertia == "paper" else ASYM_THETA
     J = inertia_from_theta(th)
     plant = Plant.build(3, th, mass=7.5)
@@ -259,12 +277,12 @@ def test_plant_rejects_impossible_inertia_before_mujoco(monkeypatch, theta, mess
             raise AssertionError("MuJoCo saw an inertia that should have been rejected")
 
     monkeypatch.setattr(mujoco, "MjSpec", Trap)
-    with pytest.raises(ModelError, match=f"^spacecraft.inertia: .*{message}"):
+    with pytest.raises(ModelError, match=rf"^spacecraft\.inertia: .*{message}"):
         Plant.build(2, np.array(theta))
 
 
 @pytest.mark.parametrize("mass", [0.0, -1.0, np.nan, np.inf])
 def test_plant_rejects_impossible_mass(mass, theta):
     """A mass that is not a positive finite number is rejected with ModelError naming spacecraft.mass."""
-    with pytest.raises(ModelError, match="^spacecraft.mass: "):
+    with pytest.raises(ModelError, match=r"^spacecraft\.mass: "):
         Plant.build(2, theta, mass=mass)
