@@ -61,8 +61,8 @@ def summary_lines(metrics: dict) -> list[str]:
     """A short human summary of a run's metrics."""
     m = metrics
     lines = [f"status: {m['status']}" + (f" ({m['message']})" if m.get("message") else ""),
-             f"  end time {m['end_time']:.3f} s of {m['duration']:g} s, {m['steps']} steps, wall {m['wall_time_s']:.1f} s "
-             f"({m['real_time_factor']:.3g}x real time)",
+             f"  end time {m['end_time']:.3f} s of {m['duration']:g} s, {m['steps']} steps, "
+             f"wall {m['wall_time_s']:.1f} s ({m['real_time_factor']:.3g}x real time)",
              f"  max |xi| {m['max_abs_xi']:.4f}  envelope violated: {m['envelope_violated']}",
              f"  final max |e| {m['final_max_abs_error']:.3g}  max |u| {m['max_abs_torque']:.3g}",
              f"  consensus spread {m['consensus_spread']:.3g}  parameter error {m['parameter_error']:.3g}"]

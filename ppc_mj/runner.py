@@ -195,6 +195,7 @@ def simulate(scn: Scenario, quiet: bool = True, on_sample: Callable[[Log, int], 
         except EnvelopeBreach as exc:
             _halt(state, "breach", str(exc), exc.t)
             state.first_violation_time = exc.t
+            state.max_abs_xi = max(state.max_abs_xi, abs(exc.xi))
         except Diverged as exc:
             _halt(state, "diverged", str(exc), k * dt_c)
         except KeyboardInterrupt:
@@ -280,6 +281,18 @@ def reference_step(scn: Scenario, controller: Any, plant: Plant, leader: dict[st
     return step
 
 
+def estimate_convergence_time(t: Array, theta_hat: Array, theta: Array, tol: float = 0.05) -> float | None:
+    """First time after which every estimate of every agent stays within ``tol`` (relative) of its
+    true value; None if that never happens within the run."""
+    if not len(t):
+        return None
+    inside = np.all(np.abs(theta_hat - theta) <= tol * np.abs(theta), axis=(1, 2))
+    if not inside[-1]:
+        return None
+    outside = np.flatnonzero(~inside)
+    return float(t[outside[-1] + 1]) if len(outside) else float(t[0])
+
+
 def compute_metrics(scn: Scenario, s: dict[str, Array], st: LoopState, feas: Feasibility, steps: int,
                     wall: float) -> dict[str, Any]:
     """metrics.json contract (README)."""
@@ -294,6 +307,7 @@ def compute_metrics(scn: Scenario, s: dict[str, Array], st: LoopState, feas: Fea
     spread = float(np.max(np.linalg.norm(last[:, None, :] - last[None, :, :], axis=-1)))
     perr = float(np.max(np.linalg.norm(last - scn.theta, axis=-1)) / np.linalg.norm(scn.theta))
     sim_time = steps * scn.timestep
+    conv = estimate_convergence_time(s["t"], th[:rows], scn.theta)
     return {
         "scenario": scn.name,
         "controller": scn.controller.type,
@@ -313,6 +327,7 @@ def compute_metrics(scn: Scenario, s: dict[str, Array], st: LoopState, feas: Fea
         "max_abs_torque": float(st.max_abs_torque),
         "consensus_spread": spread,
         "parameter_error": perr,
+        "estimate_convergence_time": conv,
         "sigma_min": scn.graph.sigma_min,
         "sigma_min_lower_bound": scn.graph.sigma_min_lower_bound,
         "required_control_rate_hz": feas.required_control_rate_hz,

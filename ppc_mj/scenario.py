@@ -224,7 +224,13 @@ def set_path(raw: dict, assignment: str) -> None:
     last: Any = keys[-1]
     if last.isdigit() and int(last) in node:
         last = int(last)
-    node[last] = _parse_yaml(value, f"--set {path}") if value.strip() else None
+    parsed = _parse_yaml(value, f"--set {path}") if value.strip() else None
+    if isinstance(parsed, str):  # YAML 1.1 reads 1e-5 as text; a number is what was meant
+        try:
+            parsed = float(parsed)
+        except ValueError:
+            pass
+    node[last] = parsed
 
 
 def load_scenario(path: str | Path, overrides: Sequence[str] = ()) -> Scenario:

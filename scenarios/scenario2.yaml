@@ -1,0 +1,27 @@
+# Scenario 2 of Section 4.1: 10x faster cone leader (w = 1 rad/s), directed ring of Fig. 9,
+# the same gains and envelope as scenario 1 (rho_inf = 0.01, K_p = 1), simulated faithfully.
+# The weaker ring makes the loop half as stiff as scenario 1's (~1.4e5 1/s at rho_inf, see
+# `ppc-mj validate`), so the controller runs every physics step at 10 us (dt * lambda = 1.35 < 2).
+name: scenario2
+duration: 60.0
+timestep: 1.0e-5
+integrator: Euler
+control_rate: 100000
+log_rate: 100
+seed: 1
+spacecraft:
+  count: 6
+  inertia: {xx: 4.0, yy: 3.5, zz: 4.5, xy: 0.5, xz: 0.25, yz: 0.35}
+  mass: 10.0
+  initial_attitude: {random: {around: leader, max_angle_deg: 40}}
+  initial_rate: {zeros: true}
+leader: {type: cone, aperture: 0.5235987755982988, frequency: 1.0, scale: 1.0}
+graph:
+  neighbors: {1: [0, 6], 2: [1], 3: [2], 4: [3], 5: [4], 6: [5]}
+  offsets: {}
+controller:
+  type: ppc
+  backend: fast
+  gains: {kp: 1.0, kv: 4.0, Gamma: 0.06, gamma: 1.0}
+  performance: {decay: 0.16, rho_inf: 0.01, rho0: auto}
+  initial_estimate: {relative_error: 0.5}

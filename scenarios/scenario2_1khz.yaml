@@ -1,0 +1,27 @@
+# Scenario 2 with the controller at a realistic 1 kHz (zero-order hold, RK4 plant at 1 ms).
+# At 1 kHz the paper's rho_inf = 0.01 is infeasible: the sampled loop loses stability once
+# dt * 4 kp kappa lambda_max(L+A0) / rho^2 reaches 2 (`ppc-mj validate` predicts t ~ 16 s).
+# rho_inf = 0.2 is the feasibility estimate's suggestion rounded up, with the same gains as the paper.
+name: scenario2_1khz
+duration: 60.0
+timestep: 0.001
+integrator: RK4
+control_rate: 1000
+log_rate: 100
+seed: 1
+spacecraft:
+  count: 6
+  inertia: {xx: 4.0, yy: 3.5, zz: 4.5, xy: 0.5, xz: 0.25, yz: 0.35}
+  mass: 10.0
+  initial_attitude: {random: {around: leader, max_angle_deg: 40}}
+  initial_rate: {zeros: true}
+leader: {type: cone, aperture: 0.5235987755982988, frequency: 1.0, scale: 1.0}
+graph:
+  neighbors: {1: [0, 6], 2: [1], 3: [2], 4: [3], 5: [4], 6: [5]}
+  offsets: {}
+controller:
+  type: ppc
+  backend: fast
+  gains: {kp: 1.0, kv: 4.0, Gamma: 0.06, gamma: 1.0}
+  performance: {decay: 0.16, rho_inf: 0.2, rho0: auto}
+  initial_estimate: {relative_error: 0.5}
