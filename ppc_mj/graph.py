@@ -204,3 +204,35 @@ class Graph:
 def ring(n: int, leader_agents: Sequence[int] = (1,)) -> dict[int, list[int]]:
     """Directed ring 1 <- N, k <- k-1 with the leader seen by ``leader_agents`` (1-based)."""
     return {i: ([0] if i in leader_agents else []) + [n if i == 1 else i - 1] for i in range(1, n + 1)}
+
+
+def random_balanced_digraph(n: int, n_leader: int, rng: np.random.Generator,
+                            extra_cycles: int = 0, tries: int = 2000, restarts: int = 20) -> dict[int, list[int]]:
+    """A random graph satisfying Assumption A: the union of 1 + extra_cycles edge-disjoint random
+    Hamiltonian cycles (each adds one in- and one out-edge per agent, so the union is balanced and
+    strongly connected) and ``n_leader`` distinct agents seeing the leader. Augmented neighbour sets,
+    1-based, 0 = leader, as in scenario files."""
+    if n < 1 or not 1 <= n_leader <= n:
+        raise GraphError(f"random_digraph: n_leader must be between 1 and the number of agents ({n}), got {n_leader}")
+    cycles = 1 + extra_cycles if n > 1 else 0
+    if not 0 <= extra_cycles <= max(n - 2, 0):
+        raise GraphError(f"random_digraph: {n} agents hold at most {max(n - 2, 0)} extra edge-disjoint Hamiltonian "
+                         f"cycles, got extra_cycles = {extra_cycles}")
+    for _ in range(restarts):  # greedy: redraw a cycle that overlaps the union; if stuck, start again
+        edges: set[tuple[int, int]] = set()  # (receiver, sender), 0-based
+        for _ in range(cycles):
+            for _ in range(tries):
+                order = rng.permutation(n)
+                cycle = {(int(order[(k + 1) % n]), int(order[k])) for k in range(n)}
+                if not cycle & edges:
+                    edges |= cycle
+                    break
+            else:
+                break
+        else:
+            break
+    else:
+        raise GraphError(f"random_digraph: found no {cycles} edge-disjoint Hamiltonian cycles on {n} agents; "
+                         "lower extra_cycles")
+    leaders = set(rng.choice(n, size=n_leader, replace=False).tolist())
+    return {i + 1: ([0] if i in leaders else []) + sorted(s + 1 for d, s in edges if d == i) for i in range(n)}

@@ -1,0 +1,89 @@
+"""Backends of ``ppc-mj sweep``: where the runs execute. Each calls ``fn(raw)`` once per task and hands
+the row to ``on_result(run_id, row)`` in the driver process, which alone writes results (a Ray worker
+may be on another machine)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from .errors import PPCError
+
+Task = tuple[str, dict]
+Fn = Callable[[dict], dict[str, Any]]
+OnResult = Callable[[str, dict[str, Any]], None]
+
+
+def _ignore_sigint() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the driver handles Ctrl-C and stops the workers
+
+
+def run_local(fn: Fn, tasks: Sequence[Task], workers: int, on_result: OnResult) -> None:
+    """A process pool on this machine (spawned workers: no state inherited from the driver)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_ignore_sigint)
+    try:
+        futures = {pool.submit(fn, raw): run_id for run_id, raw in tasks}
+        for fut in as_completed(futures):
+            on_result(futures[fut], fut.result())
+    except BrokenProcessPool:
+        raise PPCError("a worker process died (a crash outside Python); the finished samples are kept, "
+                       "rerun the same command to resume") from None
+    except BaseException:
+        # Running samples would otherwise finish before the interpreter may exit.
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.terminate()
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def run_ray(fn: Fn, tasks: Sequence[Task], workers: int, on_result: OnResult,
+            address: str | None = None) -> None:
+    """Ray tasks: on the cluster at ``address`` (every node needs ppc_mj installed) or on a local Ray
+    started for this sweep with ``workers`` CPUs. At most twice the CPU count is in flight."""
+    try:
+        import ray
+    except ImportError:
+        raise PPCError("--backend ray needs Ray: pip install 'ppc_mj[ray]'") from None
+    import logging
+
+    started = not ray.is_initialized()
+    if started:
+        opts = {"logging_level": logging.WARNING, "log_to_driver": False}
+        if address:
+            ray.init(address=address, **opts)
+        else:
+            ray.init(num_cpus=workers, include_dashboard=False, **opts)
+    remote = ray.remote(num_cpus=1, max_retries=0)(fn)
+    limit = 2 * max(1, int(ray.cluster_resources().get("CPU", workers)))
+    queue = iter(tasks)
+    pending: dict[Any, str] = {}
+    try:
+        while True:
+            for run_id, raw in queue:
+                pending[remote.remote(raw)] = run_id
+                if len(pending) >= limit:
+                    break
+            if not pending:
+                break
+            (ref,), _ = ray.wait(list(pending), num_returns=1)
+            run_id = pending.pop(ref)
+            try:
+                row = ray.get(ref)
+            except ray.exceptions.RayError as exc:  # the worker died: that sample failed
+                row = {"status": "error", "envelope_respected": False, "error": f"{type(exc).__name__}: {exc}"}
+            on_result(run_id, row)
+    except BaseException:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        raise
+    finally:
+        if started:
+            ray.shutdown()
