@@ -46,6 +46,7 @@ def output_dir(out: Path | None, name: str, force: bool) -> Path:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
+    from .faults import link_loss_warnings
     from .runner import feasibility
 
     scn = load(args)
@@ -54,6 +55,8 @@ def cmd_validate(args: argparse.Namespace) -> int:
           f"{scn.controller.backend}, sigma_min(L+A0) = {scn.graph.sigma_min:.4g} "
           f"(topology-free bound {scn.graph.sigma_min_lower_bound:.3g}))")
     print(("" if feas.feasible else "warning: ") + feas.message())
+    for line in link_loss_warnings(scn):
+        print(line)
     return EXIT_OK
 
 
@@ -70,6 +73,7 @@ def summary_lines(metrics: dict) -> list[str]:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from .faults import link_loss_warnings
     from .runner import feasibility, save, simulate
 
     scn = load(args)
@@ -77,6 +81,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     feas = feasibility(scn)
     if not feas.feasible:
         print(f"warning: {feas.message()}", file=sys.stderr)
+    for line in link_loss_warnings(scn):
+        print(line, file=sys.stderr)
     if not args.quiet:
         print(f"running {scn.name}: {scn.n} spacecraft, {scn.duration:g} s, timestep {scn.timestep:g} s "
               f"({scn.integrator}), control {scn.control_rate:g} Hz, backend {scn.controller.backend}",

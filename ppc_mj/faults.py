@@ -12,7 +12,7 @@ import numpy as np
 
 from .attitude import Array
 from .graph import Graph
-from .scenario import Faults
+from .scenario import Faults, Scenario
 
 
 class Impairments:
@@ -60,3 +60,20 @@ class Impairments:
             out.append({"start": start, "end": end, "links": [f"{i},{j}" for i, j in links],
                         "assumption_a_holds": problem is None, "problem": problem})
         return out
+
+    def report(self) -> dict:
+        """The run's faults for metrics.json, with whether Assumption A held in each link-loss window."""
+        f = self.faults
+        return {"torque_limit": f.torque_limit,
+                "sensor_noise": {"attitude": f.attitude_noise, "rate": f.rate_noise},
+                "link_loss": self.assumption_a_during_loss(),
+                "delay": f.delay, "delay_control_periods": self.delay_controls,
+                "agent_failure": [{"agent": agent, "time": when} for agent, when in f.agent_failure]}
+
+
+def link_loss_warnings(scn: Scenario) -> list[str]:
+    """One line per link-loss window during which Assumption A fails (the guarantee does not hold)."""
+    imp = Impairments(scn.faults, scn.graph, scn.n, scn.control_period, scn.seed)
+    return [f"warning: faults.link_loss {w['start']:g}-{w['end']:g} s: Assumption A fails while "
+            f"{', '.join(w['links'])} are down ({w['problem']})"
+            for w in imp.assumption_a_during_loss() if not w["assumption_a_holds"]]

@@ -238,6 +238,7 @@ def simulate(scn: Scenario, quiet: bool = True, on_sample: Callable[[Log, int], 
     series["theta"] = scn.theta.copy()
     series["theta_names"] = np.array(THETA_NAMES)
     metrics = compute_metrics(scn, series, state, feas, done, wall)
+    metrics["faults"] = imp.report()
     return RunResult(state.status, state.message, metrics, series, feas)
 
 

@@ -71,8 +71,9 @@ class Node:
     def choice(self, k: str, options: Sequence[str], default: Any = _REQUIRED) -> str:
         v = self.get(k, default)
         if v not in options:
-            hint = difflib.get_close_matches(str(v), options, n=1)
-            tip = f" (did you mean '{hint[0]}'?)" if hint else ""
+            lower = {o.lower(): o for o in options}
+            hint = difflib.get_close_matches(str(v).lower(), list(lower), n=1)
+            tip = f" (did you mean '{lower[hint[0]]}'?)" if hint else ""
             raise ScenarioError(f"{self.key(k)}: '{v}' is not one of {list(options)}{tip}")
         return v
 
@@ -92,7 +93,10 @@ def _kind(v: Any) -> str:
 def number(v: Any, path: str, *, positive: bool = False, min_: float | None = None) -> float:
     """A finite real number, optionally > 0 or >= min_."""
     if isinstance(v, bool) or not isinstance(v, int | float):
-        raise ScenarioError(f"{path}: expected a number, got {_kind(v)} {v!r}")
+        tip = ""
+        if isinstance(v, str) and _is_float(v):  # YAML 1.1 reads 1e-3 (no dot) as text
+            tip = f"; write it with a decimal point, e.g. {float(v):.1e}"
+        raise ScenarioError(f"{path}: expected a number, got {_kind(v)} {v!r}{tip}")
     v = float(v)
     if not math.isfinite(v):
         raise ScenarioError(f"{path}: must be a finite number, got {v}")
@@ -103,6 +107,14 @@ def number(v: Any, path: str, *, positive: bool = False, min_: float | None = No
     return v
 
 
+def _is_float(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
 def matrix(v: Any, path: str, shape: tuple[int, ...]) -> Array:
     """A nested list of finite numbers with the given shape."""
     try:
@@ -110,8 +122,10 @@ def matrix(v: Any, path: str, shape: tuple[int, ...]) -> Array:
     except (TypeError, ValueError):
         raise ScenarioError(f"{path}: expected numbers of shape {list(shape)}, got {v!r}") from None
     if a.shape != shape:
-        what = f"{a.shape[0]} rows" if a.ndim >= 1 and len(shape) == 2 else f"shape {list(a.shape)}"
-        raise ScenarioError(f"{path}: expected shape {list(shape)} (one row per spacecraft), got {what}")
+        if len(shape) == 2:
+            what = f"{a.shape[0]} rows" if a.ndim >= 1 and a.shape[0] != shape[0] else f"shape {list(a.shape)}"
+            raise ScenarioError(f"{path}: expected shape {list(shape)} (one row per spacecraft), got {what}")
+        raise ScenarioError(f"{path}: expected {shape[0]} numbers, got shape {list(a.shape)}")
     if not np.all(np.isfinite(a)):
         raise ScenarioError(f"{path}: contains a non-finite number")
     return a
@@ -145,7 +159,7 @@ class Faults:
     """Non-idealities of the plant, sensors and links (all off by default)."""
 
     torque_limit: float | None = None
-    attitude_noise: float = 0.0  # std of MRP noise
+    attitude_noise: float = 0.0  # std of each rotation-vector component of the attitude error [rad]
     rate_noise: float = 0.0  # std of gyro noise [rad/s]
     link_loss: tuple[tuple[float, float, tuple[tuple[int, int], ...]], ...] = ()  # (start, end, edges)
     delay: float = 0.0  # [s] on neighbours' states
@@ -225,11 +239,8 @@ def set_path(raw: dict, assignment: str) -> None:
     if last.isdigit() and int(last) in node:
         last = int(last)
     parsed = _parse_yaml(value, f"--set {path}") if value.strip() else None
-    if isinstance(parsed, str):  # YAML 1.1 reads 1e-5 as text; a number is what was meant
-        try:
-            parsed = float(parsed)
-        except ValueError:
-            pass
+    if isinstance(parsed, str) and _is_float(parsed):  # YAML 1.1 reads 1e-5 as text; a number is meant
+        parsed = float(parsed)
     node[last] = parsed
 
 
@@ -259,15 +270,17 @@ def scenario_from_dict(raw: Mapping[str, Any]) -> Scenario:
     timestep = top.number("timestep", 0.001, positive=True)
     integrator = top.choice("integrator", INTEGRATOR_NAMES, "RK4")
     control_rate = top.number("control_rate", 1.0 / timestep, positive=True)
-    log_rate = top.number("log_rate", min(100.0, 1.0 / timestep), positive=True)
+    steps_per_control = _steps_per_period("control_rate", control_rate, timestep)
+    # Default: the shortest log period of at least 10 ms that is a whole number of control periods.
+    period = steps_per_control * timestep
+    default_log = 1.0 / (period * max(1, math.ceil(0.01 / period - 1e-9)))
+    log_rate = top.number("log_rate", default_log, positive=True)
+    if _steps_per_period("log_rate", log_rate, timestep) % steps_per_control:
+        raise ScenarioError(
+            f"log_rate: {log_rate:g} Hz does not divide the control rate {control_rate:g} Hz (samples are "
+            f"taken at control instants); choose {control_rate:g} Hz divided by a whole number"
+        )
     seed = top.integer("seed", 0, min_=0)
-    for key, rate in (("control_rate", control_rate), ("log_rate", log_rate)):
-        ratio = 1.0 / (rate * timestep)
-        if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * ratio:
-            raise ScenarioError(
-                f"{key}: {rate:g} Hz does not divide the physics rate {1.0 / timestep:g} Hz "
-                f"(timestep {timestep:g} s); choose a rate with an integer number of steps per period"
-            )
     if duration < timestep:
         raise ScenarioError(f"duration: {duration:g} s is shorter than one timestep ({timestep:g} s)")
     rng = np.random.default_rng(seed)
@@ -297,13 +310,29 @@ def scenario_from_dict(raw: Mapping[str, Any]) -> Scenario:
     graph = Graph.from_neighbors(neighbors, n, offsets, where="graph")
 
     controller = _controller(top.child("controller"), n, theta, rng)
-    faults = _faults(top.child("faults", {}), n, graph, timestep)
+    faults = _faults(top.child("faults", {}), n, graph, steps_per_control * timestep)
     top.finish()
     resolved = dict(raw)
     resolved.update(timestep=timestep, integrator=integrator, control_rate=control_rate, log_rate=log_rate,
                     seed=seed)
-    return Scenario(name, duration, timestep, integrator, control_rate, log_rate, seed, n, theta, mass,
-                    x_init, omega_init, leader, graph, controller, faults, resolved)
+    scn = Scenario(name, duration, timestep, integrator, control_rate, log_rate, seed, n, theta, mass,
+                   x_init, omega_init, leader, graph, controller, faults, resolved)
+    if controller.performance.rho0 is not None:
+        from .runner import initial_envelope  # checks rho0 > |e(0)| from the initial attitudes
+
+        initial_envelope(scn)
+    return scn
+
+
+def _steps_per_period(key: str, rate: float, timestep: float) -> int:
+    """Physics steps per period of ``rate``; it must be a whole number of at least one."""
+    ratio = 1.0 / (rate * timestep)
+    if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * ratio:
+        raise ScenarioError(
+            f"{key}: {rate:g} Hz does not divide the physics rate {1.0 / timestep:g} Hz "
+            f"(timestep {timestep:g} s); choose a rate with an integer number of steps per period"
+        )
+    return round(ratio)
 
 
 def _leader(node: Node) -> Leader:
@@ -414,6 +443,9 @@ def _controller(node: Node, n: int, theta: Array, rng: np.random.Generator) -> C
         rho0 = None
     elif isinstance(rho0_raw, int | float) and not isinstance(rho0_raw, bool):
         rho0 = np.full((n, 3), number(rho0_raw, perf.key("rho0"), positive=True))
+    elif not isinstance(rho0_raw, list):
+        raise ScenarioError(f"{perf.key('rho0')}: expected 'auto', one number or one row of three per "
+                            f"spacecraft, got {_kind(rho0_raw)} {rho0_raw!r}")
     else:
         rho0 = matrix(rho0_raw, perf.key("rho0"), (n, 3))
     if rho0 is not None and np.any(rho0 < rho_inf):
@@ -421,55 +453,79 @@ def _controller(node: Node, n: int, theta: Array, rng: np.random.Generator) -> C
     perf.finish()
     est = node.child("initial_estimate", {"relative_error": 0.5})
     if est.has("values"):
-        v = np.array(est.get("values"), dtype=float) if isinstance(est.data.get("values"), list) else None
-        if v is not None and v.shape == (6,):
-            theta_hat0 = np.tile(v, (n, 1))
-        else:
-            theta_hat0 = matrix(est.get("values"), est.key("values"), (n, 6))
-        if not np.all(np.isfinite(theta_hat0)):
-            raise ScenarioError(f"{est.key('values')}: contains a non-finite number")
+        v = est.get("values")
+        one = isinstance(v, list) and bool(v) and not isinstance(v[0], list)  # the same six for every agent
+        theta_hat0 = np.tile(matrix(v, est.key("values"), (6,) if one else (n, 6)), (n, 1) if one else (1, 1))
     else:
         rel = est.number("relative_error", 0.5, min_=0.0)
         theta_hat0 = theta * (1.0 + rng.uniform(-rel, rel, size=(n, 6)))
     est.finish()
+    common = [str(u) for u in node.used]
     options = {k: node.get(k) for k in node.data if k not in node.used}  # controller-specific keys
+    for k in options:  # a near miss of a common key is a typo, not an option
+        hint = difflib.get_close_matches(str(k), common, n=1)
+        if hint:
+            raise ScenarioError(f"{node.key(k)}: unknown key; did you mean '{hint[0]}'?")
     return ControllerSpec(kind, backend, gains, Performance(decay, rho_inf, rho0, factor, floor), theta_hat0,
                           options)
 
 
-def _faults(node: Node, n: int, graph: Graph, timestep: float) -> Faults:
+def _faults(node: Node, n: int, graph: Graph, control_period: float) -> Faults:
     limit = node.get("torque_limit", None)
     limit = None if limit is None else number(limit, node.key("torque_limit"), positive=True)
     noise = node.child("sensor_noise", {})
     att = noise.number("attitude", 0.0, min_=0.0)
     rate = noise.number("rate", 0.0, min_=0.0)
     noise.finish()
+    edges = {(int(d) + 1, int(s) + 1) for d, s in zip(graph.dst, graph.src, strict=True)}
     windows = []
-    for k, item in enumerate(node.get("link_loss", []) or []):
+    for k, item in enumerate(_items(node, "link_loss")):
         w = Node(item, node.key(f"link_loss.{k}"))
         start, end = w.number("start", min_=0.0), w.number("end")
         if end <= start:
             raise ScenarioError(f"{w.key('end')}: must be after start ({start:g} s)")
-        edges = []
-        for e in w.get("links"):
+        links = w.get("links")
+        if not isinstance(links, list) or not links:
+            raise ScenarioError(f"{w.key('links')}: expected a list of \"i,j\" links (agent i receives from j)")
+        lost = []
+        for m, link in enumerate(links):
             try:
-                i, j = (int(p) for p in str(e).split(","))
+                i, j = (int(p) for p in str(link).split(","))
             except ValueError:
-                raise ScenarioError(f"{w.key('links')}: links are \"i,j\" (agent i receives from j)") from None
-            edges.append((i, j))
+                raise ScenarioError(f"{w.key(f'links.{m}')}: expected \"i,j\" (agent i receives from j), "
+                                    f"got {link!r}") from None
+            if j == 0:
+                raise ScenarioError(f"{w.key(f'links.{m}')}: leader links cannot be lost; list follower links "
+                                    f"\"i,j\" with j >= 1 in graph.neighbors.i")
+            if (i, j) not in edges:
+                raise ScenarioError(f"{w.key(f'links.{m}')}: {i},{j} is not a link of the graph (agent {i} does "
+                                    f"not receive from {j}); list links \"i,j\" with j in graph.neighbors.{i}")
+            lost.append((i, j))
         w.finish()
-        windows.append((start, end, tuple(edges)))
+        windows.append((start, end, tuple(lost)))
     delay = node.number("delay", 0.0, min_=0.0)
+    periods = delay / control_period
+    if abs(periods - round(periods)) > 1e-6 * max(periods, 1.0):
+        raise ScenarioError(f"{node.key('delay')}: {delay:g} s is not a whole number of control periods "
+                            f"({control_period:g} s); use e.g. {max(round(periods), 1) * control_period:g}")
     failures = []
-    for k, item in enumerate(node.get("agent_failure", []) or []):
+    for k, item in enumerate(_items(node, "agent_failure")):
         f = Node(item, node.key(f"agent_failure.{k}"))
         agent = f.integer("agent", min_=1)
         if agent > n:
-            raise ScenarioError(f"{f.key('agent')}: agent {agent} does not exist ({n} followers)")
+            raise ScenarioError(f"{f.key('agent')}: agent {agent} does not exist ({n} followers, numbered 1..{n})")
         failures.append((agent, f.number("time", min_=0.0)))
         f.finish()
     node.finish()
     return Faults(limit, att, rate, tuple(windows), delay, tuple(failures))
+
+
+def _items(node: Node, k: str) -> list:
+    """A list-valued key (absent or empty = no items)."""
+    v = node.get(k, None) or []
+    if not isinstance(v, list):
+        raise ScenarioError(f"{node.key(k)}: expected a list of mappings, got {_kind(v)}")
+    return v
 
 
 __all__ = ["THETA_NAMES", "Scenario", "ScenarioError", "load_scenario", "scenario_from_dict", "set_path"]
