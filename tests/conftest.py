@@ -40,3 +40,67 @@ def random_mrp():
         return axis * rng.uniform(0.05, 3.0, size=(n, 1))
 
     return draw
+
+
+# --- scenarios built from the paper's data (Section 4, see PAPER-NOTES.md) -------------------------
+PAPER_GRAPHS = {
+    1: {1: [0, 2, 6], 2: [1, 3], 3: [2, 4], 4: [0, 3, 5], 5: [4, 6], 6: [1, 5]},  # undirected (Fig. 1)
+    2: {1: [0, 6], 2: [1], 3: [2], 4: [3], 5: [4], 6: [5]},  # directed ring
+}
+PAPER_LEADER_FREQUENCY = {1: 0.1, 2: 1.0}  # [rad/s]
+
+
+def paper_raw(number: int = 1, overrides: dict | None = None) -> dict:
+    """A raw scenario mapping of the paper's scenario 1 or 2 at 1 kHz (RK4, 1 ms, reference backend),
+    with ``{"key.path": value}`` overrides applied (intermediate mappings are created)."""
+    raw = {
+        "name": f"paper{number}",
+        "duration": 1.0,
+        "timestep": 0.001,
+        "integrator": "RK4",
+        "control_rate": 1000.0,
+        "log_rate": 100.0,
+        "seed": 1,
+        "spacecraft": {
+            "count": 6,
+            "inertia": dict(zip(("xx", "yy", "zz", "xy", "xz", "yz"), PAPER_THETA.tolist(), strict=True)),
+            "mass": 10.0,
+            "initial_attitude": {"random": {"around": "leader", "max_angle_deg": 40.0}},
+            "initial_rate": {"zeros": True},
+        },
+        "leader": {"type": "cone", "aperture": float(np.pi / 6), "frequency": PAPER_LEADER_FREQUENCY[number],
+                   "scale": 1.0},
+        "graph": {"neighbors": {i: list(js) for i, js in PAPER_GRAPHS[number].items()}, "offsets": {}},
+        "controller": {
+            "type": "ppc",
+            "backend": "reference",
+            "gains": {"kp": 1.0, "kv": 4.0, "Gamma": 0.06, "gamma": 1.0},
+            "performance": {"decay": 0.16, "rho_inf": 0.01, "rho0": "auto"},
+            "initial_estimate": {"relative_error": 0.5},
+        },
+    }
+    for path, value in (overrides or {}).items():
+        *parents, last = path.split(".")
+        node = raw
+        for key in parents:
+            node = node.setdefault(key, {})
+        node[last] = value
+    return raw
+
+
+@pytest.fixture(scope="session")
+def paper_scenario():
+    """``paper_scenario(number, {"key.path": value, ...})``: the validated Scenario of ``paper_raw``."""
+    from ppc_mj.scenario import scenario_from_dict
+
+    def build(number: int = 1, overrides: dict | None = None):
+        return scenario_from_dict(paper_raw(number, overrides))
+
+    return build
+
+
+def fastest_backend() -> str:
+    """The compiled PPC backend where it exists, else the NumPy reference (for the long runs)."""
+    import importlib.util
+
+    return "fast" if importlib.util.find_spec("ppc_mj.controllers.fast") else "reference"
