@@ -585,6 +585,8 @@ def plot_sweep(out: str | Path) -> list[Path]:
         ax.grid(alpha=0.3)
         if ax.has_data():
             ax.legend(fontsize=8, loc="lower right")
+        else:
+            ax.text(0.5, 0.5, "no run got there within its horizon", transform=ax.transAxes, ha="center")
     fig.suptitle(f"{out.name}: {title}")
     paths = [out / "figures" / "sweep_distributions.png"]
     paths[0].parent.mkdir(parents=True, exist_ok=True)

@@ -4,6 +4,8 @@ may be on another machine)."""
 
 from __future__ import annotations
 
+import os
+import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -26,8 +28,8 @@ def run_local(fn: Fn, tasks: Sequence[Task], workers: int, on_result: OnResult) 
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_ignore_sigint)
+    pool = ProcessPoolExecutor(max_workers=max(1, min(workers, len(tasks))),
+                               mp_context=multiprocessing.get_context("spawn"), initializer=_ignore_sigint)
     try:
         futures = {pool.submit(fn, raw): run_id for run_id, raw in tasks}
         for fut in as_completed(futures):
@@ -48,6 +50,10 @@ def run_ray(fn: Fn, tasks: Sequence[Task], workers: int, on_result: OnResult,
             address: str | None = None) -> None:
     """Ray tasks: on the cluster at ``address`` (every node needs ppc_mj installed) or on a local Ray
     started for this sweep with ``workers`` CPUs. At most twice the CPU count is in flight."""
+    if not address:
+        # Read by Ray at import: a Ray without cluster support binds to 127.0.0.1, not the node's network
+        # address, which is all a Ray started for one sweep on this machine needs.
+        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
     try:
         import ray
     except ImportError:
@@ -58,6 +64,7 @@ def run_ray(fn: Fn, tasks: Sequence[Task], workers: int, on_result: OnResult,
     if started:
         opts = {"logging_level": logging.WARNING, "log_to_driver": False}
         if address:
+            print(f"connecting to the Ray cluster at {address}", file=sys.stderr)
             ray.init(address=address, **opts)
         else:
             ray.init(num_cpus=workers, include_dashboard=False, **opts)

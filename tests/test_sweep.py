@@ -123,6 +123,18 @@ def test_samples_depend_only_on_the_sweep_seed_and_the_sample_index():
         assert 1 <= scn.graph.a0.sum() <= 3
 
 
+def test_random_graphs_keep_the_base_formation():
+    raw = load_scenario(BASE, SHORT).raw
+    c = np.array([[0.1, 0, 0], [0, 0.2, 0], [0, 0, 0.3], [-0.1, 0, 0], [0, -0.2, 0], [0.05, 0.05, 0.05]])
+    nb = raw["graph"]["neighbors"]
+    raw["graph"]["offsets"] = {f"{i},{j}": (c[i - 1] - (c[j - 1] if j else 0)).tolist() for i, js in nb.items()
+                               for j in js}
+    for run in make_sweep(raw, 4, 3, ["graph=random_digraph(n_leader=2, extra_cycles=1)"]).runs():
+        graph = scenario_from_dict(run.raw).graph
+        assert graph.src.size == 12
+        np.testing.assert_allclose(graph.formation_offsets(), c, atol=1e-12)
+
+
 def test_shipped_sweeps_are_valid():
     cert = load_sweep(ROOT / "scenarios" / "sweeps" / "certify_scenario2.yaml")
     pe = load_sweep(ROOT / "scenarios" / "sweeps" / "pe_gamma.yaml")
