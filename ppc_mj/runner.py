@@ -114,7 +114,10 @@ def atomic_write_bytes(path: Path, write: Callable[[Any], None], suffix: str = "
     """Write through a temporary file in the same folder and rename it into place."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+    umask = os.umask(0)
+    os.umask(umask)
     try:
+        os.fchmod(fd, 0o666 & ~umask)  # mkstemp makes 0600; results are as readable as any other file
         with os.fdopen(fd, "wb") as fh:
             write(fh)
             fh.flush()

@@ -67,6 +67,14 @@ def test_failed_sync_leaves_no_half_written_metrics(tmp_path: Path, monkeypatch)
     assert _leftovers(tmp_path) == []
 
 
+def test_results_have_the_permissions_of_a_plain_write(tmp_path: Path):
+    """The temporary file's private mode (0600) does not leak into the results."""
+    plain = tmp_path / "plain.json"
+    plain.write_text("{}")
+    write_json(tmp_path / "metrics.json", {})
+    assert (tmp_path / "metrics.json").stat().st_mode == plain.stat().st_mode
+
+
 def test_failure_while_saving_series_writes_no_metrics(paper_scenario, tmp_path: Path, monkeypatch):
     """metrics.json is written last, so its presence means the series beside it are complete."""
     scn = paper_scenario(1, {**FEASIBLE, "duration": 0.05})

@@ -21,7 +21,7 @@ graph:
   offsets: {}
 controller:
   type: ppc
-  backend: reference
+  backend: fast
   gains: {kp: 1.0, kv: 4.0, Gamma: 0.06, gamma: 1.0}
   performance: {decay: 0.16, rho_inf: 0.2, rho0: auto}
   initial_estimate: {relative_error: 0.5}
