@@ -1,11 +1,13 @@
 # Persistence of excitation (Section 4.2), independent estimators: gamma = 0.
 # The paper's leader ("six sinusoidal terms with various frequencies and amplitudes") is not given;
-# this one has two sinusoids per axis (rms |q0_dot| ~ 1.1 1/s). PAPER-NOTES fact 5: the common scale
-# of the inertia is only weakly excited, so a slow leader would not show convergence within the run.
+# this one has two sinusoids per axis (rms |q0_dot| ~ 0.85 1/s). The common scale of the inertia is
+# only weakly excited (it decays through K_v |s|^2 alone), so independent estimators need ~560 s to
+# settle within 5 %; 600 s shows both. Faster leaders do not help at 1 kHz: the zero-order hold's
+# mismatch grows with the leader's speed and biases the estimates (tried: 2x and 3x rms rate).
 # Estimation, not tight tracking, is under study: rho_inf = 0.2 keeps the 1 kHz sampled loop feasible
 # (see `ppc-mj validate`); the envelope only bounds e, while the excitation comes from the leader.
 name: pe_independent
-duration: 300.0
+duration: 600.0
 timestep: 0.001
 integrator: RK4
 control_rate: 1000
