@@ -16,7 +16,7 @@ from .errors import PPCError
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_EARLY, EXIT_INTERRUPTED = 0, 2, 3, 130
 # Modules that add sub-commands of their own through ``register(subparsers)``.
-COMMAND_MODULES: tuple[str, ...] = ("sweep",)
+COMMAND_MODULES: tuple[str, ...] = ("sweep", "recording", "figures")
 
 
 def _scenario_args(p: argparse.ArgumentParser) -> None:
@@ -87,8 +87,19 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"running {scn.name}: {scn.n} spacecraft, {scn.duration:g} s, timestep {scn.timestep:g} s "
               f"({scn.integrator}), control {scn.control_rate:g} Hz, backend {scn.controller.backend}",
               file=sys.stderr)
-    result = simulate(scn, quiet=args.quiet)
+    live = None
+    if args.spawn or args.connect:
+        from .recording import open_live
+
+        live = open_live(scn, args.spawn, args.connect)  # fails here, before the run, if no viewer answers
+    result = simulate(scn, quiet=args.quiet, on_sample=live)
     save(result, scn, out)
+    if live is not None:
+        live.close(result)
+    if not args.no_recording:
+        from .recording import RECORDING_FILE, write_recording
+
+        write_recording(result, scn, out / RECORDING_FILE)
     for line in summary_lines(result.metrics):
         print(line)
     print(f"results in {out}/")
@@ -105,6 +116,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, help="output folder (default runs/<name>/)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output folder")
     p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument("--no-recording", action="store_true", help="do not write DIR/recording.rrd")
+    live = p.add_mutually_exclusive_group()
+    live.add_argument("--spawn", action="store_true", help="stream to a Rerun viewer started for this run")
+    live.add_argument("--connect", metavar="ADDR", help="stream to the Rerun viewer at HOST:PORT (or a "
+                      "rerun+http://HOST:PORT/proxy URL)")
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("validate", help="check a scenario file without running it")
     _scenario_args(p)

@@ -1,0 +1,193 @@
+"""Static figures of a run in the style of the paper's (``ppc-mj plot DIR``), from DIR/timeseries.npz
+and DIR/metrics.json, as PNGs in DIR/figures/ (matplotlib, the optional ``plot`` extra, Agg canvas).
+
+errors.png     neighbourhood errors e_i (red, green, blue) inside dashed ±rho_i, one panel per agent (Figs. 2, 12)
+estimate_norms.png   |theta_hat_i| per agent against |theta| (Fig. 3)
+torques.png    control torques u_i, one panel per agent (Figs. 4, 13)
+estimates.png  each estimated parameter per agent against its true value, dotted (Figs. 14, 15)
+A run that ended early has its end marked in every panel.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .attitude import Array
+from .errors import PPCError
+from .model import THETA_NAMES
+from .recording import AGENT_COLOURS, AXES, AXIS_COLOURS
+
+FIGURES_DIR = "figures"
+DPI = 120
+PANEL_SIZE = (4.2, 2.6)  # [in] of one panel
+
+
+def _figure(rows: float, cols: float) -> Any:
+    """A matplotlib Figure on an Agg canvas (no pyplot, no GUI backend, no global state)."""
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+    except ImportError as exc:
+        raise PPCError("plot: matplotlib is not installed; install the plot extra: "
+                       "pip install 'ppc_mj[plot]'") from exc
+    fig = Figure(figsize=(PANEL_SIZE[0] * cols, PANEL_SIZE[1] * rows), layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _rgb(c: tuple[int, int, int]) -> tuple[float, ...]:
+    return tuple(v / 255 for v in c)
+
+
+def _grid(n: int) -> tuple[int, int]:
+    cols = min(n, 2 if n <= 4 else 3)
+    return math.ceil(n / cols), cols
+
+
+def _mark_end(ax: Any, metrics: dict[str, Any]) -> None:
+    status = metrics.get("status", "completed")
+    if status != "completed" and metrics.get("end_time") is not None:
+        ax.axvline(metrics["end_time"], color="m", lw=1.2, ls="-.", label=f"run stopped ({status})")
+
+
+def _title(fig: Any, metrics: dict[str, Any], what: str) -> None:
+    status = metrics.get("status", "?")
+    end = f" at t = {metrics['end_time']:.4g} s" if status != "completed" and metrics.get("end_time") else ""
+    fig.suptitle(f"{metrics.get('scenario', 'run')}: {what} ({status}{end})")
+
+
+def _per_agent(s: dict[str, Array], metrics: dict[str, Any], key: str, ylabel: str, envelope: bool) -> Any:
+    t, y = s["t"], s[key]
+    n = y.shape[1]
+    rows, cols = _grid(n)
+    fig = _figure(rows, cols)
+    axes = fig.subplots(rows, cols, sharex=True, squeeze=False).ravel()
+    for i in range(n):
+        ax = axes[i]
+        for j, name in enumerate(AXES):
+            ax.plot(t, y[:, i, j], color=_rgb(AXIS_COLOURS[j]), lw=1.2, label=f"{ylabel}_{name}")
+        if envelope:
+            ax.plot(t, s["rho"][:, i], "k--", lw=0.9, label=["±ρ", None, None])
+            ax.plot(t, -s["rho"][:, i], "k--", lw=0.9)
+        _mark_end(ax, metrics)
+        ax.set_title(f"spacecraft {i + 1}", fontsize=10)
+        ax.grid(alpha=0.3)
+        if i % cols == 0:
+            ax.set_ylabel(f"{ylabel}_{i + 1}")
+        if i >= n - cols:
+            ax.set_xlabel("t [s]")
+    axes[0].legend(fontsize=8, loc="upper right")
+    for ax in axes[n:]:
+        ax.set_visible(False)
+    return fig
+
+
+def errors_figure(s: dict[str, Array], metrics: dict[str, Any]) -> Any:
+    """Figs. 2/12: e_i(t) per agent with the dashed envelope ±rho_i(t)."""
+    fig = _per_agent(s, metrics, "e", "e", envelope=True)
+    _title(fig, metrics, "neighbourhood errors and performance bounds")
+    return fig
+
+
+def torques_figure(s: dict[str, Array], metrics: dict[str, Any]) -> Any:
+    """Figs. 4/13: control torques u_i(t) per agent."""
+    fig = _per_agent(s, metrics, "u", "u", envelope=False)
+    _title(fig, metrics, "control torques [N m]")
+    return fig
+
+
+def estimate_norms_figure(s: dict[str, Array], metrics: dict[str, Any]) -> Any:
+    """Fig. 3: |theta_hat_i(t)| per agent, with |theta| dotted."""
+    fig = _figure(1.5, 2)
+    ax = fig.subplots()
+    norms = np.linalg.norm(s["theta_hat"], axis=-1)
+    for i in range(norms.shape[1]):
+        ax.plot(s["t"], norms[:, i], color=_rgb(AGENT_COLOURS[i % len(AGENT_COLOURS)]), lw=1.2,
+                label=f"|θ̂_{i + 1}|")
+    ax.axhline(float(np.linalg.norm(s["theta"])), color="k", ls=":", lw=1.2, label="|θ| (true)")
+    _mark_end(ax, metrics)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("|θ̂_i|")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, ncol=2)
+    _title(fig, metrics, "norms of the parameter estimates")
+    return fig
+
+
+def estimates_figure(s: dict[str, Array], metrics: dict[str, Any]) -> Any:
+    """Figs. 14/15: each parameter's estimate per agent, with its true value dotted."""
+    names = [str(v) for v in s.get("theta_names", THETA_NAMES)]
+    rows, cols = _grid(len(names))
+    fig = _figure(rows, cols)
+    axes = fig.subplots(rows, cols, sharex=True, squeeze=False).ravel()
+    th = s["theta_hat"]
+    for m, name in enumerate(names):
+        ax = axes[m]
+        for i in range(th.shape[1]):
+            ax.plot(s["t"], th[:, i, m], color=_rgb(AGENT_COLOURS[i % len(AGENT_COLOURS)]), lw=1.1,
+                    label=f"agent {i + 1}")
+        ax.axhline(float(s["theta"][m]), color="k", ls=":", lw=1.4, label="true")
+        _mark_end(ax, metrics)
+        ax.set_title(name, fontsize=10)
+        ax.grid(alpha=0.3)
+        if m >= len(names) - cols:
+            ax.set_xlabel("t [s]")
+    axes[0].legend(fontsize=7, ncol=2)
+    _title(fig, metrics, "parameter estimates and true values")
+    return fig
+
+
+FIGURES = {"errors": errors_figure, "estimate_norms": estimate_norms_figure, "torques": torques_figure,
+           "estimates": estimates_figure}
+
+
+def load_run(run_dir: Path) -> tuple[dict[str, Array], dict[str, Any]]:
+    """A run folder's series and metrics, or a PPCError that says what is missing."""
+    npz, mjson = run_dir / "timeseries.npz", run_dir / "metrics.json"
+    for path in (npz, mjson):
+        if not path.is_file():
+            raise PPCError(f"plot: {path} is missing; give a folder written by `ppc-mj run ... --out DIR`")
+    with np.load(npz) as data:
+        series = {k: data[k] for k in data.files}
+    return series, json.loads(mjson.read_text())
+
+
+def plot_run(run_dir: Path, out_dir: Path | None = None) -> list[Path]:
+    """Write the run's figures as PNGs (default DIR/figures/); returns their paths."""
+    series, metrics = load_run(run_dir)
+    out_dir = out_dir if out_dir is not None else run_dir / FIGURES_DIR
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name, make in FIGURES.items():
+        path = out_dir / f"{name}.png"
+        make(series, metrics).savefig(path, dpi=DPI)
+        paths.append(path)
+    return paths
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    """Figures of a run folder, or of a sweep folder (one with sweep.json) through ppc_mj.sweep."""
+    if (args.dir / "sweep.json").exists():
+        from .sweep import plot_sweep
+
+        paths = plot_sweep(args.dir)
+    else:
+        paths = plot_run(args.dir, args.out)
+    for path in paths:
+        print(path)
+    return 0
+
+
+def register(subparsers: Any) -> None:
+    """Add ``ppc-mj plot``."""
+    p = subparsers.add_parser("plot", help="write PNG figures of a run folder (errors with envelopes, estimates, "
+                                           "torques) in the style of the paper's")
+    p.add_argument("dir", type=Path, metavar="DIR", help="run folder (timeseries.npz, metrics.json) or sweep folder")
+    p.add_argument("--out", type=Path, help="folder for a run's PNGs (default DIR/figures/; a sweep's go there always)")
+    p.set_defaults(func=cmd_plot)

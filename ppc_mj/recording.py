@@ -1,0 +1,384 @@
+"""Rerun recordings of a run: the formation in 3D, and per agent the errors inside their envelopes
+(Figs. 2, 12), the estimates against the true inertia (Figs. 14, 15) and the torques (Figs. 4, 13).
+
+Series go out as columns (``send_columns``) at the log rate, never one ``log`` call per sample, and
+names and colours are set once as static ``SeriesLines``. A default blueprint ships with the data, so
+opening the file shows the 3D view beside the stacked time-series panels. ``ppc-mj view`` opens a file.
+
+Entities, all on the ``sim_time`` timeline (seconds):
+``world/sc{k}`` (attitude and ring position, with the MJCF geometry and body axes as static children),
+``world/leader`` (translucent ghost above the ring centre), ``agents/sc{k}/error/{x,y,z}``,
+``agents/sc{k}/envelope/{x+,x-,...}``, ``agents/sc{k}/theta_hat/{Jxx,...}``, ``agents/sc{k}/torque/{x,y,z}``,
+``truth/theta/{Jxx,...}``, ``events`` (text log, the end of a run that stopped early as ERROR/WARN) and
+``metrics`` (static text document).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import socket
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .attitude import Array, mrp_to_quat, wxyz_to_xyzw
+from .errors import PPCError
+from .model import MODEL_PATH, THETA_NAMES
+from .plant import ring_positions
+
+APP_ID = "ppc_mj"
+TIMELINE = "sim_time"
+RECORDING_FILE = "recording.rrd"
+AXES = "xyz"
+AXIS_COLOURS = ((228, 26, 28), (77, 175, 74), (55, 126, 184))  # x, y, z: red, green, blue as in the paper
+AGENT_COLOURS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
+                 (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207))
+ENVELOPE_COLOUR = (150, 150, 150)  # SeriesLines has no dash style: thin grey stands for the dashed black
+TRUTH_COLOUR = (230, 230, 230)
+LEADER_RGBA = (51, 230, 77, 77)  # translucent green, as the plant's mocap ghost
+LEADER_HEIGHT = 1.5  # [m] above the ring centre, where the plant puts its ghost
+AXIS_LENGTH = 0.6  # [m] of the body-axis arrows
+LIVE_PERIOD = 0.5  # [s] of wall time between two live batches at least
+LIVE_BUDGET = 0.03  # share of the wall time the live batches may take (the rest is the simulation's)
+LIVE_FLUSH_TIMEOUT = 5.0  # [s] to deliver the last live batch before giving up on the viewer
+CONNECT_TIMEOUT = 2.0  # [s] to reach --connect's address before the run starts
+DEFAULT_VIEWER_PORT = 9876
+
+
+def _rr() -> Any:
+    import rerun as rr  # imported on use: ``ppc-mj validate`` and --no-recording runs never pay for it
+
+    return rr
+
+
+def rerun_command() -> list[str]:
+    """The ``rerun`` CLI shipped with rerun-sdk (viewer and ``rrd`` tools), as an argv prefix."""
+    return [sys.executable, "-m", "rerun_cli"]
+
+
+def require_display(what: str) -> None:
+    """Fail early where a native viewer window cannot open (Linux without X11 or Wayland)."""
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise PPCError(f"{what}: no display here (DISPLAY and WAYLAND_DISPLAY are unset), so the Rerun viewer "
+                       "cannot open a window; view the recording on a machine with a display "
+                       "(`ppc-mj view DIR`), stream to a viewer elsewhere with --connect HOST:PORT, or serve it "
+                       "to a browser with `python -m rerun_cli --web-viewer DIR/recording.rrd`")
+
+
+def grpc_url(addr: str) -> tuple[str, str, int]:
+    """``--connect`` address (``PORT``, ``HOST:PORT`` or a ``rerun+http://HOST:PORT/proxy`` URL) as
+    (url, host, port)."""
+    if "://" in addr:
+        from urllib.parse import urlsplit
+
+        parts = urlsplit(addr)
+        if not parts.scheme.startswith("rerun") or parts.path != "/proxy" or parts.hostname is None:
+            raise PPCError(f"--connect: '{addr}' is not a Rerun gRPC URL; give HOST:PORT or "
+                           "rerun+http://HOST:PORT/proxy")
+        return addr, parts.hostname, parts.port or DEFAULT_VIEWER_PORT
+    host, _, port = addr.rpartition(":")
+    if not port.isdigit() or not 0 < int(port) < 65536:
+        raise PPCError(f"--connect: '{addr}' has no port; give HOST:PORT (e.g. 127.0.0.1:9876) or a port")
+    host = host.strip("[]") or "127.0.0.1"
+    return f"rerun+http://{host}:{port}/proxy", host, int(port)
+
+
+def _reachable(host: str, port: int, timeout: float) -> OSError | None:
+    try:
+        socket.create_connection((host, port), timeout=timeout).close()
+    except OSError as exc:
+        return exc
+    return None
+
+
+def spacecraft_geometry(rr: Any, rgba: Sequence[int] | None = None, label: str | None = None) -> list[tuple[str, Any]]:
+    """The MJCF spacecraft's visual geoms as Rerun archetypes in the body frame, (name, archetype) pairs;
+    ``rgba`` replaces every colour (the leader ghost), ``label`` names the bus."""
+    import mujoco
+
+    model = mujoco.MjModel.from_xml_path(str(MODEL_PATH))
+    body = model.body("spacecraft").id
+    out = []
+    solid = rr.components.FillMode.Solid
+    for g in np.flatnonzero(model.geom_bodyid == body):
+        geom = model.geom(g)
+        size, centre = geom.size, [geom.pos]
+        colour = [rgba] if rgba is not None else [np.round(255 * geom.rgba).astype(int)]
+        quat = [wxyz_to_xyzw(geom.quat)]
+        labels = [label] if label and geom.name == "bus" else None
+        kind = mujoco.mjtGeom(geom.type[0])
+        if kind == mujoco.mjtGeom.mjGEOM_BOX:
+            arch = rr.Boxes3D(half_sizes=[size], centers=centre, quaternions=quat, colors=colour, fill_mode=solid,
+                              labels=labels)
+        elif kind == mujoco.mjtGeom.mjGEOM_CYLINDER:  # MuJoCo and Rerun cylinders both lie along local z
+            arch = rr.Cylinders3D(lengths=[2 * size[1]], radii=[size[0]], centers=centre, quaternions=quat,
+                                  colors=colour, fill_mode=solid, labels=labels)
+        elif kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+            arch = rr.Ellipsoids3D(half_sizes=[[size[0]] * 3], centers=centre, colors=colour, fill_mode=solid,
+                                   labels=labels)
+        else:
+            raise PPCError(f"{MODEL_PATH}: geom '{geom.name}' has a type ({kind.name}) the recording cannot draw; "
+                           "use box, cylinder or sphere geoms")
+        out.append((geom.name or f"geom{g}", arch))
+    return out
+
+
+def blueprint(n: int, failed: bool = False) -> Any:
+    """Default layout: the formation (3D) with events/metrics tabs beside stacked grids of per-agent
+    errors with envelopes, per-parameter estimates against the truth, and per-agent torques."""
+    import rerun.blueprint as rrb
+
+    cols = min(n, 3)
+    agents = range(1, n + 1)
+    legend = rrb.PlotLegend(visible=False)  # legends would cover small panels: the titles name the colours
+    errors = [rrb.TimeSeriesView(origin=f"/agents/sc{k}", contents=["$origin/error/**", "$origin/envelope/**"],
+                                 name=f"sc{k}: e_x e_y e_z (r g b), ±ρ (grey)", plot_legend=legend) for k in agents]
+    estimates = [rrb.TimeSeriesView(origin="/", contents=[f"/agents/sc{k}/theta_hat/{p}" for k in agents]
+                                    + [f"/truth/theta/{p}"], name=f"{p}: θ̂ per agent, true (light grey)",
+                                    plot_legend=legend) for p in THETA_NAMES]
+    torques = [rrb.TimeSeriesView(origin=f"/agents/sc{k}/torque", name=f"sc{k}: u_x u_y u_z (r g b) [N m]",
+                                  plot_legend=legend) for k in agents]
+    text = rrb.Tabs(rrb.TextLogView(origin="/events", name="Events"),
+                    rrb.TextDocumentView(origin="/metrics", name="Metrics"), active_tab=0 if failed else 1)
+    left = rrb.Vertical(rrb.Spatial3DView(origin="/world", name="Formation (leader: green ghost)"), text,
+                        row_shares=[3, 1])
+    right = rrb.Vertical(rrb.Grid(*errors, grid_columns=cols, name="Neighbourhood errors and envelopes"),
+                         rrb.Grid(*estimates, grid_columns=3, name="Parameter estimates"),
+                         rrb.Grid(*torques, grid_columns=cols, name="Torques"), row_shares=[2, 1.5, 1.5])
+    return rrb.Blueprint(rrb.Horizontal(left, right, column_shares=[2, 3]),
+                         rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
+                         rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"))
+
+
+class Recorder:
+    """Writes one run to a Rerun stream: the static scene and styles once, then rows as columns."""
+
+    def __init__(self, rec: Any, n: int, theta: Array) -> None:
+        self.rr, self.rec, self.n, self.theta = _rr(), rec, n, np.asarray(theta, dtype=float)
+        self.ring = ring_positions(n)
+        self.rr.set_log_time_enabled(False, recording=rec)  # sim_time is the only timeline
+        self.rr.set_log_tick_enabled(False, recording=rec)
+
+    def send_static(self, name: str) -> None:
+        """Scene geometry, body axes, the series' names and colours (static, sent once)."""
+        rr, log = self.rr, self.rec.log
+        self.rec.send_recording_name(name)
+        log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        axes = rr.Arrows3D(vectors=AXIS_LENGTH * np.eye(3), colors=AXIS_COLOURS)
+        for k in range(1, self.n + 1):
+            for part, arch in spacecraft_geometry(rr, label=f"sc{k}"):
+                log(f"world/sc{k}/{part}", arch, static=True)
+            log(f"world/sc{k}/axes", axes, static=True)
+            a = f"agents/sc{k}"
+            for j, ax in enumerate(AXES):
+                log(f"{a}/error/{ax}", rr.SeriesLines(colors=AXIS_COLOURS[j], names=f"e_{ax}", widths=1.5),
+                    static=True)
+                for sign in "+-":
+                    log(f"{a}/envelope/{ax}{sign}", rr.SeriesLines(colors=ENVELOPE_COLOUR, names=f"{sign}ρ_{ax}",
+                                                                   widths=1.0), static=True)
+                log(f"{a}/torque/{ax}", rr.SeriesLines(colors=AXIS_COLOURS[j], names=f"u_{ax}", widths=1.5),
+                    static=True)
+            colour = AGENT_COLOURS[(k - 1) % len(AGENT_COLOURS)]
+            for p in THETA_NAMES:
+                log(f"{a}/theta_hat/{p}", rr.SeriesLines(colors=colour, names=f"sc{k}", widths=1.5), static=True)
+        for p in THETA_NAMES:
+            log(f"truth/theta/{p}", rr.SeriesLines(colors=TRUTH_COLOUR, names="true", widths=1.0), static=True)
+        for part, arch in spacecraft_geometry(rr, rgba=LEADER_RGBA, label="leader"):
+            log(f"world/leader/{part}", arch, static=True)
+        log("world/leader/axes", axes, static=True)
+
+    def _scalars(self, path: str, t: Array, values: Array) -> None:
+        rr = self.rr
+        self.rec.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=t)],
+                              columns=rr.Scalars.columns(scalars=values))
+
+    def _pose(self, path: str, t: Array, position: Array, quat_wxyz: Array) -> None:
+        rr = self.rr
+        ok = np.all(np.isfinite(quat_wxyz), axis=-1)  # a diverged sample has no attitude to show
+        if not ok.any():
+            return
+        self.rec.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=t[ok])],
+                              columns=rr.Transform3D.columns(translation=np.tile(position, (int(ok.sum()), 1)),
+                                                             quaternion=wxyz_to_xyzw(quat_wxyz[ok])))
+
+    def send_rows(self, t: Array, quat: Array, q_leader: Array, e: Array, rho: Array, u: Array,
+                  theta_hat: Array) -> None:
+        """Rows (one per logged instant t) of the attitudes (N, 4 wxyz), the leader's MRP, e, rho, u (N, 3)
+        and theta_hat (N, 6)."""
+        if len(t) == 0:
+            return
+        for i in range(self.n):
+            k, a = i + 1, f"agents/sc{i + 1}"
+            self._pose(f"world/sc{k}", t, self.ring[i], quat[:, i])
+            for j, ax in enumerate(AXES):
+                self._scalars(f"{a}/error/{ax}", t, e[:, i, j])
+                self._scalars(f"{a}/envelope/{ax}+", t, rho[:, i, j])
+                self._scalars(f"{a}/envelope/{ax}-", t, -rho[:, i, j])
+                self._scalars(f"{a}/torque/{ax}", t, u[:, i, j])
+            for m, p in enumerate(THETA_NAMES):
+                self._scalars(f"{a}/theta_hat/{p}", t, theta_hat[:, i, m])
+        ends = t[[0, -1]] if len(t) > 1 else t  # a constant needs its first and last instant only
+        for m, p in enumerate(THETA_NAMES):
+            self._scalars(f"truth/theta/{p}", ends, np.full(len(ends), self.theta[m]))
+        self._pose("world/leader", t, np.array([0.0, 0.0, LEADER_HEIGHT]), mrp_to_quat(q_leader))
+
+    def send_series(self, series: dict[str, Array]) -> None:
+        """All rows of a finished run's series (runner.simulate's RunResult.series)."""
+        s = series
+        self.send_rows(s["t"], mrp_to_quat(s["q"]), s["q_leader"], s["e"], s["rho"], s["u"], s["theta_hat"])
+
+    def send_start(self, result: Any) -> None:
+        """What is known before the first sample: the feasibility prediction, as a text log entry at t = 0."""
+        rr = self.rr
+        self.rec.set_time(TIMELINE, duration=0.0)
+        feas = result.feasibility
+        self.rec.log("events", rr.TextLog(feas.message(), level=rr.TextLogLevel.INFO if feas.feasible
+                                          else rr.TextLogLevel.WARN))
+
+    def send_end(self, result: Any) -> None:
+        """How the run ended, at its end time (ERROR for a breach/divergence/error, WARN if interrupted),
+        and the metrics as a static document."""
+        rr, m = self.rr, result.metrics
+        level = {"completed": rr.TextLogLevel.INFO, "interrupted": rr.TextLogLevel.WARN}.get(
+            result.status, rr.TextLogLevel.ERROR)
+        end = float(m.get("end_time") or 0.0)
+        self.rec.set_time(TIMELINE, duration=end)
+        text = f"{result.status} at t = {end:.6g} s" + (f": {result.message}" if result.message else "")
+        self.rec.log("events", rr.TextLog(text, level=level))
+        self.rec.log("metrics", rr.TextDocument(metrics_markdown(m), media_type=rr.MediaType.MARKDOWN), static=True)
+
+
+def metrics_markdown(metrics: dict[str, Any]) -> str:
+    """metrics.json's scalar entries as a Markdown table."""
+    rows = [f"| {k} | {_fmt(v)} |" for k, v in metrics.items() if not isinstance(v, dict | list)]
+    title = f"# {metrics.get('scenario', 'run')}: {metrics.get('status', '?')}"
+    return "\n".join([title, "", "| metric | value |", "| --- | --- |", *rows])
+
+
+def _fmt(v: Any) -> str:
+    return f"{v:.6g}" if isinstance(v, float) else str(v).replace("|", "\\|")  # | would end the cell
+
+
+def write_recording(result: Any, scn: Any, path: Path) -> Path:
+    """Write a run (completed or not) to ``path`` with its default blueprint; the file appears whole
+    (written beside it, then renamed)."""
+    rr = _rr()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    rec = rr.RecordingStream(APP_ID)
+    try:
+        rec.save(tmp, default_blueprint=blueprint(scn.n, failed=result.status != "completed"))
+        recorder = Recorder(rec, scn.n, scn.theta)
+        recorder.send_static(scn.name)
+        recorder.send_start(result)
+        recorder.send_series(result.series)
+        recorder.send_end(result)
+        rec.flush()
+        rec.disconnect()
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+class LiveStream:
+    """``on_sample`` callback of runner.simulate that streams the new rows to a viewer in batches, at
+    most every LIVE_PERIOD and within LIVE_BUDGET of the wall time (so the run slows by that at most)."""
+
+    def __init__(self, rec: Any, scn: Any, label: str) -> None:
+        self.rec, self.label = rec, label
+        self.recorder = Recorder(rec, scn.n, scn.theta)
+        self.recorder.send_static(scn.name)
+        self.sent, self.next_send, self.log = 0, 0.0, None
+        self.failed: str | None = None
+
+    def __call__(self, log: Any, rows: int) -> None:
+        self.log = log
+        now = time.perf_counter()
+        if now < self.next_send or rows == self.sent or self.failed:
+            return
+        self._send(log, rows)
+        cost = time.perf_counter() - now
+        self.next_send = now + max(LIVE_PERIOD, cost / LIVE_BUDGET)
+
+    def _send(self, log: Any, rows: int) -> None:
+        a, b = self.sent, rows
+        arr = log.arrays
+        try:
+            self.recorder.send_rows(log.t[a:b], arr["quat"][a:b], log.q_leader[a:b], arr["e"][a:b],
+                                    arr["rho"][a:b], arr["u"][a:b], arr["theta_hat"][a:b])
+        except Exception as exc:  # the viewer is a side show: the run and its files go on without it
+            self._fail(exc)
+        self.sent = b
+
+    def _fail(self, exc: Exception) -> None:
+        if not self.failed:
+            self.failed = f"{type(exc).__name__}: {exc}"
+            print(f"warning: live view at {self.label} stopped ({self.failed}); the run and its files go on",
+                  file=sys.stderr)
+
+    def close(self, result: Any) -> None:
+        """Send the rows not yet sent and the end marker, then let go of the viewer."""
+        if self.log is not None and not self.failed:
+            self._send(self.log, self.log.rows)
+        try:
+            if not self.failed:
+                self.recorder.send_end(result)
+            self.rec.flush(timeout_sec=LIVE_FLUSH_TIMEOUT)
+        except Exception as exc:  # RuntimeError when the viewer went away
+            self._fail(exc)
+        finally:
+            self.rec.disconnect()
+
+
+def open_live(scn: Any, spawn: bool, connect: str | None) -> LiveStream:
+    """A live stream to a viewer: ``spawn`` starts one (port 9876, or connects to one already there),
+    ``connect`` streams to HOST:PORT; fails before the run if the viewer cannot be reached."""
+    rr = _rr()
+    flag = "--spawn" if spawn else "--connect"
+    url, host, port = grpc_url(str(DEFAULT_VIEWER_PORT) if spawn else connect or "")
+    if spawn and _reachable(host, port, CONNECT_TIMEOUT) is not None:  # else a viewer is there already
+        require_display(flag)
+        try:
+            rr.spawn(port=port, connect=False)
+        except Exception as exc:  # the SDK raises whatever the OS said (no executable, ...)
+            raise PPCError(f"--spawn: could not start the Rerun viewer ({exc}); is `rerun` on PATH?") from exc
+    err = _reachable(host, port, CONNECT_TIMEOUT)
+    if err is not None:
+        raise PPCError(f"{flag}: no Rerun viewer listens at {host}:{port} ({err}); start one there first "
+                       f"(`python -m rerun_cli --port {port}`, or `--serve-grpc` to relay), or drop {flag} and "
+                       "open the recording afterwards with `ppc-mj view DIR`")
+    rec = rr.RecordingStream(APP_ID)
+    rec.connect_grpc(url, default_blueprint=blueprint(scn.n))
+    return LiveStream(rec, scn, url)
+
+
+def recording_path(target: Path) -> Path:
+    """DIR or FILE to the recording file, or a PPCError that says what to run first."""
+    path = target / RECORDING_FILE if target.is_dir() else target
+    if not path.is_file():
+        raise PPCError(f"view: no recording at {path}; run `ppc-mj run SCENARIO --out {target}` (without "
+                       "--no-recording) first, or give the path of an .rrd file")
+    return path
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    """Open a run's recording in the Rerun viewer (replaces this process)."""
+    path = recording_path(args.target)
+    require_display("view")
+    cmd = [*rerun_command(), str(path)]
+    sys.stdout.flush()
+    os.execv(cmd[0], cmd)
+
+
+def register(subparsers: Any) -> None:
+    """Add ``ppc-mj view``."""
+    p = subparsers.add_parser("view", help="open a run's recording (DIR/recording.rrd or an .rrd file) in the "
+                                           "Rerun viewer")
+    p.add_argument("target", type=Path, metavar="DIR|FILE", help="run folder or .rrd file")
+    p.set_defaults(func=cmd_view)
