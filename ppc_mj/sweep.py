@@ -34,11 +34,10 @@ from .sweep_backends import run_local, run_ray
 
 DISTRIBUTIONS = ("uniform", "loguniform", "normal", "choice", "int")
 QUANTILES = (0.0, 0.05, 0.25, 0.5, 0.75, 0.95, 1.0)
-PARAMETER_TOL = 0.05  # parameter_convergence_time: every agent's ||theta_hat_i - theta|| / ||theta|| within 5 %
 OUTCOMES = ("max_abs_xi", "settling_time", "max_abs_u", "max_norm_u", "consensus_spread", "parameter_error",
-            "parameter_convergence_time", "estimate_convergence_time", "final_max_abs_error")
+            "estimate_convergence_time", "estimate_convergence_time_elementwise", "final_max_abs_error")
 COLUMNS = ("run_id", "sample", "variant", "status", "envelope_respected", *OUTCOMES, "first_violation_time",
-           "end_time", "sigma_min", "required_control_rate_hz", "wall_time_s", "error")
+           "end_time", "sigma_min", "required_control_rate_hz", "wall_time_s", "cpu_time_s", "error")
 BACKENDS = ("local", "ray")
 
 
@@ -295,21 +294,20 @@ def settled_from(t: np.ndarray, inside: np.ndarray) -> float | None:
 
 def run_sample(raw: dict) -> dict[str, Any]:
     """Validate and simulate one sample; never raises for a sample that goes wrong (the row says so)."""
-    wall0 = time.perf_counter()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     try:
         scn = scenario_from_dict(raw)
         result = simulate(scn, quiet=True)
         m, s = result.metrics, result.series
         row = {k: m.get(k) for k in ("status", "max_abs_xi", "consensus_spread", "parameter_error",
-                                     "estimate_convergence_time", "final_max_abs_error", "first_violation_time",
-                                     "end_time", "sigma_min", "required_control_rate_hz")}
+                                     "estimate_convergence_time", "estimate_convergence_time_elementwise",
+                                     "final_max_abs_error", "first_violation_time", "end_time", "sigma_min",
+                                     "required_control_rate_hz")}
         completed = result.status == "completed"
         rho_inf = scn.controller.performance.rho_inf
-        perr = np.max(np.linalg.norm(s["theta_hat"] - scn.theta, axis=-1), axis=-1) / np.linalg.norm(scn.theta)
         row.update(
             envelope_respected=bool(completed and not m["envelope_violated"]),
             settling_time=settled_from(s["t"], np.all(np.abs(s["e"]) <= rho_inf, axis=(1, 2))) if completed else None,
-            parameter_convergence_time=settled_from(s["t"], perr <= PARAMETER_TOL) if completed else None,
             max_abs_u=m["max_abs_torque"],
             max_norm_u=float(np.nanmax(np.linalg.norm(s["u"], axis=-1))) if len(s["t"]) else None,
             error=result.message or None,
@@ -317,6 +315,7 @@ def run_sample(raw: dict) -> dict[str, Any]:
     except Exception as exc:  # an invalid sample or a crash in its set-up: recorded, the sweep goes on
         row = {"status": "error", "envelope_respected": False, "error": f"{type(exc).__name__}: {exc}"}
     row["wall_time_s"] = time.perf_counter() - wall0
+    row["cpu_time_s"] = time.process_time() - cpu0  # what the run costs, whatever else shares the machine
     return row
 
 
@@ -549,8 +548,9 @@ LABELS = {"max_abs_xi": "max |ξ| (envelope at 1)", "settling_time": "settling t
           "max_abs_u": "max |u| [N·m]", "max_norm_u": "max ‖u‖ (logged) [N·m]",
           "consensus_spread": "final consensus spread ‖θ̂_i − θ̂_l‖",
           "parameter_error": "final parameter error ‖θ̂_i − θ‖/‖θ‖",
-          "parameter_convergence_time": "‖θ̂_i − θ‖/‖θ‖ within 5 % after [s]",
-          "estimate_convergence_time": "every θ̂_ik within 5 % after [s]", "final_max_abs_error": "final max |e|"}
+          "estimate_convergence_time": "‖θ̂_i − θ‖/‖θ‖ within 5 % after [s]",
+          "estimate_convergence_time_elementwise": "every θ̂_ik within 5 % after [s]",
+          "final_max_abs_error": "final max |e|"}
 LOG_AXES = ("max_abs_u", "max_norm_u", "parameter_error", "consensus_spread", "final_max_abs_error")
 
 
@@ -571,30 +571,33 @@ def plot_sweep(out: str | Path) -> list[Path]:
                       for v, s in summary["variants"].items())
     fig, axes = plt.subplots(3, 3, figsize=(15, 10), constrained_layout=True)
     for ax, key in zip(axes.flat, OUTCOMES, strict=True):
-        for variant in variants:
-            mine = [v for v, g in zip(table[key], table["variant"], strict=True) if g == variant]
+        column = table.get(key) or [None] * len(table["variant"])  # absent from older results
+        drawn = False
+        for c, variant in enumerate(variants):
+            mine = [v for v, g in zip(column, table["variant"], strict=True) if g == variant]
             values = np.sort([v for v in mine if v is not None and math.isfinite(v)])
-            if len(values):
-                ax.step(values, np.arange(1, len(values) + 1) / len(mine), where="post",
-                        label=f"{variant or 'all'} ({len(values)}/{len(mine)})")
+            drawn |= len(values) > 0  # a variant with none still gets its legend entry (0/n)
+            ax.step(values, np.arange(1, len(values) + 1) / len(mine), where="post", color=f"C{c}",
+                    label=f"{variant or 'all'} ({len(values)}/{len(mine)})")
         if key == "max_abs_xi":
             ax.axvline(1.0, color="k", ls="--", lw=1)
         if key in LOG_AXES:
             ax.set_xscale("log")
         ax.set(xlabel=LABELS[key], ylabel="fraction of runs", ylim=(0, 1.02))
         ax.grid(alpha=0.3)
-        if ax.has_data():
-            ax.legend(fontsize=8, loc="lower right")
-        else:
-            ax.text(0.5, 0.5, "no run got there within its horizon", transform=ax.transAxes, ha="center")
+        ax.legend(fontsize=8, loc="lower right")
+        if not drawn:
+            why = "no run got there within its horizon" if key in table else "not in these results"
+            ax.text(0.5, 0.5, why, transform=ax.transAxes, ha="center")
     fig.suptitle(f"{out.name}: {title}")
     paths = [out / "figures" / "sweep_distributions.png"]
     paths[0].parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(paths[0], dpi=110)
     plt.close(fig)
-    skip = {"run_id", "sample", "variant", *COLUMNS}
-    params = [k for k, col in table.items() if k not in skip
-              and all(isinstance(v, int | float) and not isinstance(v, bool) for v in col if v is not None)]
+    names = list(table)
+    varied = names[names.index("variant") + 1:names.index("status")]  # where write_results puts them
+    params = [k for k in varied if k != "seed"
+              and all(isinstance(v, int | float) and not isinstance(v, bool) for v in table[k] if v is not None)]
     if params:
         fig, axes = plt.subplots(1, len(params), figsize=(4.5 * len(params), 4), constrained_layout=True,
                                  squeeze=False)

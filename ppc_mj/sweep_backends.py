@@ -16,10 +16,15 @@ Fn = Callable[[dict], dict[str, Any]]
 OnResult = Callable[[str, dict[str, Any]], None]
 
 
-def _ignore_sigint() -> None:
+def _init_worker() -> None:
+    """Runs in each pool worker before it imports NumPy: one BLAS thread per worker (a run is serial;
+    more threads would only compete with the other workers for the same cores, and Ray sets the same
+    for its tasks), and Ctrl-C left to the driver, which stops the workers."""
     import signal
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the driver handles Ctrl-C and stops the workers
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def run_local(fn: Fn, tasks: Sequence[Task], workers: int, on_result: OnResult) -> None:
@@ -29,7 +34,7 @@ def run_local(fn: Fn, tasks: Sequence[Task], workers: int, on_result: OnResult) 
     from concurrent.futures.process import BrokenProcessPool
 
     pool = ProcessPoolExecutor(max_workers=max(1, min(workers, len(tasks))),
-                               mp_context=multiprocessing.get_context("spawn"), initializer=_ignore_sigint)
+                               mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker)
     try:
         futures = {pool.submit(fn, raw): run_id for run_id, raw in tasks}
         for fut in as_completed(futures):

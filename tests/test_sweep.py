@@ -177,8 +177,8 @@ def test_local_and_ray_give_identical_results_and_failed_runs_are_reported(tmp_p
     assert remote.ran == 6
     ray_rows = _rows(tmp_path / "ray")
     for a, b in zip(rows, ray_rows, strict=True):
-        a.pop("wall_time_s")
-        b.pop("wall_time_s")
+        for timing in ("wall_time_s", "cpu_time_s"):
+            assert a.pop(timing) > 0 and b.pop(timing) > 0
         np.testing.assert_equal(a, b)  # bit for bit (NaN equal to NaN)
     for run in sweep.runs():
         rel = Path("samples") / run.run_id / "scenario.yaml"
