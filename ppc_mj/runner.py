@@ -285,12 +285,17 @@ def reference_step(scn: Scenario, controller: Any, plant: Plant, leader: dict[st
     return step
 
 
-def estimate_convergence_time(t: Array, theta_hat: Array, theta: Array, tol: float = 0.05) -> float | None:
-    """First time after which every estimate of every agent stays within ``tol`` (relative) of its
-    true value; None if that never happens within the run."""
+def estimate_convergence_time(t: Array, theta_hat: Array, theta: Array, tol: float = 0.05,
+                              elementwise: bool = False) -> float | None:
+    """First time after which every agent's estimate stays within ``tol`` of the true value:
+    ||theta_hat_i - theta|| <= tol ||theta|| (or, elementwise, |theta_hat_ij - theta_j| <= tol |theta_j|
+    for every parameter). None if that does not hold at the end of the run."""
     if not len(t):
         return None
-    inside = np.all(np.abs(theta_hat - theta) <= tol * np.abs(theta), axis=(1, 2))
+    if elementwise:
+        inside = np.all(np.abs(theta_hat - theta) <= tol * np.abs(theta), axis=(1, 2))
+    else:
+        inside = np.all(np.linalg.norm(theta_hat - theta, axis=-1) <= tol * np.linalg.norm(theta), axis=1)
     if not inside[-1]:
         return None
     outside = np.flatnonzero(~inside)
@@ -312,6 +317,7 @@ def compute_metrics(scn: Scenario, s: dict[str, Array], st: LoopState, feas: Fea
     perr = float(np.max(np.linalg.norm(last - scn.theta, axis=-1)) / np.linalg.norm(scn.theta))
     sim_time = steps * scn.timestep
     conv = estimate_convergence_time(s["t"], th[:rows], scn.theta)
+    conv_each = estimate_convergence_time(s["t"], th[:rows], scn.theta, elementwise=True)
     return {
         "scenario": scn.name,
         "controller": scn.controller.type,
@@ -332,6 +338,7 @@ def compute_metrics(scn: Scenario, s: dict[str, Array], st: LoopState, feas: Fea
         "consensus_spread": spread,
         "parameter_error": perr,
         "estimate_convergence_time": conv,
+        "estimate_convergence_time_elementwise": conv_each,
         "sigma_min": scn.graph.sigma_min,
         "sigma_min_lower_bound": scn.graph.sigma_min_lower_bound,
         "required_control_rate_hz": feas.required_control_rate_hz,
