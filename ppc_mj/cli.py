@@ -16,7 +16,7 @@ from .errors import PPCError
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_EARLY, EXIT_INTERRUPTED = 0, 2, 3, 130
 # Modules that add sub-commands of their own through ``register(subparsers)``.
-COMMAND_MODULES: tuple[str, ...] = ("sweep", "recording", "figures")
+COMMAND_MODULES: tuple[str, ...] = ("sweep", "recording", "figures", "compare")
 
 
 def _scenario_args(p: argparse.ArgumentParser) -> None:

@@ -23,7 +23,7 @@ class Received:
     x_dot: Array  # (E, 3) neighbour MRP rate
     theta_hat: Array  # (E, Q) neighbour estimate
     weight: Array  # (E,) a_ij (0 while the link is down)
-    s: Array | None = None  # (E, 3) neighbour velocity error, for controllers that exchange it
+    s: Array | None = None  # (E, 3) neighbour velocity error, set by Network.exchange_s (second round)
 
 
 class Network:
@@ -34,17 +34,26 @@ class Network:
         self.graph, self.delay = graph, delay
         self.weight = np.ones(len(graph.src))
         self._sent: list[tuple] = []
+        self._sent_s: list[Array] = []
 
-    def exchange(self, t: float, x: Array, x_dot: Array, theta_hat: Array, s: Array | None = None,
+    def _delayed(self, queue: list, sent: object) -> object:
+        """The broadcast sent ``delay`` periods ago (the oldest until that many exist)."""
+        if not self.delay:
+            return sent
+        queue.append(sent)
+        if len(queue) > self.delay + 1:
+            queue.pop(0)
+        return queue[0]
+
+    def exchange(self, t: float, x: Array, x_dot: Array, theta_hat: Array,
                  weight: Array | None = None) -> Received:
         """Deliver each agent's broadcast (own MRP, rate, estimate) to the agents that listen to it."""
         src = self.graph.src
-        sent = (x.copy(), x_dot.copy(), theta_hat.copy(), None if s is None else s.copy())
-        if self.delay:
-            self._sent.append(sent)
-            if len(self._sent) > self.delay + 1:
-                self._sent.pop(0)
-            sent = self._sent[0]
-        x, x_dot, theta_hat, s = sent
+        x, x_dot, theta_hat = self._delayed(self._sent, (x.copy(), x_dot.copy(), theta_hat.copy()))
         w = self.weight if weight is None else weight
-        return Received(x[src], x_dot[src], theta_hat[src], w, None if s is None else s[src])
+        return Received(x[src], x_dot[src], theta_hat[src], w)
+
+    def exchange_s(self, s: Array) -> Array:
+        """A second round within the same control period: each agent's velocity error s_i, computed
+        from its own neighbourhood error, over the same links and with the same delay; (E, 3)."""
+        return self._delayed(self._sent_s, s.copy())[self.graph.src]

@@ -74,6 +74,10 @@ class LoopState:
     max_abs_xi: float = 0.0
     max_abs_torque: float = 0.0
     first_violation_time: float | None = None
+    # Control effort at the control rate (None where a backend does not accumulate it).
+    max_torque_norm: float | None = None
+    effort: float | None = None  # integral of sum_i |u_i|^2 dt
+    torque_variation: float | None = None  # total variation sum_k sum_i |u_i,k - u_i,k-1|
 
 
 @dataclass
@@ -255,6 +259,9 @@ def reference_step(scn: Scenario, controller: Any, plant: Plant, leader: dict[st
     """One control period in Python: sensors, exchange with neighbours, control law, actuators, log."""
     network = Network(scn.graph, imp.delay_controls)
     quat, omega, torque = plant.quat, plant.omega, plant.torque
+    velocity_error = getattr(controller, "velocity_error", None)  # controllers that exchange s_j
+    u_prev = np.zeros((scn.n, 3))
+    state.max_torque_norm = state.effort = state.torque_variation = 0.0
 
     def step(k: int, j: int, t: float, log_now: bool) -> None:
         if imp.active:
@@ -264,14 +271,24 @@ def reference_step(scn: Scenario, controller: Any, plant: Plant, leader: dict[st
         else:
             x, x_dot = controller.measure(quat, omega)
             weight = None
-        rec = network.exchange(t, x, x_dot, controller.theta_hat, getattr(controller, "s", None), weight)
-        u = controller.update(t, x, x_dot, rec, leader["x0"][j], leader["x0_dot"][j],
-                              leader["x0_ddot"][j])
+        rec = network.exchange(t, x, x_dot, controller.theta_hat, weight)
+        lead = leader["x0"][j], leader["x0_dot"][j], leader["x0_ddot"][j]
+        if velocity_error is not None:
+            # Second round of the same period: s_i from the agent's own neighbourhood error, broadcast.
+            rec.s = network.exchange_s(velocity_error(t, x, x_dot, rec, *lead))
+        u = controller.update(t, x, x_dot, rec, *lead)
         if not np.all(np.isfinite(u)):
             raise Diverged(f"non-finite torque at t = {t:.6f} s")
         torque[:] = u * imp.alive[j][:, None] if imp.active else u
         state.max_abs_xi = max(state.max_abs_xi, float(np.max(np.abs(controller.xi))))
         state.max_abs_torque = max(state.max_abs_torque, float(np.max(np.abs(u))))
+        if state.first_violation_time is None and not np.max(np.abs(controller.xi)) < 1.0:
+            state.first_violation_time = t  # only controllers without a barrier get here: a result
+        norm = np.sqrt(np.sum(u * u, axis=1))
+        state.max_torque_norm = max(state.max_torque_norm, float(norm.max()))
+        state.effort += float(np.sum(norm * norm)) * scn.control_period
+        state.torque_variation += float(np.sum(np.sqrt(np.sum((u - u_prev) ** 2, axis=1)))) if k else 0.0
+        u_prev[:] = u
         if log_now:
             r = log.rows
             log.t[r] = t
@@ -307,7 +324,8 @@ def compute_metrics(scn: Scenario, s: dict[str, Array], st: LoopState, feas: Fea
     """metrics.json contract (README)."""
     rows = len(s["t"])
     xi = np.abs(s["xi"]) if rows else np.zeros((0,))
-    violated = bool(st.status == "breach" or (rows and np.nanmax(xi) >= 1.0))
+    violated = bool(st.status == "breach" or st.first_violation_time is not None
+                    or (rows and np.nanmax(xi) >= 1.0))
     first = st.first_violation_time
     if first is None and rows and np.nanmax(xi) >= 1.0:
         first = float(s["t"][np.argmax(np.nanmax(xi, axis=(1, 2)) >= 1.0)])
@@ -335,6 +353,9 @@ def compute_metrics(scn: Scenario, s: dict[str, Array], st: LoopState, feas: Fea
         "max_abs_xi": float(st.max_abs_xi),
         "final_max_abs_error": float(np.max(np.abs(s["e"][rows - 1]))) if rows else None,
         "max_abs_torque": float(st.max_abs_torque),
+        "max_torque_norm": st.max_torque_norm,
+        "control_effort": st.effort,
+        "torque_total_variation": st.torque_variation,
         "consensus_spread": spread,
         "parameter_error": perr,
         "estimate_convergence_time": conv,

@@ -3,13 +3,15 @@ neighbours' broadcasts only."""
 
 from __future__ import annotations
 
+import difflib
+from dataclasses import fields
 from typing import Any
 
 import numpy as np
 
 from ..envelope import Envelope
 from ..errors import ScenarioError
-from ..model import AttitudeModel
+from ..model import THETA_NAMES, AttitudeModel
 
 # The controller's model knows the structure of the dynamics, not the true inertia: the regressor does
 # not depend on theta, so any valid inertia serves for the Pinocchio body.
@@ -19,19 +21,64 @@ NOMINAL_THETA = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
 def build_controller(scn: Any, envelope: Envelope) -> Any:
     """The controller a scenario asks for, with its backend."""
     spec = scn.controller
+    model = AttitudeModel(NOMINAL_THETA)
     if spec.type == "ppc":
         from .ppc import PPCController, PPCGains
 
-        known = {"kp", "kv", "Gamma", "gamma"}
-        unknown = set(spec.gains) - known
-        if unknown:
-            raise ScenarioError(f"controller.gains.{sorted(unknown)[0]}: not a PPC gain (expected {sorted(known)})")
-        gains = PPCGains(**{k: (tuple(v) if isinstance(v, list) else float(v)) for k, v in spec.gains.items()})
-        args = (scn.graph, envelope, gains, AttitudeModel(NOMINAL_THETA), spec.theta_hat0, scn.control_period,
+        _options(spec, {})
+        args = (scn.graph, envelope, _gains(spec, PPCGains), model, spec.theta_hat0, scn.control_period,
                 scn.x_init)
         if spec.backend == "fast":
             from .fast import FastPPCController
 
             return FastPPCController(*args)
         return PPCController(*args)
+    if spec.type in ("chung2009", "smc"):
+        if spec.backend != "reference":
+            raise ScenarioError(f"controller.backend: '{spec.backend}' exists for ppc only; set "
+                                f"controller.backend: reference for {spec.type}")
+        args = (scn.graph, envelope)
+        rest = (model, spec.theta_hat0, scn.control_period, scn.x_init)
+        if spec.type == "chung2009":
+            from .chung2009 import LEADER_KNOWLEDGE, Chung2009Controller, Chung2009Gains
+
+            options = _options(spec, {"leader_knowledge": LEADER_KNOWLEDGE})
+            return Chung2009Controller(*args, _gains(spec, Chung2009Gains), *rest, **options)
+        from .smc import SlidingModeController, SMCGains
+
+        _options(spec, {})
+        return SlidingModeController(*args, _gains(spec, SMCGains), *rest)
     raise ScenarioError(f"controller.type: '{spec.type}' is not available yet")
+
+
+def _gains(spec: Any, cls: type) -> Any:
+    """The gains dataclass ``cls`` from controller.gains; unknown keys and misshapen values are
+    ScenarioErrors naming the key. Only Gamma may be a list (one value per parameter)."""
+    known = [f.name for f in fields(cls)]
+    values = {}
+    for k, v in spec.gains.items():
+        key = f"controller.gains.{k}"
+        if k not in known:
+            hint = difflib.get_close_matches(str(k), known, n=1)
+            tip = f"; did you mean '{hint[0]}'?" if hint else ""
+            raise ScenarioError(f"{key}: not a {spec.type} gain (its gains: {known}){tip}")
+        if isinstance(v, list):
+            if k != "Gamma" or len(v) != len(THETA_NAMES):
+                what = f"one number or {len(THETA_NAMES)}, one per {THETA_NAMES}" if k == "Gamma" else "one number"
+                raise ScenarioError(f"{key}: expected {what}, got a list of {len(v)}")
+            values[k] = tuple(float(x) for x in v)
+        else:
+            values[k] = float(v)
+    return cls(**values)
+
+
+def _options(spec: Any, allowed: dict[str, tuple[str, ...]]) -> dict[str, Any]:
+    """Controller-specific keys of the controller section (kept by the scenario loader in
+    ``options``), checked against what this controller type accepts."""
+    for k, v in spec.options.items():
+        if k not in allowed:
+            known = f" (its options: {sorted(allowed)})" if allowed else " (it takes none)"
+            raise ScenarioError(f"controller.{k}: not a key of controller type '{spec.type}'{known}")
+        if v not in allowed[k]:
+            raise ScenarioError(f"controller.{k}: '{v}' is not one of {list(allowed[k])}")
+    return dict(spec.options)

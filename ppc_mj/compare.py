@@ -1,0 +1,407 @@
+"""The paper's comparative study (Section 4.1) as two commands.
+
+``ppc-mj compare`` runs PPC and the baselines (chung2009, smc) on the same scenarios: the same spacecraft,
+initial conditions, leader, graph, initial estimates and envelope, which is the common yardstick (a
+baseline leaving it is a result, not an error). A baseline's gains, options and sampling (timestep,
+integrator, control rate) come from ``<scenario folder>/baselines/<scenario>_<controller>.yaml`` when that
+file exists, else from its defaults and ``--set <controller>:key.path=value``.
+
+``ppc-mj tune`` replaces the paper's "tedious trial and error procedure": a seeded random search, log-
+uniform over each gain's range, for the least control effort (integral of sum_i |u_i|^2 dt) that keeps
+every |e_ij| / rho_ij < 1; it writes the best gains into a baseline scenario file and the search table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import csv
+import io
+import math
+import os
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import fields
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from .errors import PPCError, ScenarioError
+from .scenario import Scenario, load_scenario, scenario_from_dict, set_path
+
+BASELINES = ("chung2009", "smc")
+CONTROLLERS = ("ppc", *BASELINES)
+TRANSIENT = 25.0  # [s] "the errors should approach a small neighbourhood of the origin within 25 s"
+SAMPLING_KEYS = ("timestep", "integrator", "control_rate")  # a controller's hardware, from its own file
+TASK_KEYS = ("performance", "initial_estimate")  # the yardstick and the initial estimates stay the scenario's
+# Log-uniform search ranges of the baselines' gains.
+SEARCH_RANGES: dict[str, dict[str, tuple[float, float]]] = {
+    "chung2009": {"lam": (0.1, 10.0), "k1": (0.5, 50.0), "k2": (0.05, 20.0), "Gamma": (1e-3, 1.0)},
+    "smc": {"lam": (0.1, 10.0), "k": (0.5, 50.0), "eta": (0.01, 5.0), "phi": (5e-3, 0.5)},
+}
+COLUMNS = (  # (key, header, format) of the printed comparison table
+    ("scenario", "scenario", "s"), ("controller", "controller", "s"), ("status", "status", "s"),
+    ("envelope_respected", "inside", "yn"), ("first_violation_time", "1st viol [s]", ".2f"),
+    ("max_abs_xi", "max|e|/rho", ".3f"), ("settling_time", "in rho_inf [s]", ".2f"),
+    ("rms_error_after_transient", "RMS e", ".3g"), ("max_torque_norm", "max|u|", ".3g"),
+    ("control_effort", "int|u|^2dt", ".3g"), ("torque_total_variation", "TV(u)", ".3g"),
+)
+DEFINITIONS = {
+    "envelope_respected": "|e_ij(t)| < rho_ij(t) at every control instant of the whole run",
+    "first_violation_time": "first control instant with some |e_ij| >= rho_ij [s]",
+    "max_abs_xi": "max over the run, agents and axes of |e_ij| / rho_ij (control rate)",
+    "settling_time": "first logged time after which max_ij |e_ij| <= rho_inf for the rest of the run [s]",
+    "rms_error_after_transient": "RMS of e_ij over all agents and axes for t >= transient (logged samples)",
+    "max_torque_norm": "max over the run and agents of |u_i| (body torque, N m)",
+    "control_effort": "integral of sum_i |u_i|^2 dt (N^2 m^2 s)",
+    "torque_total_variation": "sum over control periods k and agents i of |u_i,k - u_i,k-1| (N m): chattering",
+}
+
+
+# --- building the runs --------------------------------------------------------------------------
+def controller_variant(raw: Mapping[str, Any], controller: str,
+                       baseline: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The scenario mapping ``raw`` run by ``controller``. The task (spacecraft, initial conditions,
+    leader, graph, seed, envelope, initial estimates) stays; type, backend, gains and options come from
+    ``baseline`` (another scenario's mapping, e.g. a tuned baseline file) together with its timestep,
+    integrator and control rate. Without one, a baseline runs its default gains on the reference backend."""
+    out = copy.deepcopy(dict(raw))
+    ctrl = dict(out.get("controller") or {})
+    if baseline is None and ctrl.get("type") == controller:
+        return out
+    if baseline is not None:
+        new = {k: copy.deepcopy(v) for k, v in baseline["controller"].items() if k not in TASK_KEYS}
+        if new.get("type") != controller:
+            raise ScenarioError(f"{baseline.get('name')}: controller.type is '{new.get('type')}', expected "
+                                f"'{controller}' (rename the file or fix its controller)")
+        out.update({k: baseline[k] for k in SAMPLING_KEYS if k in baseline})
+    else:
+        new = {"type": controller} | ({"backend": "reference"} if controller in BASELINES else {})
+    new.update({k: ctrl[k] for k in TASK_KEYS if k in ctrl})
+    out["controller"] = new
+    return out
+
+
+def split_overrides(overrides: Sequence[str]) -> tuple[list[str], dict[str, list[str]]]:
+    """``key.path=value`` for every run, ``controller:key.path=value`` for one controller's runs."""
+    common: list[str] = []
+    per: dict[str, list[str]] = {c: [] for c in CONTROLLERS}
+    for item in overrides:
+        head, sep, _ = item.partition("=")
+        name, colon, _ = head.partition(":")
+        if not sep or not colon:
+            common.append(item)
+        elif name in per:
+            per[name].append(item[len(name) + 1:])
+        else:
+            raise ScenarioError(f"--set {item}: '{name}' is not a controller (expected one of {list(CONTROLLERS)})")
+    return common, per
+
+
+def build(raw: Mapping[str, Any], overrides: Sequence[str]) -> Scenario:
+    """Validate a scenario mapping after applying ``key.path=value`` overrides."""
+    raw = copy.deepcopy(dict(raw))
+    for item in overrides:
+        set_path(raw, item)
+    return scenario_from_dict(raw)
+
+
+def baseline_file(scenario_path: Path, controller: str, folder: Path | None = None) -> Path:
+    """Where a scenario's tuned baseline lives: <folder or scenario folder/baselines>/<stem>_<controller>.yaml."""
+    folder = scenario_path.parent / "baselines" if folder is None else folder
+    return folder / f"{scenario_path.stem}_{controller}.yaml"
+
+
+# --- figures of one run ---------------------------------------------------------------------------
+def comparison_row(scn: Scenario, result: Any, transient: float = TRANSIENT) -> dict[str, Any]:
+    """The comparison columns of one run (see DEFINITIONS), from its metrics and logged series."""
+    m, s = result.metrics, result.series
+    t, e = s["t"], s["e"]
+    rho_inf = scn.controller.performance.rho_inf
+    worst = np.max(np.abs(e), axis=(1, 2)) if len(t) else np.zeros(0)
+    settling = None
+    if result.status == "completed" and len(t) and worst[-1] <= rho_inf:
+        outside = np.flatnonzero(worst > rho_inf)
+        settling = float(t[outside[-1] + 1]) if len(outside) else float(t[0])
+    after = t >= transient
+    rms = float(np.sqrt(np.mean(e[after] ** 2))) if np.any(after) else None
+    effort = {k: m.get(k) for k in ("max_torque_norm", "control_effort", "torque_total_variation")}
+    effort_rate = "control rate"
+    if effort["control_effort"] is None and len(t):  # a backend that does not accumulate them: the log
+        u = s["u"]
+        norm = np.linalg.norm(u, axis=-1)
+        effort = {"max_torque_norm": float(norm.max()), "control_effort": float(np.sum(norm**2) / scn.log_rate),
+                  "torque_total_variation": float(np.sum(np.linalg.norm(np.diff(u, axis=0), axis=-1)))}
+        effort_rate = f"log rate ({scn.log_rate:g} Hz)"
+    return {
+        "scenario": scn.name, "controller": scn.controller.type, "status": result.status,
+        "end_time": m["end_time"], "envelope_respected": not m["envelope_violated"],
+        "first_violation_time": m["first_violation_time"], "max_abs_xi": m["max_abs_xi"],
+        "settling_time": settling, "rms_error_after_transient": rms, **effort, "effort_sampled_at": effort_rate,
+        "rho_inf": rho_inf, "control_rate_hz": 1.0 / scn.control_period, "timestep": scn.timestep,
+        "integrator": scn.integrator, "gains": dict(scn.controller.gains), "options": dict(scn.controller.options),
+    }
+
+
+def format_table(rows: Sequence[Mapping[str, Any]]) -> str:
+    """The comparison as an aligned text table (missing values as '-')."""
+    def cell(v: Any, fmt: str) -> str:
+        if v is None or (isinstance(v, float) and not math.isfinite(v)):
+            return "-"
+        if fmt == "yn":
+            return "yes" if v else "no"
+        return format(v, fmt)
+
+    table = [[h for _, h, _ in COLUMNS]] + [[cell(r.get(k), f) for k, _, f in COLUMNS] for r in rows]
+    widths = [max(len(line[c]) for line in table) for c in range(len(COLUMNS))]
+    lines = ["  ".join(x.rjust(w) if c > 2 else x.ljust(w) for c, (x, w) in enumerate(zip(line, widths, strict=True)))
+             for line in table]
+    lines.insert(1, "-" * len(lines[0]))
+    return "\n".join(lines)
+
+
+# --- compare --------------------------------------------------------------------------------------
+def compare(paths: Sequence[Path], controllers: Sequence[str], out: Path, overrides: Sequence[str] = (),
+            baselines: Path | None = None, transient: float = TRANSIENT, quiet: bool = True) -> dict[str, Any]:
+    """Run every controller on every scenario, save each run under out/<scenario>/<controller>/ and
+    write out/comparison.json; returns its content."""
+    from .runner import save, simulate, write_json
+
+    common, per = split_overrides(overrides)
+    bad = [c for c in controllers if c not in CONTROLLERS]
+    if bad:
+        raise ScenarioError(f"--controllers: '{bad[0]}' is not one of {list(CONTROLLERS)}")
+    rows = []
+    for path in paths:
+        raw = load_scenario(path).raw
+        for controller in controllers:
+            source = baseline_file(path, controller, baselines) if controller in BASELINES else None
+            tuned = load_scenario(source).raw if source is not None and source.exists() else None
+            scn = build(controller_variant(raw, controller, tuned), [*common, *per[controller]])
+            if not quiet:
+                print(f"{path.stem} / {controller}: {scn.duration:g} s at {scn.control_rate:g} Hz "
+                      f"({scn.integrator}, {scn.timestep:g} s)", file=sys.stderr)
+            result = simulate(scn, quiet=quiet)
+            save(result, scn, out / scn.name / controller)
+            row = comparison_row(scn, result, transient)
+            row["gains_from"] = str(source) if tuned is not None else "defaults"
+            row["scenario_file"] = str(path)
+            rows.append(row)
+    report = {"transient": transient, "definitions": DEFINITIONS, "rows": rows}
+    write_json(out / "comparison.json", report)
+    return report
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from .cli import EXIT_OK, output_dir
+
+    controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    out = output_dir(args.out, "compare", args.force)
+    overrides = list(args.overrides) + ([f"duration={args.duration!r}"] if args.duration is not None else [])
+    report = compare(args.scenarios, controllers, out, overrides, args.baselines, args.transient, args.quiet)
+    print(format_table(report["rows"]))
+    print(f"RMS e after t >= {args.transient:g} s; TV(u) = total variation of the torque. Results in {out}/ "
+          "(comparison.json and one folder per run)")
+    return EXIT_OK
+
+
+# --- tune -----------------------------------------------------------------------------------------
+def draw_gains(controller: str, samples: int, seed: int) -> list[dict[str, float]]:
+    """Sample 0 is the controller's default gains, the others log-uniform over SEARCH_RANGES, rounded to
+    three significant digits so that the written file reproduces the table exactly."""
+    from .controllers.chung2009 import Chung2009Gains
+    from .controllers.smc import SMCGains
+
+    defaults = {f.name: f.default for f in fields({"chung2009": Chung2009Gains, "smc": SMCGains}[controller])}
+    ranges = SEARCH_RANGES[controller]
+    rng = np.random.default_rng(seed)
+    out = [{k: float(defaults[k]) for k in ranges}]
+    for _ in range(samples - 1):
+        out.append({k: float(f"{math.exp(rng.uniform(math.log(lo), math.log(hi))):.3g}")
+                    for k, (lo, hi) in ranges.items()})
+    return out[:samples]
+
+
+def objective(metrics: Mapping[str, Any]) -> tuple[int, float]:
+    """Ranking key: inside the envelope (completed, max |xi| < 1) by control effort; then runs that left
+    it by max |xi|; then runs that stopped (diverged), longest first."""
+    if metrics["status"] == "completed" and metrics["max_abs_xi"] < 1.0:
+        return 0, float(metrics["control_effort"])
+    if metrics["status"] == "completed":
+        return 1, float(metrics["max_abs_xi"])
+    return 2, -float(metrics["end_time"] or 0.0)
+
+
+def _evaluate(job: tuple[int, dict[str, Any]]) -> tuple[int, dict[str, Any]]:
+    """One search sample in a worker process: its run's metrics."""
+    from .runner import simulate
+
+    index, raw = job
+    result = simulate(scenario_from_dict(raw), quiet=True)
+    keys = ("status", "end_time", "max_abs_xi", "first_violation_time", "control_effort", "max_torque_norm",
+            "torque_total_variation", "wall_time_s")
+    return index, {k: result.metrics[k] for k in keys}
+
+
+def tune(path: Path, controller: str, samples: int, seed: int, overrides: Sequence[str] = (),
+         workers: int = 2, table: Path | None = None,
+         quiet: bool = False) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """Random search of a baseline's gains on one scenario; returns the searched scenario mapping
+    (overrides applied) and the table rows (sample order, 'rank' 1 = best). The table is rewritten after
+    every sample, so an interrupted search keeps its rows."""
+    if controller not in BASELINES:
+        raise ScenarioError(f"--controller: '{controller}' is not a baseline (expected one of {list(BASELINES)})")
+    if samples < 1:
+        raise ScenarioError(f"--samples: need at least 1, got {samples}")
+    common, per = split_overrides(overrides)
+    raw = build(controller_variant(load_scenario(path).raw, controller), [*common, *per[controller]]).raw
+    candidates = draw_gains(controller, samples, seed)
+    jobs = [(k, _with_gains(raw, g)) for k, g in enumerate(candidates)]
+    rows: list[dict[str, Any] | None] = [None] * samples
+    start = time.perf_counter()
+
+    def record(k: int, metrics: dict[str, Any]) -> None:
+        rows[k] = {"sample": k, **candidates[k], **metrics}
+        have = [r for r in rows if r is not None]
+        _rank(have)
+        if table is not None:
+            write_table(table, have)
+        if not quiet:
+            wall, done = time.perf_counter() - start, len(have)
+            gains = " ".join(f"{n}={v:.3g}" for n, v in candidates[k].items())
+            print(f"  [{done:3d}/{samples}] sample {k:3d} {gains}: {metrics['status']}, max|e|/rho "
+                  f"{metrics['max_abs_xi']:.3f}, effort {_num(metrics['control_effort'])}  (wall "
+                  f"{wall:.0f} s, ETA {wall / done * (samples - done):.0f} s)", file=sys.stderr)
+
+    workers = max(1, min(workers, samples))
+    if workers == 1:
+        for job in jobs:
+            record(*_evaluate(job))
+    else:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+            futures = [pool.submit(_evaluate, job) for job in jobs]
+            try:
+                for fut in as_completed(futures):
+                    record(*fut.result())
+            except KeyboardInterrupt:
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
+    return raw, [r for r in rows if r is not None]
+
+
+def _num(v: float | None) -> str:
+    return "-" if v is None else f"{v:.4g}"
+
+
+def _with_gains(raw: Mapping[str, Any], gains: Mapping[str, float]) -> dict[str, Any]:
+    out = copy.deepcopy(dict(raw))
+    out["controller"]["gains"] = dict(gains)
+    return out
+
+
+def _rank(rows: list[dict[str, Any]]) -> None:
+    for r, row in enumerate(sorted(rows, key=objective), start=1):
+        row["rank"] = r
+
+
+def write_table(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
+    """The search table as CSV (atomic)."""
+    from .runner import atomic_write_bytes
+
+    buf = io.StringIO()
+    names = list(rows[0])
+    writer = csv.DictWriter(buf, fieldnames=names)
+    writer.writeheader()
+    writer.writerows(sorted(rows, key=lambda r: r["sample"]))
+    atomic_write_bytes(path, lambda fh: fh.write(buf.getvalue().encode()))
+
+
+def format_search(rows: Sequence[Mapping[str, Any]]) -> str:
+    """The search table, best first."""
+    gains = [k for k in rows[0] if k not in ("sample", "rank", "status", "end_time", "max_abs_xi",
+                                            "first_violation_time", "control_effort", "max_torque_norm",
+                                            "torque_total_variation", "wall_time_s")]
+    head = ["rank", "sample", *gains, "status", "max|e|/rho", "int|u|^2dt", "max|u|"]
+    lines = ["  ".join(f"{h:>10}" for h in head)]
+    for r in sorted(rows, key=lambda r: r["rank"]):
+        vals = [str(r["rank"]), str(r["sample"]), *(f"{r[g]:.3g}" for g in gains), r["status"],
+                f"{r['max_abs_xi']:.3f}", _num(r["control_effort"]), _num(r["max_torque_norm"])]
+        lines.append("  ".join(f"{v:>10}" for v in vals))
+    return "\n".join(lines)
+
+
+def tuned_scenario_text(raw: Mapping[str, Any], controller: str, best: Mapping[str, Any], header: str) -> str:
+    """A runnable baseline scenario: ``raw`` with ``controller`` and the best gains, under a comment header."""
+    out = _with_gains(raw, {k: best[k] for k in SEARCH_RANGES[controller]})
+    out["name"] = f"{raw['name']}_{controller}"
+    comment = "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines())
+    return comment + yaml.safe_dump(out, sort_keys=False, default_flow_style=None, width=110)
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    from .cli import EXIT_OK
+    from .runner import atomic_write_bytes
+
+    out = args.out if args.out is not None else baseline_file(args.scenario, args.controller)
+    if out.exists() and not args.force:
+        raise PPCError(f"--out: {out} exists; pass --force to overwrite it or choose another --out")
+    table = args.table if args.table is not None else Path("runs") / f"tune_{out.stem}.csv"
+    overrides = list(args.overrides) + ([f"duration={args.duration!r}"] if args.duration is not None else [])
+    workers = args.workers if args.workers is not None else min(2, os.cpu_count() or 1)
+    raw, rows = tune(args.scenario, args.controller, args.samples, args.seed, overrides, workers, table,
+                     args.quiet)
+    print(format_search(rows))
+    best = min(rows, key=objective)
+    inside = objective(best)[0] == 0
+    command = " ".join([f"ppc-mj tune {args.scenario} --controller {args.controller} --samples {args.samples}",
+                        f"--seed {args.seed}", *(f"--set {o}" for o in overrides)])
+    header = (f"{args.controller} gains tuned on {args.scenario} by `{command}`:\n"
+              f"random search, seed {args.seed}, {len(rows)} samples log-uniform over "
+              f"{SEARCH_RANGES[args.controller]}.\n"
+              "Objective: least integral of sum_i |u_i|^2 dt with every |e_ij| / rho_ij < 1 (the scenario's "
+              "PPC envelope).\n"
+              f"Best: sample {best['sample']}, max |e|/rho = {best['max_abs_xi']:.4f}, effort = "
+              f"{_num(best['control_effort'])}" + ("" if inside else " -- NO SAMPLE STAYED INSIDE THE ENVELOPE"))
+    text = tuned_scenario_text(raw, args.controller, best, header).encode()
+    atomic_write_bytes(out, lambda fh: fh.write(text))
+    if not inside:
+        print("warning: no sample kept the envelope; the file holds the least violating one", file=sys.stderr)
+    print(f"best: sample {best['sample']} -> {out}; search table in {table}")
+    return EXIT_OK
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``compare`` and ``tune`` sub-commands."""
+    sets = dict(dest="overrides", action="append", default=[], metavar="[CONTROLLER:]KEY.PATH=VALUE")
+    p = sub.add_parser("compare", help="run PPC and the baselines on the same scenarios and tabulate them")
+    p.add_argument("scenarios", nargs="+", type=Path, metavar="SCENARIO", help="scenario YAML files")
+    p.add_argument("--controllers", default=",".join(CONTROLLERS), help="comma-separated (default: all)")
+    p.add_argument("--out", type=Path, help="output folder (default runs/compare/)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output folder")
+    p.add_argument("--duration", type=float, help="override every run's duration [s]")
+    p.add_argument("--set", **sets, help="override a key of every run, or of one controller's runs with a "
+                   "'chung2009:' / 'smc:' / 'ppc:' prefix, e.g. --set smc:controller.gains.phi=0")
+    p.add_argument("--baselines", type=Path,
+                   help="folder of tuned baseline files (default <scenario folder>/baselines)")
+    p.add_argument("--transient", type=float, default=TRANSIENT, help="start of the RMS window [s] (default 25)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(func=cmd_compare)
+    p = sub.add_parser("tune", help="random search of a baseline's gains for the least effort inside the envelope")
+    p.add_argument("scenario", type=Path, help="scenario YAML file (its envelope is the constraint)")
+    p.add_argument("--controller", required=True, choices=BASELINES)
+    p.add_argument("--samples", type=int, default=30, help="search samples (default 30; sample 0 = defaults)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the search (default 0)")
+    p.add_argument("--duration", type=float, help="override the simulated duration [s]")
+    p.add_argument("--set", **sets, help="override a scenario key for every sample")
+    p.add_argument("--out", type=Path, help="tuned scenario file (default <scenario folder>/baselines/"
+                   "<scenario>_<controller>.yaml)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing --out file")
+    p.add_argument("--table", type=Path, help="search table CSV (default runs/tune_<out name>.csv)")
+    p.add_argument("--workers", type=int, help="parallel runs (default 2)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(func=cmd_tune)
