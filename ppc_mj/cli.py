@@ -46,15 +46,18 @@ def output_dir(out: Path | None, name: str, force: bool) -> Path:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
+    from .controllers import check_controller
     from .faults import link_loss_warnings
     from .runner import feasibility
 
     scn = load(args)
+    check_controller(scn.controller)
     feas = feasibility(scn)
     print(f"{args.scenario}: valid ({scn.n} spacecraft, {scn.steps} steps, controller {scn.controller.type}/"
           f"{scn.controller.backend}, sigma_min(L+A0) = {scn.graph.sigma_min:.4g} "
           f"(topology-free bound {scn.graph.sigma_min_lower_bound:.3g}))")
-    print(("" if feas.feasible else "warning: ") + feas.message())
+    if scn.controller.type == "ppc":  # the stiffness estimate is PPC's (its log barrier)
+        print(("" if feas.feasible else "warning: ") + feas.message())
     for line in link_loss_warnings(scn):
         print(line)
     return EXIT_OK
@@ -79,7 +82,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     scn = load(args)
     out = output_dir(args.out, scn.name, args.force)
     feas = feasibility(scn)
-    if not feas.feasible:
+    if not feas.feasible and scn.controller.type == "ppc":
         print(f"warning: {feas.message()}", file=sys.stderr)
     for line in link_loss_warnings(scn):
         print(line, file=sys.stderr)

@@ -18,37 +18,51 @@ from ..model import THETA_NAMES, AttitudeModel
 NOMINAL_THETA = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
 
 
-def build_controller(scn: Any, envelope: Envelope) -> Any:
-    """The controller a scenario asks for, with its backend."""
-    spec = scn.controller
-    model = AttitudeModel(NOMINAL_THETA)
+def check_controller(spec: Any) -> tuple[Any, dict[str, Any]]:
+    """Validate a controller section (type, backend, gains, options) without building anything;
+    returns the gains dataclass and the options. Raises ScenarioError naming the key."""
     if spec.type == "ppc":
-        from .ppc import PPCController, PPCGains
+        from .ppc import PPCGains
 
-        _options(spec, {})
-        args = (scn.graph, envelope, _gains(spec, PPCGains), model, spec.theta_hat0, scn.control_period,
-                scn.x_init)
-        if spec.backend == "fast":
-            from .fast import FastPPCController
-
-            return FastPPCController(*args)
-        return PPCController(*args)
+        options = _options(spec, {})
+        return _gains(spec, PPCGains), options
     if spec.type in ("chung2009", "smc"):
         if spec.backend != "reference":
             raise ScenarioError(f"controller.backend: '{spec.backend}' exists for ppc only; set "
                                 f"controller.backend: reference for {spec.type}")
-        args = (scn.graph, envelope)
-        rest = (model, spec.theta_hat0, scn.control_period, scn.x_init)
         if spec.type == "chung2009":
-            from .chung2009 import LEADER_KNOWLEDGE, Chung2009Controller, Chung2009Gains
+            from .chung2009 import LEADER_KNOWLEDGE, Chung2009Gains
 
             options = _options(spec, {"leader_knowledge": LEADER_KNOWLEDGE})
-            return Chung2009Controller(*args, _gains(spec, Chung2009Gains), *rest, **options)
-        from .smc import SlidingModeController, SMCGains
+            return _gains(spec, Chung2009Gains), options
+        from .smc import SMCGains
 
-        _options(spec, {})
-        return SlidingModeController(*args, _gains(spec, SMCGains), *rest)
+        options = _options(spec, {})
+        return _gains(spec, SMCGains), options
     raise ScenarioError(f"controller.type: '{spec.type}' is not available yet")
+
+
+def build_controller(scn: Any, envelope: Envelope) -> Any:
+    """The controller a scenario asks for, with its backend."""
+    spec = scn.controller
+    gains, options = check_controller(spec)
+    args = (scn.graph, envelope, gains, AttitudeModel(NOMINAL_THETA), spec.theta_hat0, scn.control_period,
+            scn.x_init)
+    if spec.type == "ppc":
+        if spec.backend == "fast":
+            from .fast import FastPPCController
+
+            return FastPPCController(*args)
+        from .ppc import PPCController
+
+        return PPCController(*args)
+    if spec.type == "chung2009":
+        from .chung2009 import Chung2009Controller
+
+        return Chung2009Controller(*args, **options)
+    from .smc import SlidingModeController
+
+    return SlidingModeController(*args)
 
 
 def _gains(spec: Any, cls: type) -> Any:
