@@ -238,6 +238,8 @@ def simulate(scn: Scenario, quiet: bool = True, on_sample: Callable[[Log, int], 
         except KeyboardInterrupt:
             _halt(state, "interrupted", "interrupted by the user (Ctrl-C)", done * scn.timestep)
     wall = time.perf_counter() - wall0
+    if hasattr(step_fn, "flush"):
+        step_fn.flush()  # the compiled step keeps its running maxima in its own state between log instants
     progress(done * scn.timestep, final=True)
     if state.end_time is None:
         state.end_time = done * scn.timestep

@@ -1,0 +1,268 @@
+"""The compiled PPC backend (controllers/fast.py) against the reference backend (NumPy + Pinocchio):
+the regressor it builds from Pinocchio's tensors, one control period at a time on random states and
+graphs, and whole closed-loop runs through the runner, with and without sensor and link impairments.
+
+Tolerances: round-off of the same formulas evaluated in a different order, measured at ~3e-14 relative
+on these seeds; the bounds leave a margin of at least 100x.
+"""
+
+from __future__ import annotations
+
+import tracemalloc
+
+import numpy as np
+import pytest
+from conftest import PAPER_GRAPHS, PAPER_THETA, paper_raw
+
+from ppc_mj.attitude import mrp_to_quat
+from ppc_mj.controllers import NOMINAL_THETA
+from ppc_mj.controllers.fast import FastPPCController
+from ppc_mj.controllers.ppc import PPCController, PPCGains
+from ppc_mj.envelope import Envelope
+from ppc_mj.errors import Diverged, EnvelopeBreach
+from ppc_mj.faults import Impairments
+from ppc_mj.graph import Graph
+from ppc_mj.leader import Cone
+from ppc_mj.model import AttitudeModel, inertia_from_theta
+from ppc_mj.network import Network
+from ppc_mj.runner import Log, LoopState, simulate
+from ppc_mj.scenario import scenario_from_dict
+
+MODEL = AttitudeModel(NOMINAL_THETA)
+
+
+def _close(actual: np.ndarray, desired: np.ndarray, rel: float) -> None:
+    """|actual - desired| <= rel * max(1, max|desired|), elementwise, NaN where both are NaN."""
+    scale = max(1.0, float(np.nanmax(np.abs(desired)))) if np.size(desired) else 1.0
+    np.testing.assert_allclose(actual, desired, rtol=0.0, atol=rel * scale, equal_nan=True)
+
+
+def _random_graph(rng: np.random.Generator, n: int) -> dict[int, list[int]]:
+    """A balanced, strongly connected digraph: the union of two random Hamiltonian cycles (the second one
+    only where its edges are new), with the leader seen by one to three agents."""
+    nb: dict[int, set[int]] = {i: set() for i in range(1, n + 1)}
+    first = rng.permutation(n) + 1
+    for a, b in zip(first, np.roll(first, 1), strict=True):
+        nb[int(a)].add(int(b))
+    second = rng.permutation(n) + 1
+    pairs = [(int(a), int(b)) for a, b in zip(second, np.roll(second, 1), strict=True)]
+    if all(b not in nb[a] for a, b in pairs):
+        for a, b in pairs:
+            nb[a].add(b)
+    for i in rng.choice(n, size=rng.integers(1, 4), replace=False):
+        nb[int(i) + 1].add(0)
+    return {i: sorted(js) for i, js in nb.items()}
+
+
+def _graphs() -> list[tuple[str, Graph]]:
+    rng = np.random.default_rng(7)
+    out = [(f"paper{k}", Graph.from_neighbors(PAPER_GRAPHS[k], 6)) for k in (1, 2)]
+    for n in (5, 11):
+        nb = _random_graph(rng, n)
+        c = rng.normal(scale=0.1, size=(n, 3))  # a feasible formation: c_ij = c_i - c_j, c_i0 = c_i
+        offsets = {(i, j): (c[i - 1] - (0.0 if j == 0 else c[j - 1])).tolist() for i, js in nb.items() for j in js}
+        out.append((f"random{n}", Graph.from_neighbors(nb, n, offsets)))
+    return out
+
+
+GRAPHS = _graphs()
+
+
+def _pair(graph: Graph, rng: np.random.Generator, dt: float = 2e-3, rho0: float = 6.0) -> tuple:
+    n = graph.n
+    env = Envelope(np.full((n, 3), rho0) * rng.uniform(0.8, 1.2, size=(n, 3)), 0.01, 0.16)
+    gains = PPCGains(kp=1.3, kv=4.0, Gamma=(0.06, 0.05, 0.07, 0.02, 0.03, 0.04), gamma=0.7)
+    theta_hat = PAPER_THETA * (1.0 + rng.uniform(-0.5, 0.5, size=(n, 6)))
+    x_init = rng.normal(scale=0.5, size=(n, 3))
+    return tuple(cls(graph, env, gains, MODEL, theta_hat, dt, x_init) for cls in (PPCController, FastPPCController))
+
+
+def test_regressor_from_pinocchio_tensors_equals_the_model_regressor(record_property, random_mrp):
+    """Y(q, q_dot, v, v_dot) of the kernel (the body regressor contracted from the tensors Pinocchio gives
+    on basis vectors) equals AttitudeModel.regressor (Pinocchio called at the state) on random states,
+    on both MRP branches, to 1e-12 of the regressor's size."""
+    rng = np.random.default_rng(3)
+    fast = _pair(GRAPHS[0][1], rng)[1]
+    worst = 0.0
+    for scale in (0.1, 1.0, 10.0):
+        q = random_mrp(rng, 200)
+        q_dot, v, v_dot = (scale * rng.normal(size=(200, 3)) for _ in range(3))
+        Y_ref = MODEL.regressor(q, q_dot, v, v_dot)
+        Y = fast.regressor(q, q_dot, v, v_dot)
+        err = np.abs(Y - Y_ref).max() / max(1.0, np.abs(Y_ref).max())
+        worst = max(worst, err)
+        assert err <= 1e-12, (scale, err)
+    record_property("max_rel_err", worst)
+
+
+@pytest.mark.parametrize("index", range(len(GRAPHS)), ids=[g[0] for g in GRAPHS])
+def test_backends_agree_call_by_call(record_property, index, random_mrp):
+    """measure() and update() of the two backends, five consecutive control periods (the estimates carry
+    over) with random own and neighbour states, links going down and up, formation offsets where the
+    graph has them: the same x, x_dot, e, rho, xi, tau, u and theta_hat to 1e-10."""
+    graph = GRAPHS[index][1]
+    rng = np.random.default_rng(100 + index)
+    ref, fast = _pair(graph, rng)
+    net = Network(graph)
+    leader = Cone(np.pi / 6, 1.0)
+    worst = 0.0
+    for k in range(5):
+        t = 0.3 + 0.002 * k
+        quat = mrp_to_quat(random_mrp(rng, graph.n))
+        quat *= rng.uniform(0.9, 1.1, size=(graph.n, 1))  # the sensor's quaternion need not be unit
+        omega = rng.normal(scale=0.5, size=(graph.n, 3))
+        x, x_dot = ref.measure(quat, omega)
+        xf, x_dotf = fast.measure(quat, omega)
+        _close(xf, x, 1e-13)
+        _close(x_dotf, x_dot, 1e-13)
+        # the neighbours' broadcasts are not the agents' own states (as after a delay)
+        theta_hat = ref.theta_hat + rng.normal(scale=0.1, size=ref.theta_hat.shape)
+        weight = (rng.uniform(size=len(graph.src)) > 0.2).astype(float)
+        rec = net.exchange(t, x + rng.normal(scale=0.05, size=x.shape), x_dot, theta_hat, weight)
+        x0, x0_dot, x0_ddot = leader.evaluate(t)
+        u = ref.update(t, x, x_dot, rec, x0, x0_dot, x0_ddot)
+        uf = fast.update(t, x, x_dot, rec, x0, x0_dot, x0_ddot)
+        for a, b, tol in ((uf, u, 1e-10), (fast.tau, ref.tau, 1e-10), (fast.theta_hat, ref.theta_hat, 1e-12),
+                          (fast.e, ref.e, 1e-13), (fast.rho, ref.rho, 1e-14), (fast.xi, ref.xi, 1e-13)):
+            _close(a, b, tol)
+            worst = max(worst, float(np.abs(a - b).max() / max(1.0, np.abs(b).max())))
+    record_property("max_rel_err", worst)
+
+
+def test_backends_raise_the_same_breach():
+    """A state with |xi| >= 1 raises EnvelopeBreach naming the same agent, axis and xi in both backends,
+    and neither advances its estimates."""
+    rng = np.random.default_rng(5)
+    graph = GRAPHS[0][1]
+    ref, fast = _pair(graph, rng, rho0=0.05)
+    x = rng.normal(scale=0.3, size=(6, 3))
+    x_dot = rng.normal(scale=0.3, size=(6, 3))
+    rec = Network(graph).exchange(0.1, x, x_dot, ref.theta_hat)
+    before = fast.theta_hat.copy()
+    errors = []
+    for ctl in (ref, fast):
+        with pytest.raises(EnvelopeBreach) as info:
+            ctl.update(0.1, x, x_dot, rec, *Cone().evaluate(0.1))
+        errors.append(info.value)
+    assert (errors[0].agent, errors[0].axis) == (errors[1].agent, errors[1].axis)
+    assert errors[1].xi == pytest.approx(errors[0].xi, rel=1e-13)
+    assert str(errors[0]) == str(errors[1])
+    np.testing.assert_array_equal(fast.theta_hat, before)
+    _close(fast.xi, ref.xi, 1e-13)
+
+
+def _runs(overrides: dict) -> tuple:
+    raw = paper_raw(1, overrides)
+    out = []
+    for backend in ("reference", "fast"):
+        raw["controller"]["backend"] = backend
+        out.append(simulate(scenario_from_dict(raw)))
+    return tuple(out)
+
+
+def _compare_runs(ref, fast, record_property) -> None:
+    assert fast.status == ref.status and fast.message == ref.message
+    assert fast.series.keys() == ref.series.keys()
+    worst = 0.0
+    for key, a in ref.series.items():
+        b = fast.series[key]
+        assert b.shape == a.shape, key
+        if a.dtype.kind == "f":
+            _close(b, a, 1e-9)
+            worst = max(worst, float(np.nanmax(np.abs(b - a), initial=0.0) / max(1.0, np.nanmax(np.abs(a)))))
+        else:
+            np.testing.assert_array_equal(b, a)
+    for key in ("max_abs_xi", "max_abs_torque", "end_time", "final_max_abs_error", "parameter_error"):
+        assert fast.metrics[key] == pytest.approx(ref.metrics[key], rel=1e-9), key
+    record_property("max_rel_err", worst)
+
+
+def test_fused_step_reproduces_the_reference_closed_loop(record_property):
+    """Scenario 1 for 1 s at 1 kHz (RK4): the runner's series and metrics with the fused compiled step
+    equal those of the reference step (sensors, exchange, control law, actuators and log in Python)."""
+    ref, fast = _runs({})
+    assert ref.status == "completed" and len(ref.series["t"]) == 100
+    _compare_runs(ref, fast, record_property)
+
+
+def test_fused_step_reproduces_the_reference_with_impairments(record_property):
+    """The same with seeded sensor noise, two links lost for a while, a 5-period delay on the
+    neighbours' broadcasts and agent 3's actuators failing at 0.6 s: both steps read the same impairment
+    tables, so the runs coincide. The faults did act: the run differs from the clean one, and agent 3
+    tumbles torque-free after its failure (its kinetic energy stays constant while agent 1's changes)."""
+    faults = {"sensor_noise": {"attitude": 0.002, "rate": 0.001}, "delay": 0.005,
+              "agent_failure": [{"agent": 3, "time": 0.6}],
+              "link_loss": [{"start": 0.2, "end": 0.5, "links": ["2,1", "5,4"]}]}
+    ref, fast = _runs({"faults": faults})
+    clean, _ = _runs({})
+    assert ref.status == "completed"
+    assert np.abs(ref.series["u"] - clean.series["u"]).max() > 1e-3
+    J = inertia_from_theta(PAPER_THETA)
+    after = ref.series["t"] > 0.605
+    for run in (ref, fast):
+        w = run.series["omega"][after]
+        energy = 0.5 * np.einsum("ti,ij,tj->t", w[:, 2], J, w[:, 2])
+        assert np.ptp(energy) <= 1e-9 * energy.max()
+        driven = 0.5 * np.einsum("ti,ij,tj->t", w[:, 0], J, w[:, 0])
+        assert np.ptp(driven) > 1e-3 * driven.max()
+    _compare_runs(ref, fast, record_property)
+
+
+def test_fused_step_breach_ends_the_run_like_the_reference(record_property):
+    """Actuators saturated far too low and an envelope that shrinks fast: both steps end the run with
+    the same breach (time, agent, axis, |xi|) and the same partial series."""
+    ref, fast = _runs({"faults": {"torque_limit": 1e-4}, "controller.performance.decay": 3.0})
+    assert ref.status == "breach" and 0.0 < ref.metrics["end_time"] < 1.0
+    assert fast.metrics["first_violation_time"] == ref.metrics["first_violation_time"]
+    _compare_runs(ref, fast, record_property)
+
+
+def _fused(ctrl: FastPPCController, n: int, steps: int = 3) -> tuple:
+    """A fused step on arrays laid out as MuJoCo's (quat and omega strided, torque contiguous)."""
+    qpos, qvel = np.zeros((n, 7)), np.zeros((n, 6))
+    quat, omega, torque = qpos[:, 3:7], qvel[:, 3:6], np.zeros((n, 3))
+    quat[:] = mrp_to_quat(ctrl.x)
+    log, state = Log.allocate(4, n, 6), LoopState()
+    scn = scenario_from_dict(paper_raw(1))
+    imp = Impairments(scn.faults, ctrl.graph, n, ctrl.dt, 0)
+    t = np.arange(steps) * ctrl.dt
+    leader = dict(zip(("x0", "x0_dot", "x0_ddot"), Cone().evaluate(t), strict=True))
+    imp.chunk(t)
+    return ctrl.fused_step(quat, omega, torque, leader, log, state, imp), torque, log, state
+
+
+def test_fused_step_reports_a_non_finite_torque():
+    """An estimate that is not finite makes the torque non-finite: the fused step raises Diverged and
+    leaves the actuators as they were."""
+    rng = np.random.default_rng(2)
+    fast = _pair(GRAPHS[0][1], rng)[1]
+    fast.theta_hat[2, 0] = np.inf
+    step, torque, _, _ = _fused(fast, 6)
+    torque[:] = 7.0
+    with pytest.raises(Diverged, match=r"non-finite torque at t = 0\.000000 s"):
+        step(0, 0, 0.0, True)
+    np.testing.assert_array_equal(torque, 7.0)
+
+
+def test_fused_step_allocates_nothing_per_period():
+    """Many control periods of the fused step leave Python's traced memory where it was (its buffers are
+    preallocated), and the log and running maxima are written only at log instants and on flush."""
+    rng = np.random.default_rng(4)
+    fast = _pair(GRAPHS[0][1], rng, dt=1e-4)[1]
+    step, torque, log, state = _fused(fast, 6, steps=2000)
+    u_max, xi_max = np.zeros(2000), np.zeros(2000)
+    step(0, 0, 0.0, True)
+    u_max[0], xi_max[0] = np.abs(fast.u).max(), np.abs(fast.xi).max()
+    tracemalloc.start()
+    before = tracemalloc.get_traced_memory()[0]
+    for k in range(1, 2000):
+        step(k, k, k * 1e-4, False)
+        u_max[k], xi_max[k] = np.abs(fast.u).max(), np.abs(fast.xi).max()
+    grown = tracemalloc.get_traced_memory()[0] - before
+    tracemalloc.stop()
+    assert grown < 2048, grown
+    assert log.rows == 1 and np.all(np.isfinite(torque))
+    assert (state.max_abs_torque, state.max_abs_xi) == (u_max[0], xi_max[0])  # as of the log instant
+    step.flush()
+    assert (state.max_abs_torque, state.max_abs_xi) == (u_max.max(), xi_max.max())
+    assert u_max.max() > u_max[0]
