@@ -87,8 +87,6 @@ class AttitudeModel:
         self.pin_data = self.pin_model.createData()
         self.set_parameters(theta, mass)
         self._q0 = pin.neutral(self.pin_model)
-        self._v6 = np.zeros(6)
-        self._a6 = np.zeros(6)
 
     def set_parameters(self, theta: ArrayLike, mass: float) -> None:
         """Set the true inertia (THETA_NAMES order) and mass of the Pinocchio body."""
@@ -103,14 +101,12 @@ class AttitudeModel:
         """Rows of Pinocchio's joint-torque regressor for the rotation: R(omega, alpha) theta =
         J alpha + omega x J omega, shape (N, 3, 6)."""
         omega = np.atleast_2d(np.asarray(omega, dtype=float))
-        alpha = np.atleast_2d(np.asarray(alpha, dtype=float))
-        out = np.empty(omega.shape[:1] + (3, 6))
-        m, d, v6, a6 = self.pin_model, self.pin_data, self._v6, self._a6
-        for k in range(len(omega)):
-            v6[3:] = omega[k]
-            a6[3:] = alpha[k]
-            out[k] = pin.computeJointTorqueRegressor(m, d, self._q0, v6, a6)[3:, _PIN_COLUMNS]
-        return out
+        va = np.zeros((2, len(omega), 6))  # the free-flyer velocities and accelerations, angular part
+        va[0, :, 3:] = omega
+        va[1, :, 3:] = alpha
+        m, d, q0, regressor = self.pin_model, self.pin_data, self._q0, pin.computeJointTorqueRegressor
+        full = np.stack([regressor(m, d, q0, v6, a6) for v6, a6 in zip(*map(list, va), strict=True)])
+        return full[:, 3:, _PIN_COLUMNS]
 
     def body_inertia(self) -> Array:
         """J from Pinocchio's composite-rigid-body algorithm (angular block of the 6x6 inertia)."""
@@ -122,25 +118,28 @@ class AttitudeModel:
         Zi = Z_inv(q)
         return np.swapaxes(Zi, -1, -2) @ self.body_inertia() @ Zi
 
-    def _coriolis_regressor(self, q: Array, x: Array, accel: Array) -> Array:
+    def _coriolis_regressor(self, q: Array, x: Array, accel: Array, Zi: Array) -> Array:
         """Regressor of Z^T-mapped body dynamics at MRP rate x plus MRP acceleration term:
-        Q(q, x) + M(q) accel = Z^-T (J alpha + omega x J omega)."""
-        Zi = Z_inv(q)
+        Q(q, x) + M(q) accel = Z^-T (J alpha + omega x J omega), with Zi = Z^-1(q)."""
         omega = np.einsum("...ij,...j->...i", Zi, x)
         # q_ddot = accel  =>  omega_dot = Z^-1 (accel - Z_dot omega)
         alpha = np.einsum(
             "...ij,...j->...i", Zi, accel - np.einsum("...ij,...j->...i", Z_dot(q, x), omega)
         )
-        return np.swapaxes(Zi, -1, -2) @ self.body_regressor(omega, alpha)
+        R = self.body_regressor(omega.reshape(-1, 3), alpha.reshape(-1, 3))
+        return np.swapaxes(Zi, -1, -2) @ R.reshape(omega.shape[:-1] + (3, 6))
 
     def regressor(self, q: ArrayLike, q_dot: ArrayLike, v: ArrayLike, v_dot: ArrayLike) -> Array:
         """Property 1 with four arguments: Y(q, q_dot, v, v_dot) theta = M(q) v_dot + C(q, q_dot) v,
         shape (N, 3, 6)."""
         q, qd, v, vd = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (q, q_dot, v, v_dot))
-        # Polarisation of the quadratic Coriolis term; M v_dot is split evenly across both calls.
-        plus = self._coriolis_regressor(q, qd + v, 2.0 * vd)
-        minus = self._coriolis_regressor(q, qd - v, -2.0 * vd)
-        return 0.25 * (plus - minus)
+        # Polarisation of the quadratic Coriolis term; M v_dot is split evenly across both halves, which
+        # go through one batch of 2N (one NumPy call per step, not two).
+        n = len(q)
+        q2 = np.broadcast_to(q, (2,) + q.shape)
+        both = self._coriolis_regressor(q2, np.stack([qd + v, qd - v]), np.stack([2.0 * vd, -2.0 * vd]),
+                                        np.broadcast_to(Z_inv(q), (2, n, 3, 3)))
+        return 0.25 * (both[0] - both[1])
 
     def coriolis_matrix(self, q: ArrayLike, q_dot: ArrayLike) -> Array:
         """C(q, q_dot) (Christoffel symbols), shape (N, 3, 3): column k is Y(q, q_dot, e_k, 0) theta."""

@@ -27,10 +27,12 @@ class PPCGains:
 
 def segment_sum(values: Array, graph: Graph) -> Array:
     """Sum edge rows into their receiving agent: out[i] = sum over edges e with dst[e] = i."""
+    starts = graph.ptr[:-1]
+    has = np.diff(graph.ptr) > 0
+    if has.all():  # every agent has neighbours (the usual case): no masking needed
+        return np.add.reduceat(values, starts, axis=0)
     out = np.zeros((graph.n,) + values.shape[1:])
     if len(values):
-        starts = graph.ptr[:-1]
-        has = np.diff(graph.ptr) > 0
         out[has] = np.add.reduceat(values, starts[has], axis=0)
     return out
 
@@ -81,6 +83,7 @@ class PPCController:
         self.theta_hat = np.array(theta_hat0, dtype=float).reshape(graph.n, -1)
         self.Gamma = np.broadcast_to(np.asarray(gains.Gamma, dtype=float), (self.theta_hat.shape[1],))
         self.x = np.array(x_init, dtype=float)  # branch reference for continuous MRPs
+        self._Zx = Z(self.x)
         n = graph.n
         self.e, self.xi, self.rho, self.tau, self.u = (np.zeros((n, 3)) for _ in range(5))
         self.a0 = graph.a0.copy()
@@ -88,7 +91,8 @@ class PPCController:
     def measure(self, quat: Array, omega: Array) -> tuple[Array, Array]:
         """Own attitude sensor (wxyz) and gyro to MRP x_i (continuous branch) and x_dot_i = Z omega."""
         self.x = quat_to_mrp(quat, reference=self.x)
-        x_dot = np.einsum("nij,nj->ni", Z(self.x), omega)
+        self._Zx = Z(self.x)  # update() maps the torque back with the same Z when it gets this x
+        x_dot = np.einsum("nij,nj->ni", self._Zx, omega)
         return self.x, x_dot
 
     def update(self, t: float, x: Array, x_dot: Array, rec: Received, x0: Array, x0_dot: Array,
@@ -100,10 +104,11 @@ class PPCController:
         e_dot = neighbourhood_rate(x_dot, rec, graph, x0_dot, self.a0)
         rho, rho_dot = self.envelope.rho(t), self.envelope.rho_dot(t)
         self.e, self.rho = e, rho
-        worst = np.unravel_index(np.argmax(np.abs(e / rho)), e.shape)
-        if not abs(e[worst] / rho[worst]) < 1.0:
-            self.xi = e / rho
-            raise EnvelopeBreach(t, int(worst[0]), int(worst[1]), float(e[worst] / rho[worst]))
+        xi = e / rho
+        if not np.max(np.abs(xi)) < 1.0:  # NaN included
+            worst = np.unravel_index(np.argmax(np.abs(xi)), e.shape)
+            self.xi = xi
+            raise EnvelopeBreach(t, int(worst[0]), int(worst[1]), float(xi[worst]))
         self.xi, v_d, v_d_dot = reference_velocity(e, e_dot, rho, rho_dot, g.kp)
         s = x_dot - v_d  # eq. (7b)
         Y = self.model.regressor(x, x_dot, v_d, v_d_dot)
@@ -111,5 +116,6 @@ class PPCController:
         consensus = segment_sum(rec.weight[:, None] * (self.theta_hat[graph.dst] - rec.theta_hat), graph)
         theta_dot = -self.Gamma * (np.einsum("nij,ni->nj", Y, s) + g.gamma * consensus)  # eq. (7d)
         self.theta_hat = self.theta_hat + self.dt * theta_dot
-        self.u = np.einsum("nji,nj->ni", Z(x), self.tau)  # tau = Z^-T u
+        Zx = self._Zx if x is self.x else Z(x)
+        self.u = np.einsum("nji,nj->ni", Zx, self.tau)  # tau = Z^-T u
         return self.u
