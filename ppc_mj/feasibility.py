@@ -64,20 +64,33 @@ def kappa(theta: Array, theta_hat: Array) -> float:
     return float(np.max(np.real(eig)))
 
 
+EXACT_MAX_AGENTS = 64  # above this, a Gershgorin bound replaces the dense eigenvalues
+_BATCH = 256  # time samples per batch of dense eigenvalue problems (bounded memory)
+
+
 def closed_loop_rate(graph: Graph, envelope: Envelope, kp: float, kap: float, t: Array) -> Array:
-    """Fastest eigenvalue modulus 4 K_p kappa |lambda|_max((L + A0) diag(1/rho_j(t)^2)) over axes j."""
-    W = graph.L_plus_A0
-    rho = envelope.rho(t)  # (T, N, 3)
+    """Fastest eigenvalue modulus 4 K_p kappa |lambda|_max((L + A0) diag(1/rho_j(t)^2)) over axes j.
+
+    Up to EXACT_MAX_AGENTS agents the eigenvalues are computed; for larger formations the column
+    Gershgorin bound max_i (1/rho_i^2) sum_k |W_ki| (W = L + A0) is used, which over-estimates the
+    rate (conservatively) and costs O(N) per instant instead of O(N^3)."""
+    W = graph.L_plus_A0 if graph.n <= EXACT_MAX_AGENTS else None
+    column = None if W is not None else np.bincount(graph.src, minlength=graph.n) + graph.degree + graph.a0
     out = np.zeros(len(t))
-    for axis in range(3):
-        inv2 = 1.0 / rho[:, :, axis] ** 2  # (T, N)
-        mats = W[None, :, :] * inv2[:, None, :]
-        out = np.maximum(out, np.max(np.abs(np.linalg.eigvals(mats)), axis=-1))
+    for start in range(0, len(t), _BATCH):
+        part = slice(start, start + _BATCH)
+        inv2 = 1.0 / envelope.rho(t[part]) ** 2  # (T, N, 3)
+        for axis in range(3):
+            if W is None:
+                lam = np.max(inv2[:, :, axis] * column, axis=-1)
+            else:
+                lam = np.max(np.abs(np.linalg.eigvals(W[None, :, :] * inv2[:, None, :, axis])), axis=-1)
+            out[part] = np.maximum(out[part], lam)
     return 4.0 * kp * kap * out
 
 
 def assess(graph: Graph, envelope: Envelope, kp: float, kap: float, control_period: float,
-           duration: float, samples: int = 4000) -> Feasibility:
+           duration: float, samples: int = 2000) -> Feasibility:
     """Predict whether a zero-order-held controller with this period holds the envelope until
     ``duration``, and what would make it hold."""
     t = np.linspace(0.0, duration, samples)

@@ -3,6 +3,7 @@ reruns, and memory that does not grow with the number of physics steps."""
 
 from __future__ import annotations
 
+import gc
 import json
 import signal
 import subprocess
@@ -162,10 +163,12 @@ def test_saved_scenario_reruns_identically(paper_scenario, tmp_path: Path):
 def test_memory_does_not_grow_with_physics_steps(paper_scenario):
     """After the log is allocated, stepping allocates nothing that stays: traced memory is flat."""
     scn = paper_scenario(1, {**FEASIBLE, "duration": 0.6})
+    simulate(scn)  # one-off costs (kernel compilation on a fresh checkout, lazy imports) come first
     current = []
     tracemalloc.start()
     try:
-        simulate(scn, on_sample=lambda log, rows: current.append(tracemalloc.get_traced_memory()[0]))
+        # collect cycles first: garbage that the collector has not reached yet is not kept memory
+        simulate(scn, on_sample=lambda log, rows: (gc.collect(), current.append(tracemalloc.get_traced_memory()[0])))
     finally:
         tracemalloc.stop()
     early, late = current[10], current[-1]  # 0.1 s and 0.6 s: 500 physics steps apart
