@@ -160,7 +160,7 @@ class Progress:
         self.last = now
         wall = now - self.start
         rtf = t / wall if wall > 0 else math.inf
-        eta = (self.duration - t) / rtf if rtf > 0 else math.inf
+        eta = max(self.duration - t, 0.0) / rtf if rtf > 0 else math.inf
         end = "\n" if final or not sys.stderr.isatty() else "\r"
         sys.stderr.write(f"  t = {t:8.2f} / {self.duration:g} s ({100 * t / self.duration:5.1f} %), "
                          f"{rtf:6.3f}x real time, ETA {eta:6.0f} s{end}")
