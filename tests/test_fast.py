@@ -172,7 +172,8 @@ def _compare_runs(ref, fast, record_property) -> None:
             worst = max(worst, float(np.nanmax(np.abs(b - a), initial=0.0) / max(1.0, np.nanmax(np.abs(a)))))
         else:
             np.testing.assert_array_equal(b, a)
-    for key in ("max_abs_xi", "max_abs_torque", "end_time", "final_max_abs_error", "parameter_error"):
+    for key in ("max_abs_xi", "max_abs_torque", "end_time", "final_max_abs_error", "parameter_error",
+                "max_torque_norm", "control_effort", "torque_total_variation"):
         assert fast.metrics[key] == pytest.approx(ref.metrics[key], rel=1e-9), key
     record_property("max_rel_err", worst)
 

@@ -44,11 +44,13 @@ C_X, C_XD, C_XIN, C_XDIN, C_E, C_RHO, C_XI, C_TAU, C_U, C_SPAN, C_OFF0 = range(0
 C_A0, C_VD, C_TH = 33, 34, 40  # v_d and v_d_dot at C_VD
 Q = len(THETA_NAMES)  # parameters per agent
 C_TDOT = C_TH + Q
-WIDTH = C_TDOT + Q
+C_UPREV = C_TDOT + Q  # the previous period's u, for the torque's total variation
+WIDTH = C_UPREV + 3
 BW = 6 + Q  # a broadcast: x, x_dot, theta_hat
 # Parameter block: scalars, unit edge weights (E), Gamma (Q).
-S_KP, S_KV, S_GAMMA, S_DT, S_DECAY, S_RHO_INF, S_MAX_XI, S_MAX_U, S_BREACH_XI, S_XI_NOW = range(10)
-P_ONES = 10
+(S_KP, S_KV, S_GAMMA, S_DT, S_DECAY, S_RHO_INF, S_MAX_XI, S_MAX_U, S_BREACH_XI, S_XI_NOW, S_MAX_NORM, S_EFFORT,
+ S_TV) = range(13)  # running effort figures as runner.reference_step accumulates them
+P_ONES = 13
 # Return codes of the kernels.
 OK, BREACH, NONFINITE = 0, 1, 2
 # Features of the body regressor: alpha_l (3) and omega_l omega_m for l <= m (6).
@@ -327,6 +329,16 @@ def _period(F: Array, T: Array, quat: Array, omega: Array, torque: Array, j: int
             torque[i, 0], torque[i, 1], torque[i, 2] = F[a], F[a + 1], F[a + 2]
     F[p + S_MAX_U] = max(F[p + S_MAX_U], big)
     F[p + S_MAX_XI] = max(F[p + S_MAX_XI], F[p + S_XI_NOW])
+    for i in range(n):  # effort figures of the commanded torque, as in runner.reference_step
+        a = oa + i * W
+        u0, u1, u2 = F[a + C_U], F[a + C_U + 1], F[a + C_U + 2]
+        norm2 = u0 * u0 + u1 * u1 + u2 * u2
+        F[p + S_MAX_NORM] = max(F[p + S_MAX_NORM], math.sqrt(norm2))
+        F[p + S_EFFORT] += norm2 * F[p + S_DT]
+        if c:
+            d0, d1, d2 = u0 - F[a + C_UPREV], u1 - F[a + C_UPREV + 1], u2 - F[a + C_UPREV + 2]
+            F[p + S_TV] += math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        F[a + C_UPREV], F[a + C_UPREV + 1], F[a + C_UPREV + 2] = u0, u1, u2
     return OK
 
 
@@ -466,6 +478,8 @@ class FastPPCController:
         def flush() -> None:
             state.max_abs_xi = max(state.max_abs_xi, float(P[S_MAX_XI]))
             state.max_abs_torque = max(state.max_abs_torque, float(P[S_MAX_U]))
+            state.max_torque_norm, state.effort, state.torque_variation = (
+                float(P[S_MAX_NORM]), float(P[S_EFFORT]), float(P[S_TV]))
 
         def step(k: int, j: int, t: float, log_now: bool) -> None:
             x0 = leader_chunk["x0"]
