@@ -173,6 +173,19 @@ class Plant:
 
 
 @contextlib.contextmanager
+def captured_warnings() -> Iterator[list[str]]:
+    """Collect MuJoCo's warning texts instead of letting it print them (and write MUJOCO_LOG.TXT), so a
+    run can report them in its status; the previous handler is restored however the block ends."""
+    previous = mujoco.get_mju_user_warning()
+    messages: list[str] = []
+    mujoco.set_mju_user_warning(messages.append)
+    try:
+        yield messages
+    finally:
+        mujoco.set_mju_user_warning(previous)
+
+
+@contextlib.contextmanager
 def control_callback(callback: Callable[[mujoco.MjModel, mujoco.MjData], None]) -> Iterator[None]:
     """Install ``callback`` as MuJoCo's control callback for the duration of the block; the previous
     callback is restored however the block ends (the callback is process-global)."""

@@ -27,7 +27,7 @@ from .faults import Impairments
 from .feasibility import Feasibility, assess, kappa
 from .model import THETA_NAMES
 from .network import Network
-from .plant import Plant, control_callback
+from .plant import Plant, captured_warnings, control_callback
 from .scenario import Scenario
 
 SERIES = ("quat", "omega", "e", "rho", "u", "tau", "theta_hat", "xi")
@@ -215,7 +215,7 @@ def simulate(scn: Scenario, quiet: bool = True, on_sample: Callable[[Log, int], 
     progress = Progress(scn.duration, quiet)
     wall0 = time.perf_counter()
     done = 0
-    with control_callback(callback):
+    with control_callback(callback), captured_warnings() as mujoco_warnings:
         try:
             while done < steps and not state.halted:
                 chunk = min(spl, steps - done)
@@ -227,9 +227,8 @@ def simulate(scn: Scenario, quiet: bool = True, on_sample: Callable[[Log, int], 
                 chunk_first[0] = k0
                 plant.step(chunk)
                 done += chunk
-                warnings = plant.warnings()
-                if warnings and not state.halted:
-                    _halt(state, "diverged", f"MuJoCo reported {', '.join(warnings)}", done * scn.timestep)
+                if mujoco_warnings and not state.halted:
+                    _halt(state, "diverged", f"MuJoCo: {mujoco_warnings[0]}", done * scn.timestep)
                 if not state.halted and not np.all(np.isfinite(plant.data.qvel)):
                     _halt(state, "diverged", "non-finite state", done * scn.timestep)
                 if on_sample is not None:
@@ -248,6 +247,8 @@ def simulate(scn: Scenario, quiet: bool = True, on_sample: Callable[[Log, int], 
     series["theta_names"] = np.array(THETA_NAMES)
     metrics = compute_metrics(scn, series, state, feas, done, wall)
     metrics["faults"] = imp.report()
+    # After a halt the rest of the chunk is stepped unpowered; warnings from it are kept, not shown.
+    metrics["mujoco_warnings"] = mujoco_warnings[:10]
     return RunResult(state.status, state.message, metrics, series, feas)
 
 

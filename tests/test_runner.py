@@ -233,3 +233,26 @@ def test_1khz_with_paper_rho_inf_is_predicted_infeasible_and_breaches_near_the_p
     s = result.series
     held = s["t"] < feas.predicted_failure_time - 2.0
     assert np.all(np.abs(s["e"][held]) < s["rho"][held])
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+def test_mujoco_instability_ends_the_run_as_diverged_with_its_text(paper_scenario, monkeypatch, capfd):
+    """A controller that commands an absurd (finite) torque after 0.2 s: MuJoCo flags the control as
+    unstable; the run ends "diverged" at that chunk with MuJoCo's own message, which is captured (not
+    printed, no MUJOCO_LOG.TXT) and kept in metrics.json."""
+    original = PPCController.update
+
+    def absurd(self, t, *args, **kwargs):
+        u = original(self, t, *args, **kwargs)
+        return u * 1e200 if t > 0.2 else u
+
+    monkeypatch.setattr(PPCController, "update", absurd)
+    scn = paper_scenario(1, {"duration": 0.5, "controller.backend": "reference",
+                             "controller.performance.rho_inf": 0.2})
+    result = simulate(scn)
+    assert result.status == "diverged"
+    assert result.message.startswith("MuJoCo: ") and "CTRL" in result.message
+    assert 0.2 < result.metrics["end_time"] <= 0.22
+    assert result.metrics["mujoco_warnings"] and "unstable" in result.metrics["mujoco_warnings"][0]
+    assert np.all(np.isfinite(result.series["q"]))
+    assert "WARNING" not in capfd.readouterr().err
