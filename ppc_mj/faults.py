@@ -32,7 +32,10 @@ class Impairments:
         self.alive = np.ones((0, n))
 
     def chunk(self, t: Array) -> None:
-        """Draw/evaluate the impairments at the control instants ``t`` of the next chunk."""
+        """Draw/evaluate the impairments at the control instants ``t`` of the next chunk (nothing to do
+        when no fault is on: the control paths read these tables only while ``active``)."""
+        if not self.active:
+            return
         f, count = self.faults, len(t)
         self.att_noise = (self.rng.normal(scale=f.attitude_noise, size=(count, self.n, 3))
                           if f.attitude_noise else np.zeros((count, self.n, 3)))

@@ -36,11 +36,12 @@ class Network:
         self._sent: list[tuple] = []
         self._sent_s: list[Array] = []
 
-    def _delayed(self, queue: list, sent: object) -> object:
-        """The broadcast sent ``delay`` periods ago (the oldest until that many exist)."""
+    def _delayed(self, queue: list, sent: tuple[Array, ...]) -> tuple[Array, ...]:
+        """The broadcast sent ``delay`` periods ago (the oldest until that many exist). Only a delayed
+        link keeps copies: without delay the gather by ``src`` below copies anyway."""
         if not self.delay:
             return sent
-        queue.append(sent)
+        queue.append(tuple(a.copy() for a in sent))
         if len(queue) > self.delay + 1:
             queue.pop(0)
         return queue[0]
@@ -49,11 +50,11 @@ class Network:
                  weight: Array | None = None) -> Received:
         """Deliver each agent's broadcast (own MRP, rate, estimate) to the agents that listen to it."""
         src = self.graph.src
-        x, x_dot, theta_hat = self._delayed(self._sent, (x.copy(), x_dot.copy(), theta_hat.copy()))
+        x, x_dot, theta_hat = self._delayed(self._sent, (x, x_dot, theta_hat))
         w = self.weight if weight is None else weight
         return Received(x[src], x_dot[src], theta_hat[src], w)
 
     def exchange_s(self, s: Array) -> Array:
         """A second round within the same control period: each agent's velocity error s_i, computed
         from its own neighbourhood error, over the same links and with the same delay; (E, 3)."""
-        return self._delayed(self._sent_s, s.copy())[self.graph.src]
+        return self._delayed(self._sent_s, (s,))[0][self.graph.src]

@@ -283,9 +283,10 @@ def reference_step(scn: Scenario, controller: Any, plant: Plant, leader: dict[st
         if not np.all(np.isfinite(u)):
             raise Diverged(f"non-finite torque at t = {t:.6f} s")
         torque[:] = u * imp.alive[j][:, None] if imp.active else u
-        state.max_abs_xi = max(state.max_abs_xi, float(np.max(np.abs(controller.xi))))
+        xi_max = float(np.max(np.abs(controller.xi)))
+        state.max_abs_xi = max(state.max_abs_xi, xi_max)
         state.max_abs_torque = max(state.max_abs_torque, float(np.max(np.abs(u))))
-        if state.first_violation_time is None and not np.max(np.abs(controller.xi)) < 1.0:
+        if state.first_violation_time is None and not xi_max < 1.0:
             state.first_violation_time = t  # only controllers without a barrier get here: a result
         norm = np.sqrt(np.sum(u * u, axis=1))
         state.max_torque_norm = max(state.max_torque_norm, float(norm.max()))
