@@ -7,16 +7,22 @@ ended early (breach, divergence, controller error), 130 interrupted.
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
-from .errors import PPCError
+from .api import load_scenario, simulate
+from .errors import EXIT_BAD_INPUT, EXIT_EARLY, EXIT_INTERRUPTED, EXIT_OK, PPCError
+from .outputs import figures, recording
+from .outputs.files import output_dir, save
+from .scenario.analysis import feasibility
+from .scenario.faults import Impairments
+from .studies import compare, sweep
 
-EXIT_OK, EXIT_BAD_INPUT, EXIT_EARLY, EXIT_INTERRUPTED = 0, 2, 3, 130
+__all__ = ["EXIT_BAD_INPUT", "EXIT_EARLY", "EXIT_INTERRUPTED", "EXIT_OK", "build_parser", "main"]
 # Modules that add sub-commands of their own through ``register(subparsers)``.
-COMMAND_MODULES: tuple[str, ...] = ("sweep", "recording", "figures", "compare")
+COMMAND_MODULES = (sweep, recording, figures, compare)
 
 
 def _scenario_args(p: argparse.ArgumentParser) -> None:
@@ -28,63 +34,52 @@ def _scenario_args(p: argparse.ArgumentParser) -> None:
 
 def load(args: argparse.Namespace):
     """The scenario named on the command line, with --duration and --set applied."""
-    from .scenario import load_scenario
-
     overrides = list(args.overrides)
     if args.duration is not None:
         overrides.append(f"duration={args.duration!r}")
     return load_scenario(args.scenario, overrides)
 
 
-def output_dir(out: Path | None, name: str, force: bool) -> Path:
-    """The run folder; an existing non-empty one is never overwritten silently."""
-    path = out if out is not None else Path("runs") / name
-    if path.exists() and any(path.iterdir()) and not force:
-        raise PPCError(f"--out: {path} already holds results; pass --force to overwrite them or choose "
-                       "another --out")
-    return path
-
-
 def cmd_validate(args: argparse.Namespace) -> int:
-    from .controllers import check_controller
-    from .faults import link_loss_warnings
-    from .runner import feasibility
-
     scn = load(args)
-    check_controller(scn.controller)
     feas = feasibility(scn)
     print(f"{args.scenario}: valid ({scn.n} spacecraft, {scn.steps} steps, controller {scn.controller.type}/"
           f"{scn.controller.backend}, sigma_min(L+A0) = {scn.graph.sigma_min:.4g} "
           f"(topology-free bound {scn.graph.sigma_min_lower_bound:.3g}))")
     if scn.controller.type == "ppc":  # the stiffness estimate is PPC's (its log barrier)
         print(("" if feas.feasible else "warning: ") + feas.message())
-    for line in link_loss_warnings(scn):
+    for line in warnings(scn):
         print(line)
     return EXIT_OK
 
 
+def warnings(scn: Any) -> list[str]:
+    """What to say before a run: link-loss windows during which Assumption A fails."""
+    return Impairments(scn.faults, scn.graph, scn.n, scn.control_period, scn.seed).warnings()
+
+
 def summary_lines(metrics: dict) -> list[str]:
-    """A short human summary of a run's metrics."""
-    m = metrics
-    lines = [f"status: {m['status']}" + (f" ({m['message']})" if m.get("message") else ""),
-             f"  end time {m['end_time']:.3f} s of {m['duration']:g} s, {m['steps']} steps, "
-             f"wall {m['wall_time_s']:.1f} s ({m['real_time_factor']:.3g}x real time)",
-             f"  max |xi| {m['max_abs_xi']:.4f}  envelope violated: {m['envelope_violated']}",
-             f"  final max |e| {m['final_max_abs_error']:.3g}  max |u| {m['max_abs_torque']:.3g}",
-             f"  consensus spread {m['consensus_spread']:.3g}  parameter error {m['parameter_error']:.3g}"]
-    return lines
+    """A short human summary of a run's metrics ('-' where a figure does not apply)."""
+    m = {k: ("-" if v is None else v) for k, v in metrics.items()}
+
+    def g(key: str, fmt: str) -> str:
+        return m[key] if m[key] == "-" else format(m[key], fmt)
+
+    return [f"status: {m['status']}" + (f" ({m['message']})" if m.get("message") else ""),
+            f"  end time {m['end_time']:.3f} s of {m['duration']:g} s, {m['steps']} steps, "
+            f"wall {m['wall_time_s']:.1f} s ({g('real_time_factor', '.3g')}x real time)",
+            f"  max |xi| {m['max_abs_xi']:.4f}  envelope violated: {m['envelope_violated']}",
+            f"  final max |e| {g('final_max_abs_error', '.3g')}  max |u_B| {m['max_abs_u_B']:.3g}",
+            f"  consensus spread {g('consensus_spread', '.3g')}  parameter error {g('parameter_error', '.3g')}"]
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .faults import link_loss_warnings
-    from .runner import feasibility, save, simulate
-
     scn = load(args)
     out = output_dir(args.out, scn.name, args.force)
     feas = feasibility(scn)
-    if not feas.feasible and scn.controller.type == "ppc":
+    if not feas.feasible and scn.controller.type == "ppc":  # the stiffness estimate is PPC's (its log barrier)
         print(f"warning: {feas.message()}", file=sys.stderr)
-    for line in link_loss_warnings(scn):
+    for line in warnings(scn):
         print(line, file=sys.stderr)
     if not args.quiet:
         print(f"running {scn.name}: {scn.n} spacecraft, {scn.duration:g} s, timestep {scn.timestep:g} s "
@@ -92,17 +87,13 @@ def cmd_run(args: argparse.Namespace) -> int:
               file=sys.stderr)
     live = None
     if args.spawn or args.connect:
-        from .recording import open_live
-
-        live = open_live(scn, args.spawn, args.connect)  # fails here, before the run, if no viewer answers
+        live = recording.open_live(scn, args.spawn, args.connect)  # fails here, before the run, if no viewer answers
     result = simulate(scn, quiet=args.quiet, on_sample=live)
     save(result, scn, out)
     if live is not None:
         live.close(result)
     if not args.no_recording:
-        from .recording import RECORDING_FILE, write_recording
-
-        write_recording(result, scn, out / RECORDING_FILE)
+        recording.write_recording(result, scn, out / recording.RECORDING_FILE)
     for line in summary_lines(result.metrics):
         print(line)
     print(f"results in {out}/")
@@ -129,7 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
     _scenario_args(p)
     p.set_defaults(func=cmd_validate)
     for module in COMMAND_MODULES:
-        importlib.import_module(f"ppc_mj.{module}").register(sub)
+        module.register(sub)
     return parser
 
 

@@ -31,3 +31,11 @@ class EnvelopeBreach(PPCError):
 
 class Diverged(PPCError):
     """The simulated state became non-finite or MuJoCo flagged it unstable."""
+
+
+class ControllerError(PPCError):
+    """A controller could not be found or built, or returned a command of the wrong form."""
+
+
+# Exit codes of the command line (and of the studies that end like a run).
+EXIT_OK, EXIT_BAD_INPUT, EXIT_EARLY, EXIT_INTERRUPTED = 0, 2, 3, 130

@@ -1,98 +1,77 @@
-"""Distributed controllers. None of them imports MuJoCo: they see their own sensor readings and their
-neighbours' broadcasts only."""
+"""Distributed controllers behind one interface (``base.Controller``). None of them imports MuJoCo: they
+see their own sensor readings, their neighbours' broadcasts and the leader where they have access.
+
+Built-in types register themselves in ``CONTROLLERS`` when their module is imported; every module of this
+package is imported on first use, so a new built-in controller is one new file. Anything else a scenario
+names is loaded by ``external``.
+"""
 
 from __future__ import annotations
 
-import difflib
-from dataclasses import fields
+import importlib
+import pkgutil
 from typing import Any
 
-import numpy as np
-
-from ..envelope import Envelope
 from ..errors import ScenarioError
-from ..model import THETA_NAMES, AttitudeModel
+from ..maths.envelope import Envelope
+from ..maths.model import AttitudeModel
+from .base import CONTROLLERS, NOMINAL_THETA, Controller, ControllerSetup, default_backend, read_gains, read_options
+from .external import load_external
 
-# The controller's model knows the structure of the dynamics, not the true inertia: the regressor does
-# not depend on theta, so any valid inertia serves for the Pinocchio body.
-NOMINAL_THETA = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
-
-
-def check_controller(spec: Any) -> tuple[Any, dict[str, Any]]:
-    """Validate a controller section (type, backend, gains, options) without building anything;
-    returns the gains dataclass and the options. Raises ScenarioError naming the key."""
-    if spec.type == "ppc":
-        from .ppc import PPCGains
-
-        options = _options(spec, {})
-        return _gains(spec, PPCGains), options
-    if spec.type in ("chung2009", "smc"):
-        if spec.backend != "reference":
-            raise ScenarioError(f"controller.backend: '{spec.backend}' exists for ppc only; set "
-                                f"controller.backend: reference for {spec.type}")
-        if spec.type == "chung2009":
-            from .chung2009 import LEADER_KNOWLEDGE, Chung2009Gains
-
-            options = _options(spec, {"leader_knowledge": LEADER_KNOWLEDGE})
-            return _gains(spec, Chung2009Gains), options
-        from .smc import SMCGains
-
-        options = _options(spec, {})
-        return _gains(spec, SMCGains), options
-    raise ScenarioError(f"controller.type: '{spec.type}' is not available yet")
+_SKIP = {"base", "external"}
 
 
-def build_controller(scn: Any, envelope: Envelope) -> Any:
-    """The controller a scenario asks for, with its backend."""
-    spec = scn.controller
-    gains, options = check_controller(spec)
-    args = (scn.graph, envelope, gains, AttitudeModel(NOMINAL_THETA), spec.theta_hat0, scn.control_period,
-            scn.x_init)
-    if spec.type == "ppc":
-        if spec.backend == "fast":
-            from .fast import FastPPCController
-
-            return FastPPCController(*args)
-        from .ppc import PPCController
-
-        return PPCController(*args)
-    if spec.type == "chung2009":
-        from .chung2009 import Chung2009Controller
-
-        return Chung2009Controller(*args, **options)
-    from .smc import SlidingModeController
-
-    return SlidingModeController(*args)
+def registered() -> dict[str, dict[str, type[Controller]]]:
+    """Every built-in controller type and its backends (importing the package's modules once)."""
+    if not getattr(registered, "done", False):
+        for info in pkgutil.iter_modules(__path__):
+            if info.name not in _SKIP:
+                importlib.import_module(f"{__name__}.{info.name}")
+        registered.done = True
+    return dict(CONTROLLERS.items())
 
 
-def _gains(spec: Any, cls: type) -> Any:
-    """The gains dataclass ``cls`` from controller.gains; unknown keys and misshapen values are
-    ScenarioErrors naming the key. Only Gamma may be a list (one value per parameter)."""
-    known = [f.name for f in fields(cls)]
-    values = {}
-    for k, v in spec.gains.items():
-        key = f"controller.gains.{k}"
-        if k not in known:
-            hint = difflib.get_close_matches(str(k), known, n=1)
-            tip = f"; did you mean '{hint[0]}'?" if hint else ""
-            raise ScenarioError(f"{key}: not a {spec.type} gain (its gains: {known}){tip}")
-        if isinstance(v, list):
-            if k != "Gamma" or len(v) != len(THETA_NAMES):
-                what = f"one number or {len(THETA_NAMES)}, one per {THETA_NAMES}" if k == "Gamma" else "one number"
-                raise ScenarioError(f"{key}: expected {what}, got a list of {len(v)}")
-            values[k] = tuple(float(x) for x in v)
-        else:
-            values[k] = float(v)
-    return cls(**values)
+def controller_class(spec: Any) -> type[Controller]:
+    """The class a controller section names, with its backend; ScenarioError/ControllerError name the key."""
+    types = registered()
+    if spec.type in types:
+        backends = types[spec.type]
+        backend = spec.backend or default_backend(backends)
+        if backend not in backends:
+            raise ScenarioError(f"controller.backend: '{backend}' is not a backend of {spec.type} (its backends: "
+                                f"{list(backends)}); set controller.backend: {default_backend(backends)}")
+        return backends[backend]
+    # A controller from outside the package is its own (single) backend: controller.backend chooses among a
+    # registered type's backends only, so a scenario's backend key does not stand in the way of a swap.
+    return load_external(spec.type)
 
 
-def _options(spec: Any, allowed: dict[str, tuple[str, ...]]) -> dict[str, Any]:
-    """Controller-specific keys of the controller section (kept by the scenario loader in
-    ``options``), checked against what this controller type accepts."""
-    for k, v in spec.options.items():
-        if k not in allowed:
-            known = f" (its options: {sorted(allowed)})" if allowed else " (it takes none)"
-            raise ScenarioError(f"controller.{k}: not a key of controller type '{spec.type}'{known}")
-        if v not in allowed[k]:
-            raise ScenarioError(f"controller.{k}: '{v}' is not one of {list(allowed[k])}")
-    return dict(spec.options)
+def check_controller(spec: Any) -> tuple[type[Controller], Any, dict[str, Any]]:
+    """Validate a controller section without building anything: (class, gains, options)."""
+    cls = controller_class(spec)
+    return cls, read_gains(cls, spec.gains, spec.type), read_options(cls, spec.options, spec.type)
+
+
+def build_controller(scn: Any, envelope: Envelope) -> Controller:
+    """The controller a scenario asks for, built from its setup."""
+    cls, gains, options = check_controller(scn.controller)
+    setup = ControllerSetup(scn.n, scn.graph, cls.leader_access(scn.graph, options), scn.control_period, gains,
+                            options, AttitudeModel(NOMINAL_THETA), scn.controller.theta_hat0, envelope)
+    return cls(setup)
+
+
+def controller_name(controller: Controller) -> str:
+    """The registered name of a controller instance, else its module:class."""
+    cls = type(controller)
+    return cls.name or f"{cls.__module__}:{cls.__qualname__}"
+
+
+def controller_type(name: str, where: str = "controller.type") -> type[Controller]:
+    """The class of a controller type by name (its default backend) or file/module reference."""
+    types = registered()
+    if name in types:
+        return types[name][default_backend(types[name])]
+    try:
+        return load_external(name)
+    except Exception as exc:
+        raise ScenarioError(f"{where}: {exc}") from None

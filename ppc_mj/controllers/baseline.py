@@ -4,43 +4,33 @@ baseline leaving the envelope is a result, not an error)."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 
-from ..attitude import Array, Z
-from ..envelope import Envelope
-from ..graph import Graph
-from ..model import AttitudeModel
-from ..network import Received
-from .ppc import PPCController, neighbourhood_error, neighbourhood_rate
+from ..maths.attitude import Array, Z
+from ..maths.formation import neighbourhood_error
+from .base import Controller, ControllerSetup, Inbox, LeaderView, Measurement
 
 
-class BaselineController:
-    """Common state of a baseline: e (eq. 3), rho and xi = e / rho of the scenario's envelope, tau, u and
-    theta_hat, all (N, ...) across agents."""
+class BaselineController(Controller):
+    """Common state of a baseline: theta_hat (N, Q) and the yardstick e (eq. 3), rho, xi = e / rho."""
 
-    name = "baseline"
-    measure = PPCController.measure  # the same sensors and continuous-MRP branch as PPC
+    def __init__(self, setup: ControllerSetup) -> None:
+        super().__init__(setup)
+        self.theta_hat = np.array(setup.theta_hat0, dtype=float).reshape(setup.n, -1)
 
-    def __init__(self, graph: Graph, envelope: Envelope, model: AttitudeModel, theta_hat0: Array, dt: float,
-                 x_init: Array) -> None:
-        self.graph, self.envelope, self.model, self.dt = graph, envelope, model, dt
-        self.theta_hat = np.array(theta_hat0, dtype=float).reshape(graph.n, -1)
-        self.x = np.array(x_init, dtype=float)  # branch reference for continuous MRPs
-        n = graph.n
-        self.e, self.xi, self.rho, self.tau, self.u = (np.zeros((n, 3)) for _ in range(5))
-        self.a0 = graph.a0.copy()
+    def yardstick(self, t: float, meas: Measurement, inbox: Inbox, leader: LeaderView) -> dict[str, Array]:
+        """Eq. (3) e_i and its rate from own and received states, rho(t) and xi = e / rho."""
+        e, e_dot = neighbourhood_error(self.setup.graph, meas.x, meas.x_dot, inbox["x"], inbox["x_dot"],
+                                       inbox.weight, leader.x0, leader.x0_dot)
+        rho = self.setup.envelope.rho(t)
+        return {"e": e, "e_dot": e_dot, "rho": rho, "xi": e / rho}
 
-    def yardstick(self, t: float, x: Array, x_dot: Array, rec: Received, x0: Array,
-                  x0_dot: Array) -> tuple[Array, Array]:
-        """Eq. (3) e_i and its rate from own and received states; records rho(t) and xi = e / rho."""
-        e = neighbourhood_error(x, rec, self.graph, x0, self.a0)
-        e_dot = neighbourhood_rate(x_dot, rec, self.graph, x0_dot, self.a0)
-        self.e, self.rho = e, self.envelope.rho(t)
-        self.xi = e / self.rho
-        return e, e_dot
+    @staticmethod
+    def body_torque(x: Array, tau: Array) -> Array:
+        """u_B = Z^T tau (tau = Z^-T u_B of eq. 20): the body torque the actuators apply."""
+        return np.einsum("nji,nj->ni", Z(x), tau)
 
-    def body_torque(self, x: Array, tau: Array) -> Array:
-        """u = Z^T tau (tau = Z^-T u of eq. 20): the body torque the actuators apply."""
-        self.tau = tau
-        self.u = np.einsum("nji,nj->ni", Z(x), tau)
-        return self.u
+    def state(self) -> Mapping[str, Array]:
+        return {"theta_hat": self.theta_hat}

@@ -19,17 +19,17 @@ formation (eq. 5).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from ..attitude import Array
-from ..envelope import Envelope
-from ..graph import Graph
-from ..model import AttitudeModel
-from ..network import Received
+from ..maths.attitude import Array
+from ..maths.formation import segment_sum
+from ..maths.graph import Graph
+from .base import Command, ControllerSetup, Inbox, LeaderView, Measurement, register
 from .baseline import BaselineController
-from .ppc import segment_sum
 
 LEADER_KNOWLEDGE = ("neighbours", "all")  # what a follower knows of the leader
 
@@ -44,47 +44,53 @@ class Chung2009Gains:
     Gamma: float | tuple[float, ...] = 0.06
 
 
+@register
 class Chung2009Controller(BaselineController):
     """The adaptive synchronisation law above for all agents at once; theta_hat integrated by explicit
-    Euler at the control period, as in PPC."""
+    Euler at the control period, as in PPC. Two exchange rounds: the states, then s_i."""
 
     name = "chung2009"
+    Gains = Chung2009Gains
+    options = {"leader_knowledge": LEADER_KNOWLEDGE}
+    search_ranges = {"lam": (0.1, 10.0), "k1": (0.5, 50.0), "k2": (0.05, 20.0), "Gamma": (1e-3, 1.0)}
+    rounds = 2
 
-    def __init__(self, graph: Graph, envelope: Envelope, gains: Chung2009Gains, model: AttitudeModel,
-                 theta_hat0: Array, dt: float, x_init: Array, leader_knowledge: str = "neighbours") -> None:
-        super().__init__(graph, envelope, model, theta_hat0, dt, x_init)
-        if leader_knowledge not in LEADER_KNOWLEDGE:
-            raise ValueError(f"leader_knowledge must be one of {LEADER_KNOWLEDGE}, got {leader_knowledge!r}")
-        self.gains, self.leader_knowledge = gains, leader_knowledge
-        self.Gamma = np.broadcast_to(np.asarray(gains.Gamma, dtype=float), (self.theta_hat.shape[1],))
-        self.c = graph.formation_offsets()  # c_i: agent i's desired attitude is x0 - c_i
-        self.s = np.zeros((graph.n, 3))
-        self._reference: tuple[float, Array, Array] | None = None  # (t, q_dot_r, q_ddot_r) of this period
+    def __init__(self, setup: ControllerSetup) -> None:
+        super().__init__(setup)
+        self.gains = setup.gains
+        self.leader_knowledge = setup.options.get("leader_knowledge", "neighbours")
+        self.Gamma = np.broadcast_to(np.asarray(self.gains.Gamma, dtype=float), (self.theta_hat.shape[1],))
+        self.c = setup.graph.formation_offsets()  # c_i: agent i's desired attitude is x0 - c_i
+        self._period: dict[str, Any] = {}
 
-    def velocity_error(self, t: float, x: Array, x_dot: Array, rec: Received, x0: Array, x0_dot: Array,
-                       x0_ddot: Array) -> Array:
-        """First round of a period: s_i = q_dot_i - q_dot_r,i (N, 3), to be broadcast to the neighbours."""
-        e, e_dot = self.yardstick(t, x, x_dot, rec, x0, x0_dot)
-        lam = self.gains.lam
+    @classmethod
+    def leader_access(cls, graph: Graph, options: Mapping[str, Any]) -> Array:
+        """``leader_knowledge: all`` is the published variant in which every follower knows the leader."""
+        return np.ones(graph.n, dtype=bool) if options.get("leader_knowledge") == "all" else graph.a0 > 0
+
+    def broadcast(self, round: int, t: float, meas: Measurement, inbox: Inbox,
+                  leader: LeaderView) -> Mapping[str, Array]:
+        """Round 0: own x, x_dot. Round 1: s_i = q_dot_i - q_dot_r,i from the agent's neighbourhood error."""
+        if round == 0:
+            return super().broadcast(round, t, meas, inbox, leader)
+        y = self.yardstick(t, meas, inbox, leader)
+        lam, x, x_dot = self.gains.lam, meas.x, meas.x_dot
         if self.leader_knowledge == "all":
-            qr_dot = x0_dot - lam * (x - (x0 - self.c))
-            qr_ddot = x0_ddot - lam * (x_dot - x0_dot)
+            qr_dot = leader.x0_dot - lam * (x - (leader.x0 - self.c))
+            qr_ddot = leader.x0_ddot - lam * (x_dot - leader.x0_dot)
         else:
-            qr_dot, qr_ddot = -lam * e, -lam * e_dot
-        self._reference = (t, qr_dot, qr_ddot)
-        self.s = x_dot - qr_dot
-        return self.s
+            qr_dot, qr_ddot = -lam * y["e"], -lam * y["e_dot"]
+        s = x_dot - qr_dot
+        self._period = {"t": t, "qr_dot": qr_dot, "qr_ddot": qr_ddot, "s": s, **y}
+        return {"s": s}
 
-    def update(self, t: float, x: Array, x_dot: Array, rec: Received, x0: Array, x0_dot: Array,
-               x0_ddot: Array) -> Array:
-        """Second round: body torques u (N, 3) from own s_i and the received s_j; advances theta_hat."""
-        if self._reference is None or self._reference[0] != t or rec.s is None:
-            raise RuntimeError("chung2009 needs this period's s_i and its neighbours' s_j: call "
-                               "velocity_error() and deliver the broadcast as rec.s (Network.exchange_s) first")
-        g, graph, s = self.gains, self.graph, self.s
-        _, qr_dot, qr_ddot = self._reference
-        Y = self.model.regressor(x, x_dot, qr_dot, qr_ddot)
-        coupling = segment_sum(rec.weight[:, None] * (s[graph.dst] - rec.s), graph)
+    def command(self, t: float, meas: Measurement, inbox: Inbox, leader: LeaderView) -> Command:
+        """Body torques from own s_i and the received s_j; advances theta_hat."""
+        p, g, graph = self._period, self.gains, self.setup.graph
+        x, x_dot, s = meas.x, meas.x_dot, p["s"]
+        Y = self.setup.model.regressor(x, x_dot, p["qr_dot"], p["qr_ddot"])
+        coupling = segment_sum(inbox.weight[:, None] * (s[graph.dst] - inbox["s"]), graph)
         tau = np.einsum("nij,nj->ni", Y, self.theta_hat) - g.k1 * s - g.k2 * coupling
-        self.theta_hat = self.theta_hat - self.dt * self.Gamma * np.einsum("nij,ni->nj", Y, s)
-        return self.body_torque(x, tau)
+        self.theta_hat = self.theta_hat - self.setup.control_period * self.Gamma * np.einsum("nij,ni->nj", Y, s)
+        return Command(self.body_torque(x, tau), {"e": p["e"], "rho": p["rho"], "xi": p["xi"], "tau": tau,
+                                                  "theta_hat": self.theta_hat})

@@ -20,11 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..attitude import Array
-from ..envelope import Envelope
-from ..graph import Graph
-from ..model import AttitudeModel
-from ..network import Received
+from ..maths.attitude import Array
+from .base import Command, Inbox, LeaderView, Measurement, register
 from .baseline import BaselineController
 
 
@@ -46,23 +43,21 @@ def sat(s: Array, phi: float) -> Array:
     return np.clip(s / phi, -1.0, 1.0)
 
 
+@register
 class SlidingModeController(BaselineController):
     """The sliding-mode law above for all agents at once; theta_hat stays the initial estimate."""
 
     name = "smc"
+    Gains = SMCGains
+    search_ranges = {"lam": (0.1, 10.0), "k": (0.5, 50.0), "eta": (0.01, 5.0), "phi": (5e-3, 0.5)}
 
-    def __init__(self, graph: Graph, envelope: Envelope, gains: SMCGains, model: AttitudeModel,
-                 theta_hat0: Array, dt: float, x_init: Array) -> None:
-        super().__init__(graph, envelope, model, theta_hat0, dt, x_init)
-        self.gains = gains
-        self.s = np.zeros((graph.n, 3))
-
-    def update(self, t: float, x: Array, x_dot: Array, rec: Received, x0: Array, x0_dot: Array,
-               x0_ddot: Array | None = None) -> Array:
-        """One control period: body torques u (N, 3). Uses only the neighbourhood error and its rate."""
-        g = self.gains
-        e, e_dot = self.yardstick(t, x, x_dot, rec, x0, x0_dot)
-        self.s = e_dot + g.lam * e
-        Y = self.model.regressor(x, x_dot, -g.lam * e, -g.lam * e_dot)
-        tau = np.einsum("nij,nj->ni", Y, self.theta_hat) - g.k * self.s - g.eta * sat(self.s, g.phi)
-        return self.body_torque(x, tau)
+    def command(self, t: float, meas: Measurement, inbox: Inbox, leader: LeaderView) -> Command:
+        """Body torques from the neighbourhood error and its rate only."""
+        g = self.setup.gains
+        y = self.yardstick(t, meas, inbox, leader)
+        e, e_dot = y["e"], y["e_dot"]
+        s = e_dot + g.lam * e
+        Y = self.setup.model.regressor(meas.x, meas.x_dot, -g.lam * e, -g.lam * e_dot)
+        tau = np.einsum("nij,nj->ni", Y, self.theta_hat) - g.k * s - g.eta * sat(s, g.phi)
+        return Command(self.body_torque(meas.x, tau), {"e": e, "rho": y["rho"], "xi": y["xi"], "tau": tau,
+                                                       "theta_hat": self.theta_hat})

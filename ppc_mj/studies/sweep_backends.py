@@ -9,7 +9,7 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from .errors import PPCError
+from ..errors import PPCError
 
 Task = tuple[str, dict]
 Fn = Callable[[dict], dict[str, Any]]

@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import GraphError
 from .attitude import Array
-from .errors import GraphError
 
 
 @dataclass(frozen=True)

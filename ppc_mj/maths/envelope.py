@@ -7,8 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ..errors import ScenarioError
 from .attitude import Array
-from .errors import ScenarioError
 
 DEFAULT_RHO0_FACTOR = 2.0  # rho_ij(0) = max(factor |e_ij(0)|, floor) unless given explicitly
 DEFAULT_RHO0_FLOOR = 1.0

@@ -26,15 +26,17 @@ from typing import Any
 import numpy as np
 import yaml
 
-from .errors import PPCError, ScenarioError
-from .graph import Graph, random_balanced_digraph
-from .runner import atomic_write_bytes, simulate, write_json
-from .scenario import load_scenario, scenario_from_dict, set_path
+from ..api import load_scenario, scenario_from_dict, simulate
+from ..errors import EXIT_EARLY, EXIT_INTERRUPTED, EXIT_OK, PPCError, ScenarioError
+from ..maths.graph import Graph, random_balanced_digraph
+from ..metrics import evaluate
+from ..outputs.files import atomic_write_bytes, write_json
+from ..scenario.fields import set_path
 from .sweep_backends import run_local, run_ray
 
 DISTRIBUTIONS = ("uniform", "loguniform", "normal", "choice", "int")
 QUANTILES = (0.0, 0.05, 0.25, 0.5, 0.75, 0.95, 1.0)
-OUTCOMES = ("max_abs_xi", "settling_time", "max_abs_u", "max_norm_u", "consensus_spread", "parameter_error",
+OUTCOMES = ("max_abs_xi", "settling_time", "max_abs_u_B", "max_norm_u_B", "consensus_spread", "parameter_error",
             "estimate_convergence_time", "estimate_convergence_time_elementwise", "final_max_abs_error")
 COLUMNS = ("run_id", "sample", "variant", "status", "envelope_respected", *OUTCOMES, "first_violation_time",
            "end_time", "sigma_min", "required_control_rate_hz", "wall_time_s", "cpu_time_s", "error")
@@ -283,35 +285,19 @@ def make_sweep(base: Mapping[str, Any], samples: Any, seed: Any, vary: Sequence[
 
 
 # --- one run, in a worker -------------------------------------------------------------------------
-def settled_from(t: np.ndarray, inside: np.ndarray) -> float | None:
-    """First logged time from which ``inside`` holds at every later sample to the end (None if it
-    does not hold at the end)."""
-    if not len(t):
-        return None
-    stays = np.logical_and.accumulate(inside[::-1])[::-1]
-    return float(t[np.argmax(stays)]) if stays[-1] else None
-
-
 def run_sample(raw: dict) -> dict[str, Any]:
     """Validate and simulate one sample; never raises for a sample that goes wrong (the row says so)."""
     wall0, cpu0 = time.perf_counter(), time.process_time()
     try:
         scn = scenario_from_dict(raw)
         result = simulate(scn, quiet=True)
-        m, s = result.metrics, result.series
-        row = {k: m.get(k) for k in ("status", "max_abs_xi", "consensus_spread", "parameter_error",
-                                     "estimate_convergence_time", "estimate_convergence_time_elementwise",
-                                     "final_max_abs_error", "first_violation_time", "end_time", "sigma_min",
-                                     "required_control_rate_hz")}
+        m = result.metrics
+        row = {k: m.get(k) for k in ("status", *OUTCOMES, "first_violation_time", "end_time", "sigma_min",
+                                     "required_control_rate_hz") if k != "settling_time"}
         completed = result.status == "completed"
-        rho_inf = scn.controller.performance.rho_inf
-        row.update(
-            envelope_respected=bool(completed and not m["envelope_violated"]),
-            settling_time=settled_from(s["t"], np.all(np.abs(s["e"]) <= rho_inf, axis=(1, 2))) if completed else None,
-            max_abs_u=m["max_abs_torque"],
-            max_norm_u=float(np.nanmax(np.linalg.norm(s["u"], axis=-1))) if len(s["t"]) else None,
-            error=result.message or None,
-        )
+        row.update(envelope_respected=bool(completed and not m["envelope_violated"]),
+                   settling_time=evaluate(scn, result, result.extra["feasibility"], ["settling_time"])["settling_time"],
+                   error=result.message or None)
     except Exception as exc:  # an invalid sample or a crash in its set-up: recorded, the sweep goes on
         row = {"status": "error", "envelope_respected": False, "error": f"{type(exc).__name__}: {exc}"}
     row["wall_time_s"] = time.perf_counter() - wall0
@@ -545,13 +531,13 @@ def summarize(rows: Sequence[dict[str, Any]], total: int) -> dict[str, Any]:
 
 
 LABELS = {"max_abs_xi": "max |ξ| (envelope at 1)", "settling_time": "settling time into ρ∞ [s]",
-          "max_abs_u": "max |u| [N·m]", "max_norm_u": "max ‖u‖ (logged) [N·m]",
+          "max_abs_u_B": "max |u_B| [N·m]", "max_norm_u_B": "max ‖u_B‖ [N·m]",
           "consensus_spread": "final consensus spread ‖θ̂_i − θ̂_l‖",
           "parameter_error": "final parameter error ‖θ̂_i − θ‖/‖θ‖",
           "estimate_convergence_time": "‖θ̂_i − θ‖/‖θ‖ within 5 % after [s]",
           "estimate_convergence_time_elementwise": "every θ̂_ik within 5 % after [s]",
           "final_max_abs_error": "final max |e|"}
-LOG_AXES = ("max_abs_u", "max_norm_u", "parameter_error", "consensus_spread", "final_max_abs_error")
+LOG_AXES = ("max_abs_u_B", "max_norm_u_B", "parameter_error", "consensus_spread", "final_max_abs_error")
 
 
 def plot_sweep(out: str | Path) -> list[Path]:
@@ -641,8 +627,6 @@ def sweep_from_args(args: argparse.Namespace) -> Sweep:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from .cli import EXIT_EARLY, EXIT_INTERRUPTED, EXIT_OK
-
     sweep = sweep_from_args(args)
     out = args.out or Path("runs") / "sweeps" / (args.spec.stem if _is_sweep_file(args.spec) else sweep.base["name"])
     try:

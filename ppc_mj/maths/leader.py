@@ -1,15 +1,26 @@
-"""Virtual leader trajectories x0(t) in MRP, with analytic first and second derivatives."""
+"""Virtual leader trajectories x0(t) in MRP, with analytic first and second derivatives.
+
+Each leader type is a frozen dataclass registered in ``LEADERS`` under the name a scenario's
+``leader.type`` gives; its fields are the scenario keys (read by ``scenario.fields.read_params``), so a
+new leader is one class in this file.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ..registry import Registry
 from .attitude import Array
 
+LEADERS: Registry[type] = Registry("leader type")
+Vec3 = tuple[float, float, float]
 
+
+@LEADERS.register("cone")
 @dataclass(frozen=True)
 class Cone:
     """Section 4 leader: x0 = scale [sin a_s cos a_c, sin a_s sin a_c, cos a_s] with
@@ -42,18 +53,27 @@ class Cone:
 
 
 @dataclass(frozen=True)
+class SineTerm:
+    """One sinusoid per axis: amplitude_j sin(frequency_j t + phase_j)."""
+
+    amplitude: Vec3
+    frequency: Vec3  # [rad/s]
+    phase: Vec3 = (0.0, 0.0, 0.0)  # [rad]
+
+
+@LEADERS.register("multisine")
+@dataclass(frozen=True)
 class MultiSine:
     """Persistently exciting leader: x0_j(t) = offset_j + sum_k amplitude_kj sin(frequency_kj t + phase_kj)."""
 
-    offset: tuple[float, float, float]
-    amplitude: tuple[tuple[float, float, float], ...]  # (K, 3)
-    frequency: tuple[tuple[float, float, float], ...]  # (K, 3) [rad/s]
-    phase: tuple[tuple[float, float, float], ...]  # (K, 3) [rad]
+    terms: tuple[SineTerm, ...]
+    offset: Vec3 = (0.0, 0.0, 0.0)
 
     def evaluate(self, t: ArrayLike) -> tuple[Array, Array, Array]:
         """(x0, x0_dot, x0_ddot), each of shape t.shape + (3,)."""
         t = np.asarray(t, dtype=float)[..., None, None]
-        A, w, p = (np.asarray(v, dtype=float) for v in (self.amplitude, self.frequency, self.phase))
+        A, w, p = (np.asarray([getattr(term, k) for term in self.terms], dtype=float)
+                   for k in ("amplitude", "frequency", "phase"))
         arg = w * t + p
         x = np.asarray(self.offset) + (A * np.sin(arg)).sum(-2)
         xd = (A * w * np.cos(arg)).sum(-2)
@@ -61,11 +81,12 @@ class MultiSine:
         return x, xd, xdd
 
 
+@LEADERS.register("constant")
 @dataclass(frozen=True)
 class Constant:
     """A leader holding one attitude."""
 
-    value: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    value: Vec3 = (0.0, 0.0, 0.0)
 
     def evaluate(self, t: ArrayLike) -> tuple[Array, Array, Array]:
         """(x0, 0, 0), each of shape t.shape + (3,)."""
@@ -74,4 +95,9 @@ class Constant:
         return x, np.zeros_like(x), np.zeros_like(x)
 
 
-Leader = Cone | MultiSine | Constant
+class Leader(Protocol):
+    """What the loop needs of a leader: x0(t) with its first two derivatives."""
+
+    def evaluate(self, t: ArrayLike) -> tuple[Array, Array, Array]:
+        """(x0, x0_dot, x0_ddot), each of shape t.shape + (3,)."""
+        ...

@@ -23,12 +23,12 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike
 
+from ..errors import ModelError
 from .attitude import Array, Z_dot, Z_inv, skew
-from .errors import ModelError
 
-MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "spacecraft.xml"
+MODEL_PATH = Path(__file__).resolve().parents[2] / "models" / "spacecraft.xml"
 if not MODEL_PATH.exists():  # installed as a wheel: the models folder ships inside the package
-    MODEL_PATH = Path(__file__).resolve().parent / "models" / "spacecraft.xml"
+    MODEL_PATH = Path(__file__).resolve().parents[1] / "models" / "spacecraft.xml"
 
 THETA_NAMES: tuple[str, ...] = ("Jxx", "Jyy", "Jzz", "Jxy", "Jxz", "Jyz")
 # Pinocchio dynamic parameters: [m, mcx, mcy, mcz, Ixx, Ixy, Iyy, Ixz, Iyz, Izz].

@@ -26,10 +26,10 @@ from typing import Any
 
 import numpy as np
 
-from .attitude import Array, mrp_to_quat, wxyz_to_xyzw
-from .errors import PPCError
-from .model import MODEL_PATH, THETA_NAMES
-from .plant import ring_positions
+from ..errors import PPCError
+from ..maths.attitude import Array, mrp_to_quat, wxyz_to_xyzw
+from ..maths.model import MODEL_PATH, THETA_NAMES
+from ..physics.plant import ring_positions
 
 APP_ID = "ppc_mj"
 TIMELINE = "sim_time"
@@ -236,7 +236,7 @@ class Recorder:
         """What is known before the first sample: the feasibility prediction, as a text log entry at t = 0."""
         rr = self.rr
         self.rec.set_time(TIMELINE, duration=0.0)
-        feas = result.feasibility
+        feas = result.extra["feasibility"]
         self.rec.log("events", rr.TextLog(feas.message(), level=rr.TextLogLevel.INFO if feas.feasible
                                           else rr.TextLogLevel.WARN))
 
@@ -308,10 +308,10 @@ class LiveStream:
 
     def _send(self, log: Any, rows: int) -> None:
         a, b = self.sent, rows
-        arr = log.arrays
-        try:
-            self.recorder.send_rows(log.t[a:b], arr["quat"][a:b], log.q_leader[a:b], arr["e"][a:b],
-                                    arr["rho"][a:b], arr["u"][a:b], arr["theta_hat"][a:b])
+        d = log.diag[a:b]
+        try:  # diagnostics columns in DIAGNOSTICS order: e, rho, xi, tau, theta_hat
+            self.recorder.send_rows(log.t[a:b], log.quat[a:b], log.x0[a:b], d[..., 0:3], d[..., 3:6], log.u[a:b],
+                                    d[..., 12:])
         except Exception as exc:  # the viewer is a side show: the run and its files go on without it
             self._fail(exc)
         self.sent = b

@@ -31,36 +31,27 @@ from typing import Any
 import numpy as np
 import yaml
 
-from .errors import PPCError, ScenarioError
-from .scenario import Scenario, load_scenario, scenario_from_dict, set_path
+from ..api import load_scenario, scenario_from_dict, simulate
+from ..controllers import controller_type, registered
+from ..errors import EXIT_OK, PPCError, ScenarioError
+from ..metrics import METRICS, TRANSIENT, evaluate, rms_after
+from ..outputs.files import atomic_write_bytes, output_dir, save, write_json
+from ..scenario.fields import set_path
+from ..scenario.schema import Scenario
 
-BASELINES = ("chung2009", "smc")
-CONTROLLERS = ("ppc", *BASELINES)
-TRANSIENT = 25.0  # [s] "the errors should approach a small neighbourhood of the origin within 25 s"
 SAMPLING_KEYS = ("timestep", "integrator", "control_rate")  # a controller's hardware, from its own file
 TASK_KEYS = ("performance", "initial_estimate")  # the yardstick and the initial estimates stay the scenario's
-# Log-uniform search ranges of the baselines' gains.
-SEARCH_RANGES: dict[str, dict[str, tuple[float, float]]] = {
-    "chung2009": {"lam": (0.1, 10.0), "k1": (0.5, 50.0), "k2": (0.05, 20.0), "Gamma": (1e-3, 1.0)},
-    "smc": {"lam": (0.1, 10.0), "k": (0.5, 50.0), "eta": (0.01, 5.0), "phi": (5e-3, 0.5)},
-}
 COLUMNS = (  # (key, header, format) of the printed comparison table
     ("scenario", "scenario", "s"), ("controller", "controller", "s"), ("status", "status", "s"),
     ("envelope_respected", "inside", "yn"), ("first_violation_time", "1st viol [s]", ".2f"),
     ("max_abs_xi", "max|e|/rho", ".3f"), ("settling_time", "in rho_inf [s]", ".2f"),
-    ("rms_error_after_transient", "RMS e", ".3g"), ("max_torque_norm", "max|u|", ".3g"),
+    ("rms_error_after_transient", "RMS e", ".3g"), ("max_norm_u_B", "max|u|", ".3g"),
     ("control_effort", "int|u|^2dt", ".3g"), ("torque_total_variation", "TV(u)", ".3g"),
 )
-DEFINITIONS = {
-    "envelope_respected": "|e_ij(t)| < rho_ij(t) at every control instant of the whole run",
-    "first_violation_time": "first control instant with some |e_ij| >= rho_ij [s]",
-    "max_abs_xi": "max over the run, agents and axes of |e_ij| / rho_ij (control rate)",
-    "settling_time": "first logged time after which max_ij |e_ij| <= rho_inf for the rest of the run [s]",
-    "rms_error_after_transient": "RMS of e_ij over all agents and axes for t >= transient (logged samples)",
-    "max_torque_norm": "max over the run and agents of |u_i| (body torque, N m)",
-    "control_effort": "integral of sum_i |u_i|^2 dt (N^2 m^2 s)",
-    "torque_total_variation": "sum over control periods k and agents i of |u_i,k - u_i,k-1| (N m): chattering",
-}
+DEFINITIONS = {"envelope_respected": "|e_ij(t)| < rho_ij(t) at every control instant of the whole run",
+               **{k: METRICS.get(k, "metric").definition for k in ("first_violation_time", "max_abs_xi",
+                  "settling_time", "rms_error_after_transient", "max_norm_u_B", "control_effort",
+                  "torque_total_variation")}}
 
 
 # --- building the runs --------------------------------------------------------------------------
@@ -81,25 +72,28 @@ def controller_variant(raw: Mapping[str, Any], controller: str,
                                 f"'{controller}' (rename the file or fix its controller)")
         out.update({k: baseline[k] for k in SAMPLING_KEYS if k in baseline})
     else:
-        new = {"type": controller} | ({"backend": "reference"} if controller in BASELINES else {})
+        new = {"type": controller}
     new.update({k: ctrl[k] for k in TASK_KEYS if k in ctrl})
     out["controller"] = new
     return out
 
 
-def split_overrides(overrides: Sequence[str]) -> tuple[list[str], dict[str, list[str]]]:
-    """``key.path=value`` for every run, ``controller:key.path=value`` for one controller's runs."""
+def split_overrides(overrides: Sequence[str], controllers: Sequence[str] = ()) -> tuple[list[str], dict[str, list[str]]]:
+    """``key.path=value`` for every run, ``controller:key.path=value`` for one controller's runs (a
+    registered type or one of ``controllers``)."""
+    names = sorted({*registered(), *controllers}, key=len, reverse=True)  # longest first: file paths hold ':'
     common: list[str] = []
-    per: dict[str, list[str]] = {c: [] for c in CONTROLLERS}
+    per: dict[str, list[str]] = {c: [] for c in names}
     for item in overrides:
         head, sep, _ = item.partition("=")
-        name, colon, _ = head.partition(":")
-        if not sep or not colon:
+        name = next((c for c in names if head.startswith(c + ":")), None)
+        if not sep or ":" not in head:
             common.append(item)
-        elif name in per:
+        elif name is not None:
             per[name].append(item[len(name) + 1:])
         else:
-            raise ScenarioError(f"--set {item}: '{name}' is not a controller (expected one of {list(CONTROLLERS)})")
+            raise ScenarioError(f"--set {item}: '{head.partition(':')[0]}' is not a controller (expected one of "
+                                f"{sorted(per)})")
     return common, per
 
 
@@ -117,34 +111,25 @@ def baseline_file(scenario_path: Path, controller: str, folder: Path | None = No
     return folder / f"{scenario_path.stem}_{controller}.yaml"
 
 
+def folder_name(controller: str) -> str:
+    """A folder name for a controller type (a file reference keeps its class name)."""
+    return controller.rpartition(":")[2] if ":" in controller else controller
+
+
 # --- figures of one run ---------------------------------------------------------------------------
 def comparison_row(scn: Scenario, result: Any, transient: float = TRANSIENT) -> dict[str, Any]:
-    """The comparison columns of one run (see DEFINITIONS), from its metrics and logged series."""
-    m, s = result.metrics, result.series
-    t, e = s["t"], s["e"]
-    rho_inf = scn.controller.performance.rho_inf
-    worst = np.max(np.abs(e), axis=(1, 2)) if len(t) else np.zeros(0)
-    settling = None
-    if result.status == "completed" and len(t) and worst[-1] <= rho_inf:
-        outside = np.flatnonzero(worst > rho_inf)
-        settling = float(t[outside[-1] + 1]) if len(outside) else float(t[0])
-    after = t >= transient
-    rms = float(np.sqrt(np.mean(e[after] ** 2))) if np.any(after) else None
-    effort = {k: m.get(k) for k in ("max_torque_norm", "control_effort", "torque_total_variation")}
-    effort_rate = "control rate"
-    if effort["control_effort"] is None and len(t):  # a backend that does not accumulate them: the log
-        u = s["u"]
-        norm = np.linalg.norm(u, axis=-1)
-        effort = {"max_torque_norm": float(norm.max()), "control_effort": float(np.sum(norm**2) / scn.log_rate),
-                  "torque_total_variation": float(np.sum(np.linalg.norm(np.diff(u, axis=0), axis=-1)))}
-        effort_rate = f"log rate ({scn.log_rate:g} Hz)"
+    """The comparison columns of one run (see DEFINITIONS), from the metrics registry."""
+    m = result.metrics
+    figures = evaluate(scn, result, result.extra["feasibility"], ["settling_time"])
     return {
         "scenario": scn.name, "controller": scn.controller.type, "status": result.status,
         "end_time": m["end_time"], "envelope_respected": not m["envelope_violated"],
         "first_violation_time": m["first_violation_time"], "max_abs_xi": m["max_abs_xi"],
-        "settling_time": settling, "rms_error_after_transient": rms, **effort, "effort_sampled_at": effort_rate,
-        "rho_inf": rho_inf, "control_rate_hz": 1.0 / scn.control_period, "timestep": scn.timestep,
-        "integrator": scn.integrator, "gains": dict(scn.controller.gains), "options": dict(scn.controller.options),
+        "settling_time": figures["settling_time"], "rms_error_after_transient": rms_after(result.series, transient),
+        **{k: m[k] for k in ("max_norm_u_B", "control_effort", "torque_total_variation")},
+        "effort_sampled_at": "control rate", "rho_inf": scn.controller.performance.rho_inf,
+        "control_rate_hz": 1.0 / scn.control_period, "timestep": scn.timestep, "integrator": scn.integrator,
+        "gains": dict(scn.controller.gains), "options": dict(scn.controller.options),
     }
 
 
@@ -170,24 +155,21 @@ def compare(paths: Sequence[Path], controllers: Sequence[str], out: Path, overri
             baselines: Path | None = None, transient: float = TRANSIENT, quiet: bool = True) -> dict[str, Any]:
     """Run every controller on every scenario, save each run under out/<scenario>/<controller>/ and
     write out/comparison.json; returns its content."""
-    from .runner import save, simulate, write_json
-
-    common, per = split_overrides(overrides)
-    bad = [c for c in controllers if c not in CONTROLLERS]
-    if bad:
-        raise ScenarioError(f"--controllers: '{bad[0]}' is not one of {list(CONTROLLERS)}")
+    common, per = split_overrides(overrides, controllers)
+    for c in controllers:
+        controller_type(c, "--controllers")
     rows = []
     for path in paths:
         raw = load_scenario(path).raw
         for controller in controllers:
-            source = baseline_file(path, controller, baselines) if controller in BASELINES else None
+            source = baseline_file(path, controller, baselines) if controller in registered() else None
             tuned = load_scenario(source).raw if source is not None and source.exists() else None
             scn = build(controller_variant(raw, controller, tuned), [*common, *per[controller]])
             if not quiet:
                 print(f"{path.stem} / {controller}: {scn.duration:g} s at {scn.control_rate:g} Hz "
                       f"({scn.integrator}, {scn.timestep:g} s)", file=sys.stderr)
             result = simulate(scn, quiet=quiet)
-            save(result, scn, out / scn.name / controller)
+            save(result, scn, out / scn.name / folder_name(controller))
             row = comparison_row(scn, result, transient)
             row["gains_from"] = str(source) if tuned is not None else "defaults"
             row["scenario_file"] = str(path)
@@ -198,8 +180,6 @@ def compare(paths: Sequence[Path], controllers: Sequence[str], out: Path, overri
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from .cli import EXIT_OK, output_dir
-
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
     out = output_dir(args.out, "compare", args.force)
     overrides = list(args.overrides) + ([f"duration={args.duration!r}"] if args.duration is not None else [])
@@ -214,11 +194,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def draw_gains(controller: str, samples: int, seed: int) -> list[dict[str, float]]:
     """Sample 0 is the controller's default gains, the others log-uniform over SEARCH_RANGES, rounded to
     three significant digits so that the written file reproduces the table exactly."""
-    from .controllers.chung2009 import Chung2009Gains
-    from .controllers.smc import SMCGains
-
-    defaults = {f.name: f.default for f in fields({"chung2009": Chung2009Gains, "smc": SMCGains}[controller])}
-    ranges = SEARCH_RANGES[controller]
+    cls = controller_type(controller, "--controller")
+    defaults = {f.name: f.default for f in fields(cls.Gains)}
+    ranges = cls.search_ranges
     rng = np.random.default_rng(seed)
     out = [{k: float(defaults[k]) for k in ranges}]
     for _ in range(samples - 1):
@@ -239,11 +217,9 @@ def objective(metrics: Mapping[str, Any]) -> tuple[int, float]:
 
 def _evaluate(job: tuple[int, dict[str, Any]]) -> tuple[int, dict[str, Any]]:
     """One search sample in a worker process: its run's metrics."""
-    from .runner import simulate
-
     index, raw = job
     result = simulate(scenario_from_dict(raw), quiet=True)
-    keys = ("status", "end_time", "max_abs_xi", "first_violation_time", "control_effort", "max_torque_norm",
+    keys = ("status", "end_time", "max_abs_xi", "first_violation_time", "control_effort", "max_norm_u_B",
             "torque_total_variation", "wall_time_s")
     return index, {k: result.metrics[k] for k in keys}
 
@@ -254,11 +230,11 @@ def tune(path: Path, controller: str, samples: int, seed: int, overrides: Sequen
     """Random search of a baseline's gains on one scenario; returns the searched scenario mapping
     (overrides applied) and the table rows (sample order, 'rank' 1 = best). The table is rewritten after
     every sample, so an interrupted search keeps its rows."""
-    if controller not in BASELINES:
-        raise ScenarioError(f"--controller: '{controller}' is not a baseline (expected one of {list(BASELINES)})")
+    if not controller_type(controller, "--controller").search_ranges:
+        raise ScenarioError(f"--controller: '{controller}' declares no search_ranges to tune over")
     if samples < 1:
         raise ScenarioError(f"--samples: need at least 1, got {samples}")
-    common, per = split_overrides(overrides)
+    common, per = split_overrides(overrides, [controller])
     raw = build(controller_variant(load_scenario(path).raw, controller), [*common, *per[controller]]).raw
     candidates = draw_gains(controller, samples, seed)
     jobs = [(k, _with_gains(raw, g)) for k, g in enumerate(candidates)]
@@ -311,8 +287,6 @@ def _rank(rows: list[dict[str, Any]]) -> None:
 
 def write_table(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
     """The search table as CSV (atomic)."""
-    from .runner import atomic_write_bytes
-
     buf = io.StringIO()
     names = list(rows[0])
     writer = csv.DictWriter(buf, fieldnames=names)
@@ -324,20 +298,20 @@ def write_table(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
 def format_search(rows: Sequence[Mapping[str, Any]]) -> str:
     """The search table, best first."""
     gains = [k for k in rows[0] if k not in ("sample", "rank", "status", "end_time", "max_abs_xi",
-                                            "first_violation_time", "control_effort", "max_torque_norm",
+                                            "first_violation_time", "control_effort", "max_norm_u_B",
                                             "torque_total_variation", "wall_time_s")]
     head = ["rank", "sample", *gains, "status", "max|e|/rho", "int|u|^2dt", "max|u|"]
     lines = ["  ".join(f"{h:>10}" for h in head)]
     for r in sorted(rows, key=lambda r: r["rank"]):
         vals = [str(r["rank"]), str(r["sample"]), *(f"{r[g]:.3g}" for g in gains), r["status"],
-                f"{r['max_abs_xi']:.3f}", _num(r["control_effort"]), _num(r["max_torque_norm"])]
+                f"{r['max_abs_xi']:.3f}", _num(r["control_effort"]), _num(r["max_norm_u_B"])]
         lines.append("  ".join(f"{v:>10}" for v in vals))
     return "\n".join(lines)
 
 
 def tuned_scenario_text(raw: Mapping[str, Any], controller: str, best: Mapping[str, Any], header: str) -> str:
     """A runnable baseline scenario: ``raw`` with ``controller`` and the best gains, under a comment header."""
-    out = _with_gains(raw, {k: best[k] for k in SEARCH_RANGES[controller]})
+    out = _with_gains(raw, {k: best[k] for k in controller_type(controller, "--controller").search_ranges})
     out["name"] = f"{raw['name']}_{controller}"
     comment = "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines())
     return comment + yaml.safe_dump(out, sort_keys=False, default_flow_style=None, width=110)
@@ -345,8 +319,6 @@ def tuned_scenario_text(raw: Mapping[str, Any], controller: str, best: Mapping[s
 
 def cmd_tune(args: argparse.Namespace) -> int:
     from .cli import EXIT_OK
-    from .runner import atomic_write_bytes
-
     out = args.out if args.out is not None else baseline_file(args.scenario, args.controller)
     if out.exists() and not args.force:
         raise PPCError(f"--out: {out} exists; pass --force to overwrite it or choose another --out")
@@ -362,7 +334,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
                         f"--seed {args.seed}", *(f"--set {o}" for o in overrides)])
     header = (f"{args.controller} gains tuned on {args.scenario} by `{command}`:\n"
               f"random search, seed {args.seed}, {len(rows)} samples log-uniform over "
-              f"{SEARCH_RANGES[args.controller]}.\n"
+              f"{dict(controller_type(args.controller, '--controller').search_ranges)}.\n"
               "Objective: least integral of sum_i |u_i|^2 dt with every |e_ij| / rho_ij < 1 (the scenario's "
               "PPC envelope).\n"
               f"Best: sample {best['sample']}, max |e|/rho = {best['max_abs_xi']:.4f}, effort = "
@@ -380,7 +352,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     sets = dict(dest="overrides", action="append", default=[], metavar="[CONTROLLER:]KEY.PATH=VALUE")
     p = sub.add_parser("compare", help="run PPC and the baselines on the same scenarios and tabulate them")
     p.add_argument("scenarios", nargs="+", type=Path, metavar="SCENARIO", help="scenario YAML files")
-    p.add_argument("--controllers", default=",".join(CONTROLLERS), help="comma-separated (default: all)")
+    p.add_argument("--controllers", default="ppc,chung2009,smc",
+                   help="comma-separated registered types or path/to/file.py:Class (default: ppc,chung2009,smc)")
     p.add_argument("--out", type=Path, help="output folder (default runs/compare/)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output folder")
     p.add_argument("--duration", type=float, help="override every run's duration [s]")
@@ -393,7 +366,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_compare)
     p = sub.add_parser("tune", help="random search of a baseline's gains for the least effort inside the envelope")
     p.add_argument("scenario", type=Path, help="scenario YAML file (its envelope is the constraint)")
-    p.add_argument("--controller", required=True, choices=BASELINES)
+    p.add_argument("--controller", required=True, help="a controller type that declares search_ranges")
     p.add_argument("--samples", type=int, default=30, help="search samples (default 30; sample 0 = defaults)")
     p.add_argument("--seed", type=int, default=0, help="seed of the search (default 0)")
     p.add_argument("--duration", type=float, help="override the simulated duration [s]")

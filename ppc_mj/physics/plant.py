@@ -16,9 +16,9 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .attitude import Array, mrp_to_quat, quat_to_mrp
-from .errors import ModelError
-from .model import MODEL_PATH, THETA_NAMES, check_inertia, inertia_from_theta
+from ..errors import ModelError
+from ..maths.attitude import Array, mrp_to_quat, quat_to_mrp
+from ..maths.model import MODEL_PATH, THETA_NAMES, check_inertia, inertia_from_theta
 
 INTEGRATORS = {
     "Euler": mujoco.mjtIntegrator.mjINT_EULER,

@@ -18,9 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from .attitude import Array
-from .errors import PPCError
-from .model import THETA_NAMES
+from ..errors import PPCError
+from ..maths.attitude import Array
+from ..maths.model import THETA_NAMES
 from .recording import AGENT_COLOURS, AXES, AXIS_COLOURS
 
 FIGURES_DIR = "figures"

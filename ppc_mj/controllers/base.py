@@ -1,0 +1,187 @@
+"""The distributed-controller interface: what a controller is built from, what it receives every control
+period and what it returns. The loop talks to controllers only through this; no controller sees MuJoCo,
+the true state or the loop's bookkeeping.
+
+Every period, for all N agents at once (rows are agents, vectorise across them):
+
+1. ``broadcast(round, t, measurement, inbox, leader)`` for each exchange round (``rounds``, usually one):
+   what each agent sends its out-neighbours, from its own measurement and state (and, from round 1 on,
+   what earlier rounds delivered). The network delivers it, with its delay and link losses, into the
+   inbox: one row per graph edge ``k``, sent by ``setup.graph.src[k]`` to ``setup.graph.dst[k]``.
+2. ``command(t, measurement, inbox, leader)`` returns the body torque per agent and, optionally,
+   diagnostics for the log (e, rho, xi, tau, theta_hat).
+
+``leader`` holds x0, x0_dot, x0_ddot only in the rows of agents with leader access; the other rows are 0.
+Locality (agent i's command depends only on its own measurement and the inbox rows of edges into i) is
+each controller's contract; ``tests/test_controllers.py`` checks it for every registered controller.
+"""
+
+from __future__ import annotations
+
+import difflib
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ..errors import ScenarioError
+from ..maths.attitude import Array
+from ..maths.envelope import Envelope
+from ..maths.graph import Graph
+from ..maths.model import THETA_NAMES, AttitudeModel
+from ..registry import Registry
+
+# The controller's model knows the structure of the dynamics, not the true inertia: the regressor does
+# not depend on theta, so any valid inertia serves for the Pinocchio body.
+NOMINAL_THETA = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
+# Diagnostics the log keeps when a controller gives them, with their width per agent.
+DIAGNOSTICS: dict[str, int] = {"e": 3, "rho": 3, "xi": 3, "tau": 3, "theta_hat": len(THETA_NAMES)}
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """Each agent's own sensors this period: attitude as an MRP on the continuous branch, its rate, and
+    the gyro's body rate."""
+
+    x: Array  # (N, 3) MRP
+    x_dot: Array  # (N, 3) MRP rate, Z(x) omega_B
+    omega_B: Array  # (N, 3) body rate [rad/s]
+
+
+@dataclass(frozen=True)
+class Inbox:
+    """What the in-neighbours' broadcasts delivered, one row per graph edge."""
+
+    weight: Array  # (E,) a_ij of the edge, 0 while the link is down
+    fields: Mapping[str, Array] = field(default_factory=dict)  # broadcast name -> (E, k)
+
+    def __getitem__(self, name: str) -> Array:
+        return self.fields[name]
+
+
+@dataclass(frozen=True)
+class LeaderView:
+    """The virtual leader as the agents with access see it (rows of the others are 0)."""
+
+    x0: Array  # (N, 3) MRP
+    x0_dot: Array  # (N, 3)
+    x0_ddot: Array  # (N, 3)
+    sees: Array  # (N,) bool
+
+
+@dataclass
+class Command:
+    """What a controller returns: body torques and optional diagnostics (names in DIAGNOSTICS)."""
+
+    u_B: Array  # (N, 3) [N m]
+    diagnostics: Mapping[str, Array] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ControllerSetup:
+    """What a controller is built from. ``model`` is the spacecraft's structure (Pinocchio-backed) with a
+    nominal inertia: never the true one."""
+
+    n: int
+    graph: Graph  # neighbour lists (CSR), formation offsets c_ij and a_i0
+    leader_access: Array  # (N,) bool
+    control_period: float  # [s]
+    gains: Any  # the controller type's Gains dataclass
+    options: Mapping[str, Any]
+    model: AttitudeModel
+    theta_hat0: Array  # (N, Q) initial estimates, THETA_NAMES order
+    envelope: Envelope  # the scenario's performance specification rho(t)
+
+
+@dataclass(frozen=True)
+class NoGains:
+    """A controller without gains."""
+
+
+class Controller(ABC):
+    """Base class of a distributed controller; subclass it, set the class attributes and define
+    ``command`` (and ``broadcast`` if the agents send more than their attitude and rate)."""
+
+    name: ClassVar[str] = ""  # the controller.type a scenario gives
+    Gains: ClassVar[type] = NoGains  # frozen dataclass of float fields (or float | tuple for per-parameter)
+    options: ClassVar[Mapping[str, tuple[str, ...]]] = {}  # controller.<option>: allowed values
+    search_ranges: ClassVar[Mapping[str, tuple[float, float]]] = {}  # log-uniform ranges for ``tune``
+    backend: ClassVar[str] = "reference"
+    preferred: ClassVar[bool] = False  # the type's default backend
+    rounds: ClassVar[int] = 1  # exchange rounds per period
+
+    def __init__(self, setup: ControllerSetup) -> None:
+        self.setup = setup
+
+    @classmethod
+    def leader_access(cls, graph: Graph, options: Mapping[str, Any]) -> Array:
+        """Which agents see the leader: those with a_i0 > 0 (a variant may assume more)."""
+        return graph.a0 > 0
+
+    def broadcast(self, round: int, t: float, meas: Measurement, inbox: Inbox,
+                  leader: LeaderView) -> Mapping[str, Array]:
+        """What each agent sends in exchange round ``round``: by default its own x and x_dot."""
+        return {"x": meas.x, "x_dot": meas.x_dot}
+
+    @abstractmethod
+    def command(self, t: float, meas: Measurement, inbox: Inbox, leader: LeaderView) -> Command:
+        """Body torques u_B (N, 3) for this period, from local information only."""
+
+    def state(self) -> Mapping[str, Array]:
+        """Internal state worth logging at the end of a run (e.g. theta_hat); empty by default."""
+        return {}
+
+
+CONTROLLERS: Registry[dict[str, type[Controller]]] = Registry("controller type")
+
+
+def register(cls: type[Controller]) -> type[Controller]:
+    """Class decorator: declare ``cls`` as backend ``cls.backend`` of controller type ``cls.name``."""
+    if cls.name not in CONTROLLERS:
+        CONTROLLERS.add(cls.name, {})
+    backends = CONTROLLERS.get(cls.name, "controller.type")
+    if cls.backend in backends:
+        raise ValueError(f"controller '{cls.name}' backend '{cls.backend}' is declared twice")
+    backends[cls.backend] = cls
+    return cls
+
+
+def default_backend(backends: Mapping[str, type[Controller]]) -> str:
+    """The preferred backend of a type, else its first."""
+    return next((b for b, c in backends.items() if c.preferred), next(iter(backends)))
+
+
+def read_gains(cls: type[Controller], gains: Mapping[str, Any], type_name: str) -> Any:
+    """``cls.Gains`` from controller.gains; unknown keys and misshapen values are ScenarioErrors naming the
+    key. A gain declared ``float | tuple[float, ...]`` may be a list (one value per parameter)."""
+    known = [f.name for f in fields(cls.Gains)]
+    per_parameter = {f.name for f in fields(cls.Gains) if "tuple" in str(f.type)}
+    values = {}
+    for k, v in gains.items():
+        key = f"controller.gains.{k}"
+        if k not in known:
+            hint = difflib.get_close_matches(str(k), known, n=1)
+            tip = f"; did you mean '{hint[0]}'?" if hint else ""
+            raise ScenarioError(f"{key}: not a {type_name} gain (its gains: {known}){tip}")
+        if isinstance(v, list):
+            if k not in per_parameter or len(v) != len(THETA_NAMES):
+                what = (f"one number or {len(THETA_NAMES)}, one per {THETA_NAMES}" if k in per_parameter
+                        else "one number")
+                raise ScenarioError(f"{key}: expected {what}, got a list of {len(v)}")
+            values[k] = tuple(float(x) for x in v)
+        else:
+            values[k] = float(v)
+    return cls.Gains(**values)
+
+
+def read_options(cls: type[Controller], options: Mapping[str, Any], type_name: str) -> dict[str, Any]:
+    """Controller-specific keys of the controller section, checked against what the type accepts."""
+    for k, v in options.items():
+        if k not in cls.options:
+            known = f" (its options: {sorted(cls.options)})" if cls.options else " (it takes none)"
+            raise ScenarioError(f"controller.{k}: not a key of controller type '{type_name}'{known}")
+        if v not in cls.options[k]:
+            raise ScenarioError(f"controller.{k}: '{v}' is not one of {list(cls.options[k])}")
+    return dict(options)

@@ -1,0 +1,74 @@
+"""Controllers from outside the package: ``path/to/file.py:ClassName`` (relative to the scenario file,
+else the working directory), ``package.module:ClassName``, or a name an installed package registers in
+the entry-point group ``ppc_mj.controllers``. Every failure is a ControllerError naming controller.type."""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import importlib.util
+import inspect
+import sys
+from importlib.metadata import entry_points
+from pathlib import Path
+from typing import Any
+
+from ..errors import ControllerError
+from .base import Controller
+
+ENTRY_POINT_GROUP = "ppc_mj.controllers"
+KEY = "controller.type"
+
+
+def load_external(type_name: str) -> type[Controller]:
+    """The controller class a non-registered controller.type names."""
+    module, sep, cls_name = type_name.rpartition(":")
+    if sep:
+        obj = getattr(_import(module), cls_name, None)
+        if obj is None:
+            raise ControllerError(f"{KEY}: '{module}' has no class '{cls_name}'")
+        return check_class(obj, type_name)
+    found = [ep for ep in entry_points(group=ENTRY_POINT_GROUP) if ep.name == type_name]
+    if not found:
+        raise ControllerError(f"{KEY}: '{type_name}' is not a registered controller, an entry point of "
+                              f"'{ENTRY_POINT_GROUP}', or 'path/to/file.py:ClassName' / 'package.module:ClassName'")
+    try:
+        obj = found[0].load()
+    except Exception as exc:
+        raise ControllerError(f"{KEY}: entry point '{type_name}' failed to load ({type(exc).__name__}: {exc})") from None
+    return check_class(obj, type_name)
+
+
+def _import(module: str) -> Any:
+    if module.endswith(".py"):
+        path = Path(module)
+        if not path.is_file():
+            raise ControllerError(f"{KEY}: no file '{module}' (a relative path starts at the scenario file's folder, "
+                                  "else the working directory)")
+        name = f"ppc_mj_user_{path.stem}_{hashlib.sha1(str(path).encode()).hexdigest()[:8]}"
+        if name in sys.modules:
+            return sys.modules[name]
+        spec = importlib.util.spec_from_file_location(name, path)
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[name] = mod  # dataclasses and pickling look classes up by module
+        try:
+            spec.loader.exec_module(mod)
+        except Exception as exc:
+            del sys.modules[name]
+            raise ControllerError(f"{KEY}: importing '{module}' failed ({type(exc).__name__}: {exc})") from None
+        return mod
+    try:
+        return importlib.import_module(module)
+    except Exception as exc:
+        raise ControllerError(f"{KEY}: cannot import module '{module}' ({type(exc).__name__}: {exc})") from None
+
+
+def check_class(obj: Any, type_name: str) -> type[Controller]:
+    """``obj`` if it implements the interface, else a ControllerError saying what is missing."""
+    if not (inspect.isclass(obj) and issubclass(obj, Controller)):
+        raise ControllerError(f"{KEY}: '{type_name}' is not a ppc_mj.Controller subclass; subclass "
+                              "ppc_mj.Controller and define command()")
+    if inspect.isabstract(obj):
+        missing = sorted(obj.__abstractmethods__)
+        raise ControllerError(f"{KEY}: '{type_name}' does not implement {missing} of ppc_mj.Controller")
+    return obj

@@ -1,0 +1,98 @@
+"""The log block and the control-effort figures: one compiled implementation that both loop paths call
+at every control instant (effort) and every log instant (the row)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from ..controllers.base import DIAGNOSTICS
+from ..maths.attitude import Array, quat_to_mrp
+from ..maths.kernels import JIT
+
+DW = sum(DIAGNOSTICS.values())
+# Running figures at the control rate, in order.
+EFFORT = ("max_abs_u_B", "max_abs_xi", "max_norm_u_B", "control_effort", "torque_total_variation")
+A_MAX_U, A_MAX_XI, A_MAX_NORM, A_EFFORT, A_TV = range(5)
+
+
+@numba.njit(**JIT)
+def accumulate_into(acc: Array, u_B: Array, u_prev: Array, xi: Array, dt: float, first: bool) -> bool:
+    """Update the running figures (EFFORT order) with this period's commanded torque and xi; returns
+    whether every |xi_ij| < 1 (NaN counts as outside)."""
+    n = u_B.shape[0]
+    big, inside, xi_max = 0.0, True, 0.0
+    for i in range(n):
+        for c in range(3):
+            big = max(big, abs(u_B[i, c]))
+            mag = abs(xi[i, c])
+            if not mag < 1.0:
+                inside = False
+            if mag > xi_max:
+                xi_max = mag
+    acc[A_MAX_U] = max(acc[A_MAX_U], big)
+    acc[A_MAX_XI] = max(acc[A_MAX_XI], xi_max)
+    for i in range(n):
+        u0, u1, u2 = u_B[i, 0], u_B[i, 1], u_B[i, 2]
+        norm2 = u0 * u0 + u1 * u1 + u2 * u2
+        acc[A_MAX_NORM] = max(acc[A_MAX_NORM], math.sqrt(norm2))
+        acc[A_EFFORT] += norm2 * dt
+        if not first:
+            d0, d1, d2 = u0 - u_prev[i, 0], u1 - u_prev[i, 1], u2 - u_prev[i, 2]
+            acc[A_TV] += math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        u_prev[i, 0], u_prev[i, 1], u_prev[i, 2] = u0, u1, u2
+    return inside
+
+
+@numba.njit(**JIT)
+def write_row_into(row: int, t: float, x0: Array, quat: Array, omega: Array, diag: Array, u_B: Array, log_t: Array,
+                   log_x0: Array, log_quat: Array, log_omega: Array, log_diag: Array, log_u: Array) -> None:
+    """Log row ``row``: time, the leader, the true plant attitude and rates, the diagnostics, u_B."""
+    log_t[row] = t
+    log_x0[row] = x0
+    log_quat[row] = quat
+    log_omega[row] = omega
+    log_diag[row] = diag
+    log_u[row] = u_B
+
+
+@dataclass
+class Log:
+    """Preallocated series at the log rate; grows with duration * log_rate, never with steps."""
+
+    t: Array
+    x0: Array
+    quat: Array
+    omega: Array
+    diag: Array
+    u: Array
+    rows: int = 0
+
+    @classmethod
+    def allocate(cls, rows: int, n: int) -> Log:
+        """Room for ``rows`` samples of ``n`` agents, NaN until written."""
+        full = lambda *shape: np.full(shape, np.nan)  # noqa: E731
+        return cls(full(rows), full(rows, 3), full(rows, n, 4), full(rows, n, 3), full(rows, n, DW), full(rows, n, 3))
+
+    def arrays(self) -> tuple[Array, ...]:
+        """The arrays write_row_into fills, in its order."""
+        return self.t, self.x0, self.quat, self.omega, self.diag, self.u
+
+    def trimmed(self, x_init: Array) -> dict[str, Array]:
+        """The filled rows by series name, with the true attitude as a continuous MRP series."""
+        r = self.rows
+        quat = self.quat[:r]
+        q = np.empty(quat.shape[:-1] + (3,))
+        ref = x_init
+        for k in range(r):
+            q[k] = ref = quat_to_mrp(quat[k], reference=ref)
+        out = {"omega": self.omega[:r], "u": self.u[:r]}
+        c = 0
+        for name, width in DIAGNOSTICS.items():
+            out[name] = self.diag[:r, :, c:c + width]
+            c += width
+        out.update(q=q, t=self.t[:r], q_leader=self.x0[:r])
+        return out

@@ -1,0 +1,237 @@
+"""The closed loop: MuJoCo steps the spacecraft while the controller runs in its control callback.
+
+Per control period the blocks run in order: sensors -> (broadcast -> network) per exchange round ->
+controller -> actuators -> effort figures (and the log row at log instants). A controller that offers
+compiled kernels runs inside one compiled period (``loop.compiled``); any other runs through the
+Python path below; both call the same block functions. MuJoCo is stepped in chunks of one log period;
+a run that goes wrong ends with a status, never an exception.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..controllers import build_controller, controller_name
+from ..controllers.base import DIAGNOSTICS, Command, Controller, Inbox, LeaderView
+from ..errors import ControllerError, Diverged, EnvelopeBreach
+from ..maths.attitude import Array, omega_to_qdot, quat_to_mrp
+from ..maths.formation import neighbourhood_error
+from ..maths.model import THETA_NAMES
+from ..physics.plant import Plant, captured_warnings, control_callback
+from ..scenario.faults import Impairments
+from ..scenario.schema import Scenario, initial_envelope
+from .actuators import actuate_into
+from .compiled import BREACH, NONFINITE, OK, CompiledPeriod
+from .log import DW, EFFORT, Log, accumulate_into, write_row_into
+from .network import Network
+from .progress import Progress
+from .sensors import Sensors
+
+
+@dataclass
+class LoopState:
+    """What the control callback reports back to the stepping loop."""
+
+    calls: int = 0
+    halted: bool = False
+    status: str = "completed"
+    message: str = ""
+    end_time: float | None = None
+    breach_xi: float = 0.0  # |xi| of the breach that ended the run
+
+
+@dataclass
+class RunResult:
+    """A finished (or stopped) run: its status, series, loop figures and (from ``metrics``) its metrics."""
+
+    status: str
+    message: str
+    series: dict[str, Array]
+    loop: dict[str, Any]  # running figures at the control rate, faults, warnings, steps, wall time
+    metrics: dict[str, Any] = field(default_factory=dict)
+    out_dir: Path | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+class PythonPeriod:
+    """One control period in Python around any ``Controller``, with the shared compiled blocks."""
+
+    def __init__(self, controller: Controller, scn: Scenario, sees: Array, imp: Impairments, plant: Plant,
+                 log: Log) -> None:
+        self.c, self.scn, self.imp, self.plant, self.log = controller, scn, imp, plant, log
+        n = scn.n
+        self.sensors = Sensors(scn.x_init)
+        self.network = Network(scn.graph, imp.delay_controls)
+        self.sees = sees.astype(float)[:, None]
+        self.acc, self.u_prev = np.zeros(len(EFFORT)), np.zeros((n, 3))
+        self.diag = np.full((n, DW), np.nan)
+        self.count, self.first_outside = 0, None
+        self.x_true = np.array(scn.x_init, dtype=float)  # branch reference of the yardstick
+        self.envelope = initial_envelope(scn)
+        self.lead, self.row = np.zeros((0, 9)), np.zeros(9)
+        self.ones = np.ones(n)
+
+    def load_chunk(self, leader: Array) -> None:
+        """The chunk's leader table (C, 9): x0, x0_dot, x0_ddot at its control instants."""
+        self.lead = leader
+
+    def step(self, j: int, t: float, log_now: bool) -> int:
+        """One period; raises EnvelopeBreach, Diverged or ControllerError for the loop to end the run."""
+        c, imp, plant = self.c, self.imp, self.plant
+        active = imp.active
+        meas = (self.sensors.read(plant.quat, plant.omega, imp.att_noise[j], imp.rate_noise[j]) if active
+                else self.sensors.read(plant.quat, plant.omega))
+        row = self.row = self.lead[j]
+        leader = LeaderView(row[0:3] * self.sees, row[3:6] * self.sees, row[6:9] * self.sees, self.sees[:, 0] > 0)
+        weight = imp.edge_weight[j] if active else None
+        inbox = Inbox(self.network.ones if weight is None else weight)
+        for r in range(c.rounds):
+            inbox = self.network.exchange(r, c.broadcast(r, t, meas, inbox, leader), weight, inbox)
+        u_B = self._checked(c.command(t, meas, inbox, leader), t)
+        if not actuate_into(u_B, imp.alive[j] if active else self.ones, active, plant.torque):
+            raise Diverged(f"non-finite torque at t = {t:.6f} s")
+        inside = accumulate_into(self.acc, u_B, self.u_prev, self.diag[:, 6:9], self.scn.control_period,
+                                 self.count == 0)
+        if not inside and self.first_outside is None:
+            self.first_outside = t
+        self.count += 1
+        if log_now:
+            write_row_into(self.log.rows, t, row[0:3], plant.quat, plant.omega, self.diag, u_B, *self.log.arrays())
+            self.log.rows += 1
+        return OK
+
+    def _checked(self, cmd: Any, t: float) -> Array:
+        """The command's body torque as (N, 3) floats and its diagnostics into the log row; a controller that
+        returns anything else ends the run with a message naming controller.type."""
+        n, name = self.scn.n, self.scn.controller.type
+        if not isinstance(cmd, Command):
+            raise ControllerError(f"controller.type '{name}': command() returned {type(cmd).__name__}, not a "
+                                  "ppc_mj.Command")
+        u_B = np.asarray(cmd.u_B, dtype=float)
+        if u_B.shape != (n, 3):
+            raise ControllerError(f"controller.type '{name}': Command.u_B has shape {list(u_B.shape)}, expected "
+                                  f"[{n}, 3] (one body torque per agent)")
+        col = 0
+        for key, width in DIAGNOSTICS.items():
+            value = cmd.diagnostics.get(key)
+            self.diag[:, col:col + width] = np.nan if value is None else np.asarray(value).reshape(n, width)
+            col += width
+        if "xi" not in cmd.diagnostics:
+            self._yardstick(t)
+        return np.ascontiguousarray(u_B)
+
+    def _yardstick(self, t: float) -> None:
+        """e, rho and xi of a controller that reports none: eq. (3) on the true attitudes and rates."""
+        g, plant = self.scn.graph, self.plant
+        self.x_true = quat_to_mrp(plant.quat, reference=self.x_true)
+        x_dot = omega_to_qdot(self.x_true, plant.omega)
+        e, _ = neighbourhood_error(g, self.x_true, x_dot, self.x_true[g.src], x_dot[g.src], np.ones(len(g.src)),
+                                   self.row[0:3], self.row[3:6])
+        rho = self.envelope.rho(t)
+        self.diag[:, 0:3], self.diag[:, 3:6], self.diag[:, 6:9] = e, rho, e / rho
+
+
+def run(scn: Scenario, controller: Controller | None = None, quiet: bool = True,
+        on_sample: Callable[[Log, int], None] | None = None) -> RunResult:
+    """Run a scenario's closed loop with its controller (or the instance given); never raises for a run
+    that goes wrong (the status says so)."""
+    plant = Plant.build(scn.n, scn.theta, scn.mass, timestep=scn.timestep, integrator=scn.integrator,
+                        torque_limit=scn.faults.torque_limit)
+    plant.set_attitude(scn.x_init, scn.omega_init)
+    envelope = initial_envelope(scn)
+    if controller is None:
+        controller = build_controller(scn, envelope)
+    sees = type(controller).leader_access(scn.graph, scn.controller.options)
+    spc, spl = scn.steps_per_control, scn.steps_per_log
+    control_per_log = spl // spc
+    steps = scn.steps
+    log = Log.allocate((steps - 1) // spl + 1, scn.n)
+    state = LoopState()
+    dt_c = scn.control_period
+    imp = Impairments(scn.faults, scn.graph, scn.n, dt_c, scn.seed)
+    if hasattr(controller, "kernels"):
+        path: Any = CompiledPeriod(controller, scn.n, scn.graph, scn.x_init, sees, dt_c, imp, plant.quat,
+                                   plant.omega, plant.torque, log)
+    else:
+        path = PythonPeriod(controller, scn, sees, imp, plant, log)
+    chunk_first = [0]  # control index of the chunk's first control instant
+    calls_per_control = plant.calls_per_step * spc
+
+    def callback(_m: Any, _d: Any) -> None:
+        c = state.calls
+        state.calls = c + 1
+        if state.halted or c % calls_per_control:
+            return  # a RK4 trial stage or a held sample: the torque stays as it is
+        k = c // calls_per_control
+        t = k * dt_c
+        try:
+            code = path.step(k - chunk_first[0], t, k % control_per_log == 0)
+            if code == BREACH:
+                raise controller.breach(t)
+            if code == NONFINITE:
+                raise Diverged(f"non-finite torque at t = {t:.6f} s")
+        except EnvelopeBreach as exc:
+            _halt(state, "breach", str(exc), exc.t)
+            state.breach_xi = abs(exc.xi)
+        except Diverged as exc:
+            _halt(state, "diverged", str(exc), t)
+        except KeyboardInterrupt:
+            _halt(state, "interrupted", "interrupted by the user (Ctrl-C)", t)
+        except Exception as exc:
+            _halt(state, "error", f"{type(exc).__name__}: {exc}", t)
+        if state.halted:
+            plant.torque[:] = 0.0
+
+    progress = Progress(scn.duration, quiet)
+    wall0 = time.perf_counter()
+    done = 0
+    with control_callback(callback), captured_warnings() as mujoco_warnings:
+        try:
+            while done < steps and not state.halted:
+                chunk = min(spl, steps - done)
+                k0 = done // spc
+                tk = (k0 + np.arange((chunk + spc - 1) // spc)) * dt_c
+                path.load_chunk(np.concatenate(scn.leader.evaluate(tk), axis=1))
+                imp.chunk(tk)
+                chunk_first[0] = k0
+                plant.step(chunk)
+                done += chunk
+                if mujoco_warnings and not state.halted:
+                    _halt(state, "diverged", f"MuJoCo: {mujoco_warnings[0]}", done * scn.timestep)
+                if not state.halted and not np.all(np.isfinite(plant.data.qvel)):
+                    _halt(state, "diverged", "non-finite state", done * scn.timestep)
+                if on_sample is not None:
+                    on_sample(log, log.rows)
+                progress(done * scn.timestep)
+        except KeyboardInterrupt:
+            _halt(state, "interrupted", "interrupted by the user (Ctrl-C)", done * scn.timestep)
+    wall = time.perf_counter() - wall0
+    progress(done * scn.timestep, final=True)
+    if state.end_time is None:
+        state.end_time = done * scn.timestep
+    if isinstance(path, CompiledPeriod):
+        figures, first_outside = path.effort()
+    else:
+        figures, first_outside = dict(zip(EFFORT, (float(v) for v in path.acc), strict=True)), path.first_outside
+    if state.status == "breach":
+        figures["max_abs_xi"] = max(figures["max_abs_xi"], state.breach_xi)
+        first_outside = state.end_time
+    series = log.trimmed(scn.x_init)
+    series["theta"] = scn.theta.copy()
+    series["theta_names"] = np.array(THETA_NAMES)
+    loop = {"figures": figures, "first_outside": first_outside, "steps": done, "wall_time_s": wall,
+            "end_time": state.end_time, "controller": controller_name(controller), "backend": controller.backend,
+            "faults": imp.report(), "mujoco_warnings": mujoco_warnings[:10]}
+    # After a halt the rest of the chunk is stepped unpowered; warnings from it are kept, not shown.
+    return RunResult(state.status, state.message, series, loop)
+
+
+def _halt(state: LoopState, status: str, message: str, t: float) -> None:
+    if not state.halted:
+        state.halted, state.status, state.message, state.end_time = True, status, message, t

@@ -1,0 +1,48 @@
+"""The sensor block: each agent's attitude sensor and gyro, with their noise, delivering the MRP on the
+continuous branch and its rate. One compiled implementation for every controller and both loop paths."""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from ..controllers.base import Measurement
+from ..maths.attitude import Array
+from ..maths.kernels import JIT, Z_entries, mrp_near, rotate_small
+
+
+@numba.njit(**JIT)
+def sense_into(quat: Array, omega: Array, att_noise: Array, rate_noise: Array, noisy: bool, x: Array, x_dot: Array,
+               omega_B: Array) -> None:
+    """Measured attitude (quat (N, 4) wxyz rotated by the noise rotation vector) as an MRP nearest the
+    previous measurement ``x`` (updated in place), x_dot = Z(x) omega_B and the gyro rate with its noise."""
+    for i in range(quat.shape[0]):
+        qw, qx, qy, qz = quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3]
+        wx, wy, wz = omega[i, 0], omega[i, 1], omega[i, 2]
+        if noisy:
+            qw, qx, qy, qz = rotate_small(qw, qx, qy, qz, att_noise[i, 0], att_noise[i, 1], att_noise[i, 2])
+            wx, wy, wz = wx + rate_noise[i, 0], wy + rate_noise[i, 1], wz + rate_noise[i, 2]
+        q0, q1, q2 = mrp_near(qw, qx, qy, qz, x[i, 0], x[i, 1], x[i, 2])
+        x[i, 0], x[i, 1], x[i, 2] = q0, q1, q2
+        z = Z_entries(q0, q1, q2)
+        x_dot[i, 0] = z[0] * wx + z[1] * wy + z[2] * wz
+        x_dot[i, 1] = z[3] * wx + z[4] * wy + z[5] * wz
+        x_dot[i, 2] = z[6] * wx + z[7] * wy + z[8] * wz
+        omega_B[i, 0], omega_B[i, 1], omega_B[i, 2] = wx, wy, wz
+
+
+class Sensors:
+    """The sensors of all agents, keeping each one's MRP branch from its previous reading."""
+
+    def __init__(self, x_init: Array) -> None:
+        self.x = np.array(x_init, dtype=float)
+        self.x_dot, self.omega_B = np.zeros_like(self.x), np.zeros_like(self.x)
+        self._none = np.zeros((0, 3))
+
+    def read(self, quat: Array, omega: Array, att_noise: Array | None = None,
+             rate_noise: Array | None = None) -> Measurement:
+        """This period's measurement of every agent (copies: a controller may keep them)."""
+        noisy = att_noise is not None
+        sense_into(quat, omega, att_noise if noisy else self._none, rate_noise if noisy else self._none, noisy,
+                   self.x, self.x_dot, self.omega_B)
+        return Measurement(self.x.copy(), self.x_dot.copy(), self.omega_B.copy())

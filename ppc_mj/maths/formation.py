@@ -1,0 +1,59 @@
+"""The neighbourhood error of eq. (3) and its rate, written once for every controller and backend.
+
+Agents are rows; the graph's edges are in CSR order (edge k carries agent ``src[k]``'s broadcast to
+agent ``dst[k]``, the edges of agent i are ``ptr[i]:ptr[i + 1]``). The compiled form is called from
+NumPy code and from the compiled control period alike, so both backends sum in the same order.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from .attitude import Array
+from .graph import Graph
+
+JIT = {"cache": True, "fastmath": False, "error_model": "numpy"}
+
+
+@numba.njit(**JIT)
+def neighbourhood_error_into(x: Array, x_dot: Array, nb_x: Array, nb_x_dot: Array, weight: Array, ptr: Array,
+                             offsets: Array, a0: Array, offsets0: Array, x0: Array, x0_dot: Array, e: Array,
+                             e_dot: Array) -> None:
+    """Eq. (3) e_i = sum_j a_ij (x_i - x_j + c_ij) + a_i0 (x_i - x0 + c_i0) and its rate (offsets are
+    constant), into ``e`` and ``e_dot`` (N, 3); nb_* are the received rows (E, 3), x0 rows (N, 3)."""
+    for i in range(x.shape[0]):
+        for c in range(3):
+            acc = accd = 0.0
+            for k in range(ptr[i], ptr[i + 1]):
+                acc += weight[k] * ((x[i, c] - nb_x[k, c]) + offsets[k, c])
+                accd += weight[k] * (x_dot[i, c] - nb_x_dot[k, c])
+            e[i, c] = acc + a0[i] * ((x[i, c] - x0[i, c]) + offsets0[i, c])
+            e_dot[i, c] = accd + a0[i] * (x_dot[i, c] - x0_dot[i, c])
+
+
+def neighbourhood_error(graph: Graph, x: Array, x_dot: Array, nb_x: Array, nb_x_dot: Array, weight: Array,
+                        x0: Array, x0_dot: Array) -> tuple[Array, Array]:
+    """Eq. (3) and its rate for all agents: (e, e_dot), each (N, 3)."""
+    e, e_dot = np.empty((graph.n, 3)), np.empty((graph.n, 3))
+    x0 = np.broadcast_to(np.asarray(x0, dtype=float), (graph.n, 3))
+    x0_dot = np.broadcast_to(np.asarray(x0_dot, dtype=float), (graph.n, 3))
+    neighbourhood_error_into(_f(x), _f(x_dot), _f(nb_x), _f(nb_x_dot), _f(weight), graph.ptr, graph.offsets,
+                             graph.a0, graph.offsets0, _f(x0), _f(x0_dot), e, e_dot)
+    return e, e_dot
+
+
+def segment_sum(values: Array, graph: Graph) -> Array:
+    """Sum edge rows into their receiving agent: out[i] = sum over edges k with dst[k] = i."""
+    starts = graph.ptr[:-1]
+    has = np.diff(graph.ptr) > 0
+    if has.all():  # every agent has neighbours (the usual case): no masking needed
+        return np.add.reduceat(values, starts, axis=0)
+    out = np.zeros((graph.n,) + values.shape[1:])
+    if len(values):
+        out[has] = np.add.reduceat(values, starts[has], axis=0)
+    return out
+
+
+def _f(a: Array) -> Array:
+    return np.ascontiguousarray(a, dtype=float)

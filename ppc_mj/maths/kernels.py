@@ -1,0 +1,56 @@
+"""Scalar compiled attitude maths shared by the loop's blocks and the compiled controllers: Z(q) of
+eq. (19), quaternion to MRP on the continuous branch, and a small rotation applied to a quaternion.
+They follow ``attitude.py`` (the NumPy reference that the tests compare against) term by term."""
+
+from __future__ import annotations
+
+import math
+
+import numba
+
+JIT = {"cache": True, "fastmath": False, "error_model": "numpy"}
+
+
+@numba.njit(inline="always", **JIT)
+def Z_entries(q0: float, q1: float, q2: float) -> tuple:
+    """Z(q) of eq. (19), row-major entries."""
+    d = (1.0 - (q0 * q0 + q1 * q1 + q2 * q2)) / 2.0
+    return (0.5 * (d + q0 * q0), 0.5 * (q0 * q1 - q2), 0.5 * (q0 * q2 + q1),
+            0.5 * (q1 * q0 + q2), 0.5 * (d + q1 * q1), 0.5 * (q1 * q2 - q0),
+            0.5 * (q2 * q0 - q1), 0.5 * (q2 * q1 + q0), 0.5 * (d + q2 * q2))
+
+
+@numba.njit(inline="always", **JIT)
+def Z_inv_entries(z: tuple, q0: float, q1: float, q2: float) -> tuple:
+    """Z^-1 = 16 Z^T / (1 + q.q)^2 from the entries of Z, row-major."""
+    c = 16.0 / (1.0 + (q0 * q0 + q1 * q1 + q2 * q2)) ** 2
+    return (c * z[0], c * z[3], c * z[6], c * z[1], c * z[4], c * z[7], c * z[2], c * z[5], c * z[8])
+
+
+@numba.njit(inline="always", **JIT)
+def mrp_near(qw: float, qx: float, qy: float, qz: float, r0: float, r1: float, r2: float) -> tuple:
+    """Quaternion (wxyz) -> MRP, of the two (q and its shadow) the one nearer r (attitude.quat_to_mrp)."""
+    nrm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    w = qw / nrm
+    sign = 1.0 if w >= 0.0 else -1.0
+    den = 1.0 + sign * w
+    q0, q1, q2 = sign * (qx / nrm) / den, sign * (qy / nrm) / den, sign * (qz / nrm) / den
+    qq = q0 * q0 + q1 * q1 + q2 * q2
+    if qq != 0.0:  # the identity's shadow is at infinity
+        o0, o1, o2 = -q0 / qq, -q1 / qq, -q2 / qq
+        if (o0 - r0) ** 2 + (o1 - r1) ** 2 + (o2 - r2) ** 2 < (q0 - r0) ** 2 + (q1 - r1) ** 2 + (q2 - r2) ** 2:
+            q0, q1, q2 = o0, o1, o2
+    return q0, q1, q2
+
+
+@numba.njit(inline="always", **JIT)
+def rotate_small(qw: float, qx: float, qy: float, qz: float, r0: float, r1: float, r2: float) -> tuple:
+    """quat * small_rotation(r): the attitude perturbed by the rotation vector r in the body frame."""
+    angle = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+    half = 0.5 * angle
+    sc = math.sin(half) / angle if angle > 1e-12 else 0.5
+    bw, b0, b1, b2 = math.cos(half), sc * r0, sc * r1, sc * r2
+    return (qw * bw - (qx * b0 + qy * b1 + qz * b2),
+            qw * b0 + bw * qx + (qy * b2 - qz * b1),
+            qw * b1 + bw * qy + (qz * b0 - qx * b2),
+            qw * b2 + bw * qz + (qx * b1 - qy * b0))

@@ -1,0 +1,248 @@
+"""Every figure a run reports, defined once: name, unit, the rate it is computed at, and the function.
+``metrics.json``, ``compare``, ``sweep`` and the recording's metrics table read this registry; a new
+figure is one decorated function here."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..loop.runner import RunResult
+from ..maths.attitude import Array
+from ..maths.feasibility import Feasibility
+from ..registry import Registry
+from ..scenario.schema import Scenario
+
+TRANSIENT = 25.0  # [s] "the errors should approach a small neighbourhood of the origin within 25 s"
+
+
+@dataclass(frozen=True)
+class Run:
+    """What a figure is computed from."""
+
+    scn: Scenario
+    result: RunResult
+    feasibility: Feasibility
+
+    @property
+    def s(self) -> dict[str, Array]:
+        return self.result.series
+
+    @property
+    def rows(self) -> int:
+        return len(self.result.series["t"])
+
+
+@dataclass(frozen=True)
+class Metric:
+    """One reported figure."""
+
+    name: str
+    unit: str
+    rate: str  # "control" (every control instant), "log" (logged samples) or "run"
+    definition: str
+    fn: Callable[[Run], Any]
+
+
+METRICS: Registry[Metric] = Registry("metric")
+
+
+def metric(name: str, unit: str, rate: str, definition: str) -> Callable[[Callable[[Run], Any]], Callable[[Run], Any]]:
+    """Declare the decorated function as the figure ``name``."""
+    def wrap(fn: Callable[[Run], Any]) -> Callable[[Run], Any]:
+        METRICS.add(name, Metric(name, unit, rate, definition, fn))
+        return fn
+    return wrap
+
+
+def settle_time(t: Array, inside: Array) -> float | None:
+    """First sample time from which ``inside`` holds at every later sample (None if not at the end)."""
+    if not len(t) or not inside[-1]:
+        return None
+    outside = np.flatnonzero(~inside)
+    return float(t[outside[-1] + 1]) if len(outside) else float(t[0])
+
+
+def estimate_convergence_time(t: Array, theta_hat: Array, theta: Array, tol: float = 0.05,
+                              elementwise: bool = False) -> float | None:
+    """First time after which every agent's estimate stays within ``tol`` of the true value:
+    ||theta_hat_i - theta|| <= tol ||theta|| (or, elementwise, |theta_hat_ij - theta_j| <= tol |theta_j|)."""
+    if elementwise:
+        inside = np.all(np.abs(theta_hat - theta) <= tol * np.abs(theta), axis=(1, 2))
+    else:
+        inside = np.all(np.linalg.norm(theta_hat - theta, axis=-1) <= tol * np.linalg.norm(theta), axis=1)
+    return settle_time(t, inside)
+
+
+def _fig(r: Run, key: str) -> float:
+    return r.result.loop["figures"][key]
+
+
+def _last_estimate(r: Run) -> Array | None:
+    """The last logged estimates (None for a controller that reports none)."""
+    last = r.s["theta_hat"][r.rows - 1] if r.rows else r.scn.controller.theta_hat0
+    return None if np.all(np.isnan(last)) else last
+
+
+# --- the run and its set-up ---------------------------------------------------------------------------
+for _name, _fn in (("scenario", lambda r: r.scn.name), ("controller", lambda r: r.result.loop["controller"]),
+                   ("backend", lambda r: r.result.loop["backend"]), ("n_agents", lambda r: r.scn.n),
+                   ("duration", lambda r: r.scn.duration), ("steps", lambda r: r.result.loop["steps"]),
+                   ("wall_time_s", lambda r: r.result.loop["wall_time_s"])):
+    METRICS.add(_name, Metric(_name, "", "run", _name.replace("_", " "), _fn))
+
+
+@metric("real_time_factor", "", "run", "simulated time / wall time of the stepping loop")
+def _rtf(r: Run) -> float | None:
+    wall = r.result.loop["wall_time_s"]
+    return r.result.loop["steps"] * r.scn.timestep / wall if wall > 0 else None
+
+
+@metric("status", "", "run", "completed, breach, diverged, error or interrupted")
+def _status(r: Run) -> str:
+    return r.result.status
+
+
+@metric("message", "", "run", "why a run ended early")
+def _message(r: Run) -> str:
+    return r.result.message
+
+
+@metric("end_time", "s", "run", "simulated time at which the run ended")
+def _end(r: Run) -> float | None:
+    return r.result.loop["end_time"]
+
+
+# --- the envelope -------------------------------------------------------------------------------------
+@metric("envelope_violated", "", "control", "some |e_ij| >= rho_ij at a control instant")
+def _violated(r: Run) -> bool:
+    return bool(r.result.status == "breach" or r.result.loop["first_outside"] is not None)
+
+
+@metric("first_violation_time", "s", "control", "first control instant with some |e_ij| >= rho_ij")
+def _first(r: Run) -> float | None:
+    return r.result.loop["first_outside"]
+
+
+@metric("max_abs_xi", "", "control", "max over the run, agents and axes of |e_ij| / rho_ij")
+def _max_xi(r: Run) -> float:
+    return _fig(r, "max_abs_xi")
+
+
+@metric("final_max_abs_error", "", "log", "max_ij |e_ij| at the last logged sample")
+def _final_e(r: Run) -> float | None:
+    return float(np.max(np.abs(r.s["e"][r.rows - 1]))) if r.rows else None
+
+
+@metric("settling_time", "s", "log", "first logged time after which max_ij |e_ij| <= rho_inf for the rest of the run")
+def _settle(r: Run) -> float | None:
+    if r.result.status != "completed" or not r.rows:
+        return None
+    return settle_time(r.s["t"], np.max(np.abs(r.s["e"]), axis=(1, 2)) <= r.scn.controller.performance.rho_inf)
+
+
+def rms_after(series: dict[str, Array], transient: float) -> float | None:
+    """RMS of e_ij over all agents and axes for logged t >= transient."""
+    after = series["t"] >= transient
+    return float(np.sqrt(np.mean(series["e"][after] ** 2))) if np.any(after) else None
+
+
+@metric("rms_error_after_transient", "", "log", f"RMS of e_ij over all agents and axes for t >= {TRANSIENT:g} s")
+def _rms(r: Run) -> float | None:
+    return rms_after(r.s, TRANSIENT)
+
+
+# --- control effort -----------------------------------------------------------------------------------
+@metric("max_abs_u_B", "N m", "control", "max over the run, agents and axes of |u_B| (commanded body torque)")
+def _max_u(r: Run) -> float:
+    return _fig(r, "max_abs_u_B")
+
+
+@metric("max_norm_u_B", "N m", "control", "max over the run and agents of |u_B,i|")
+def _max_norm(r: Run) -> float:
+    return _fig(r, "max_norm_u_B")
+
+
+@metric("control_effort", "N^2 m^2 s", "control", "integral of sum_i |u_B,i|^2 dt")
+def _effort(r: Run) -> float:
+    return _fig(r, "control_effort")
+
+
+@metric("torque_total_variation", "N m", "control",
+        "sum over control periods k and agents i of |u_B,i,k - u_B,i,k-1|: chattering")
+def _tv(r: Run) -> float:
+    return _fig(r, "torque_total_variation")
+
+
+# --- estimates ----------------------------------------------------------------------------------------
+@metric("consensus_spread", "", "log", "final max_il ||theta_hat_i - theta_hat_l||")
+def _spread(r: Run) -> float | None:
+    last = _last_estimate(r)
+    if last is None:
+        return None
+    return float(np.max(np.linalg.norm(last[:, None, :] - last[None, :, :], axis=-1)))
+
+
+@metric("parameter_error", "", "log", "final max_i ||theta_hat_i - theta|| / ||theta||")
+def _perr(r: Run) -> float | None:
+    last = _last_estimate(r)
+    return None if last is None else float(np.max(np.linalg.norm(last - r.scn.theta, axis=-1)) / np.linalg.norm(r.scn.theta))
+
+
+@metric("estimate_convergence_time", "s", "log", "every ||theta_hat_i - theta|| / ||theta|| <= 5 % from then on")
+def _conv(r: Run) -> float | None:
+    return estimate_convergence_time(r.s["t"], r.s["theta_hat"], r.scn.theta)
+
+
+@metric("estimate_convergence_time_elementwise", "s", "log", "every |theta_hat_ik - theta_k| <= 5 % |theta_k| from then on")
+def _conv_each(r: Run) -> float | None:
+    return estimate_convergence_time(r.s["t"], r.s["theta_hat"], r.scn.theta, elementwise=True)
+
+
+# --- the graph and the sampled loop -------------------------------------------------------------------
+@metric("sigma_min", "", "run", "sigma_min(L + A0) of the graph")
+def _sigma(r: Run) -> float:
+    return r.scn.graph.sigma_min
+
+
+@metric("sigma_min_lower_bound", "", "run", "the topology-free lower bound of sigma_min (Section 3)")
+def _sigma_bound(r: Run) -> float:
+    return r.scn.graph.sigma_min_lower_bound
+
+
+@metric("required_control_rate_hz", "Hz", "run", "control rate the feasibility estimate needs over the run")
+def _required(r: Run) -> float:
+    return r.feasibility.required_control_rate_hz
+
+
+@metric("control_rate_hz", "Hz", "run", "the control rate")
+def _rate(r: Run) -> float:
+    return 1.0 / r.scn.control_period
+
+
+@metric("feasibility", "", "run", "the feasibility estimate (see maths.feasibility)")
+def _feas(r: Run) -> dict:
+    return r.feasibility.to_dict()
+
+
+@metric("faults", "", "run", "the faults of the run and whether Assumption A held in each link-loss window")
+def _faults(r: Run) -> dict:
+    return r.result.loop["faults"]
+
+
+@metric("mujoco_warnings", "", "run", "MuJoCo's warnings (at most 10)")
+def _warnings(r: Run) -> list:
+    return r.result.loop["mujoco_warnings"]
+
+
+# Figures of the comparison table and the sweep outcomes (not repeated in metrics.json order above).
+IN_METRICS_JSON = [name for name in METRICS.names() if name not in ("settling_time", "rms_error_after_transient")]
+
+
+def evaluate(scn: Scenario, result: RunResult, feas: Feasibility, names: list[str] | None = None) -> dict[str, Any]:
+    """The named figures of a run (default: those of metrics.json, in their documented order)."""
+    run = Run(scn, result, feas)
+    return {name: METRICS.get(name, "metric").fn(run) for name in (names or IN_METRICS_JSON)}

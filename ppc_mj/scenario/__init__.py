@@ -1,0 +1,1 @@
+"""Scenario files: the schema, its YAML toolkit and the fault declarations."""

@@ -1,0 +1,178 @@
+"""The controller interface: locality for every registered controller (and the example template),
+controllers from outside the package, and the errors a broken one gives."""
+
+from __future__ import annotations
+
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+import ppc_mj
+from ppc_mj.controllers import build_controller, registered
+from ppc_mj.controllers.base import Inbox, LeaderView, Measurement
+from ppc_mj.errors import ControllerError, ScenarioError
+from ppc_mj.scenario.schema import initial_envelope
+
+from conftest import paper_raw
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = f"{ROOT / 'examples' / 'pd_consensus.py'}:PDConsensus"
+TYPES = [(name, backend) for name, backends in registered().items() for backend in backends] + [(EXAMPLE, None)]
+
+
+def one_period(ctrl, meas: Measurement, leader: LeaderView, graph) -> np.ndarray:
+    """Every exchange round delivered edge by edge (no delay), then the command."""
+    inbox = Inbox(np.ones(len(graph.src)))
+    for r in range(ctrl.rounds):
+        sent = ctrl.broadcast(r, 0.3, meas, inbox, leader)
+        inbox = Inbox(inbox.weight, {**inbox.fields, **{k: np.asarray(v)[graph.src] for k, v in sent.items()}})
+    return ctrl.command(0.3, meas, inbox, leader).u_B
+
+
+def upstream(graph, i: int, hops: int) -> set[int]:
+    """Agents whose broadcasts can reach agent i within ``hops`` exchange rounds (i included)."""
+    reach = {i}
+    for _ in range(hops):
+        reach |= {int(graph.src[k]) for j in list(reach) for k in range(graph.ptr[j], graph.ptr[j + 1])}
+    return reach
+
+
+@pytest.mark.parametrize(("kind", "backend"), TYPES, ids=[f"{k.rpartition(':')[2]}-{b}" for k, b in TYPES])
+def test_non_neighbour_state_leaves_command_bit_identical(kind: str, backend: str | None):
+    """Perturbing the measured state of an agent that cannot reach agent i within the controller's
+    exchange rounds leaves u_B,i bit-identical (and perturbing an in-neighbour changes it: the test bites)."""
+    raw = paper_raw(2)  # directed ring: agent i hears agent i-1 only
+    raw["controller"] = {"type": kind, **({"backend": backend} if backend else {}),
+                         "performance": {"rho0": 3.0, "rho_inf": 0.2}}
+    scn = ppc_mj.scenario_from_dict(raw)
+    rng = np.random.default_rng(4)
+    x = 0.2 * rng.normal(size=(scn.n, 3))
+    x_dot = 0.1 * rng.normal(size=(scn.n, 3))
+    x0 = scn.leader.evaluate(0.3)
+    sees = scn.graph.a0[:, None]
+    leader = LeaderView(x0[0] * sees, x0[1] * sees, x0[2] * sees, scn.graph.a0 > 0)
+
+    def torques(xp: np.ndarray) -> np.ndarray:
+        ctrl = build_controller(scn, initial_envelope(scn))
+        return one_period(ctrl, Measurement(xp, x_dot, np.zeros_like(x)), leader, scn.graph)
+
+    base = torques(x)
+    i = 3
+    ctrl_rounds = build_controller(scn, initial_envelope(scn)).rounds
+    far = [m for m in range(scn.n) if m not in upstream(scn.graph, i, ctrl_rounds)]
+    assert far, "the graph is too small for this controller's exchange rounds"
+    for m in far:
+        xp = x.copy()
+        xp[m] += 0.05
+        assert np.array_equal(torques(xp)[i], base[i]), f"agent {m + 1} reached agent {i + 1}"
+    near = int(scn.graph.src[scn.graph.ptr[i]])
+    xp = x.copy()
+    xp[near] += 0.05
+    assert not np.array_equal(torques(xp)[i], base[i])
+
+
+def _scenario_file(tmp_path: Path, controller: dict) -> Path:
+    raw = paper_raw(1)
+    raw.update(duration=0.2, timestep=0.001, control_rate=1000, log_rate=100)
+    raw["controller"] = {**controller, "performance": {"rho_inf": 0.2}}
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(raw, sort_keys=False))
+    return path
+
+
+def test_example_from_a_file_relative_to_the_scenario(tmp_path: Path):
+    """controller.type 'file.py:Class' relative to the scenario file runs, and its torque is the PD law."""
+    (tmp_path / "ctl").mkdir()
+    (tmp_path / "ctl" / "pd.py").write_text((ROOT / "examples" / "pd_consensus.py").read_text())
+    scn = ppc_mj.load_scenario(_scenario_file(tmp_path, {"type": "ctl/pd.py:PDConsensus", "gains": {"kp": 3.0}}))
+    assert scn.controller.type == f"{(tmp_path / 'ctl' / 'pd.py').resolve()}:PDConsensus"  # absolute from here on
+    result = ppc_mj.simulate(scn)
+    assert result.status == "completed"
+    s = result.series
+    # tau = -kp e - kd e_dot; at t = 0 the rates are zero, so e_dot = 0 for agents that do not see the
+    # (moving) leader, and e_dot = -x0_dot for those that do.
+    a0 = scn.graph.a0[:, None]
+    x0_dot = scn.leader.evaluate(0.0)[1]
+    assert np.allclose(s["tau"][0], -3.0 * s["e"][0] - 4.0 * (-a0 * x0_dot), atol=1e-12)
+
+
+def test_example_from_a_module(tmp_path: Path, monkeypatch):
+    """'package.module:Class' imports the module from sys.path."""
+    (tmp_path / "mypkg").mkdir()
+    (tmp_path / "mypkg" / "__init__.py").write_text("")
+    (tmp_path / "mypkg" / "pd.py").write_text((ROOT / "examples" / "pd_consensus.py").read_text())
+    monkeypatch.syspath_prepend(str(tmp_path))
+    scn = ppc_mj.load_scenario(_scenario_file(tmp_path, {"type": "mypkg.pd:PDConsensus"}))
+    assert ppc_mj.simulate(scn).status == "completed"
+
+
+def test_example_from_an_entry_point(tmp_path: Path, monkeypatch):
+    """A name registered in the entry-point group ppc_mj.controllers by an installed distribution."""
+    site = tmp_path / "site"
+    (site / "pdpkg").mkdir(parents=True)
+    (site / "pdpkg" / "__init__.py").write_text((ROOT / "examples" / "pd_consensus.py").read_text())
+    info = site / "pdpkg-1.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: pdpkg\nVersion: 1.0\n")
+    (info / "entry_points.txt").write_text("[ppc_mj.controllers]\npd = pdpkg:PDConsensus\n")
+    monkeypatch.syspath_prepend(str(site))
+    scn = ppc_mj.load_scenario(_scenario_file(tmp_path, {"type": "pd"}))
+    assert ppc_mj.simulate(scn).status == "completed"
+
+
+BROKEN = {
+    "no-file": ("nowhere.py:X", "controller.type: no file 'nowhere.py'"),
+    "no-class": ("{file}:Missing", "has no class 'Missing'"),
+    "not-a-controller": ("{file}:NotOne", "is not a ppc_mj.Controller subclass"),
+    "abstract": ("{file}:NoCommand", "does not implement ['command']"),
+    "unknown-gain": ("{file}:Fine", "controller.gains.kq: not a"),
+}
+BROKEN_CODE = textwrap.dedent("""
+    from ppc_mj import Command, Controller
+    class NotOne:
+        pass
+    class NoCommand(Controller):
+        pass
+    class Fine(Controller):
+        def command(self, t, meas, inbox, leader):
+            return Command(meas.x * 0.0)
+    class WrongShape(Controller):
+        def command(self, t, meas, inbox, leader):
+            return Command(meas.x[:, :2])
+    class NaNTorque(Controller):
+        def command(self, t, meas, inbox, leader):
+            return Command(meas.x * float("nan"))
+""")
+
+
+@pytest.mark.parametrize(("kind", "expected"), BROKEN.values(), ids=BROKEN)
+def test_broken_controller_is_refused_before_the_run(tmp_path: Path, kind: str, expected: str):
+    (tmp_path / "broken.py").write_text(BROKEN_CODE)
+    gains = {"gains": {"kq": 1.0}} if "gain" in expected else {}
+    path = _scenario_file(tmp_path, {"type": kind.format(file="broken.py"), **gains})
+    with pytest.raises((ControllerError, ScenarioError)) as info:
+        ppc_mj.load_scenario(path)
+    assert expected in str(info.value)
+
+
+@pytest.mark.parametrize(("cls", "status", "expected"), [
+    ("WrongShape", "error", "Command.u_B has shape [6, 2], expected [6, 3]"),
+    ("NaNTorque", "diverged", "non-finite torque at t = 0.000000 s"),
+])
+def test_bad_command_ends_the_run_with_a_message(tmp_path: Path, cls: str, status: str, expected: str):
+    (tmp_path / "broken.py").write_text(BROKEN_CODE)
+    result = ppc_mj.simulate(ppc_mj.load_scenario(_scenario_file(tmp_path, {"type": f"broken.py:{cls}"})))
+    assert result.status == status and expected in result.message
+
+
+def test_a_controller_instance_from_a_notebook(tmp_path: Path):
+    """simulate(scn, controller=instance) runs that instance (its state is what the log shows)."""
+    scn = ppc_mj.load_scenario(_scenario_file(tmp_path, {"type": "ppc", "backend": "reference"}))
+    ctrl = build_controller(scn, initial_envelope(scn))
+    result = ppc_mj.simulate(scn, controller=ctrl)
+    assert np.array_equal(result.series["theta_hat"][-1], ctrl.theta_hat) or result.series["t"][-1] < scn.duration
+    assert sys.modules["ppc_mj"] is ppc_mj
