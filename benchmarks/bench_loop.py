@@ -5,7 +5,7 @@ in one process, with every case run once per round and each figure the minimum o
 
 - bare ``mj_step`` of the plant the runner builds, without a control callback, stepped like the runner
   does (``nstep`` = one log period): Euler at 5 us (scenario 1's faithful set-up) and RK4 at 1 ms;
-- the closed loop through ``runner.simulate`` with the fast and the reference backend, Euler at 5 us with
+- the closed loop through ``ppc_mj.api.simulate`` with the fast and the reference backend, Euler at 5 us with
   the controller every step, and RK4 at 1 ms with the controller at 1 kHz; the figure is the runner's own
   wall time of its stepping loop (``metrics.wall_time_s``) per physics step;
 - the Rerun recording (``ppc_mj.recording.write_recording``, when that module exists): its wall time for
@@ -22,7 +22,7 @@ steps, a couple of minutes) end to end, with and without its recording, against 
 takes. ``--json PATH`` writes the same figures.
 
 Two set-up costs that do not enter the figures are avoided for the timed runs and said so in the output:
-the feasibility estimate (runner.feasibility, dense eigenvalues of N x N matrices at 4000 instants) is
+the feasibility estimate (scenario.analysis.feasibility, dense eigenvalues of N x N matrices at 4000 instants) is
 computed once for N = 6 and reused, and each size's compiled MuJoCo model is built once and given a
 fresh MjData per run (building the N = 600 model takes ~10 s).
 
@@ -54,15 +54,17 @@ import yaml
 from bench_model import machine_line
 from scipy.integrate import solve_ivp
 
-from ppc_mj import runner
-from ppc_mj.attitude import omega_to_qdot
+from ppc_mj import api
+from ppc_mj.api import load_scenario, scenario_from_dict
 from ppc_mj.controllers import build_controller
+from ppc_mj.controllers.base import Inbox, LeaderView, Measurement
 from ppc_mj.errors import EnvelopeBreach
-from ppc_mj.graph import ring
-from ppc_mj.model import inertia_from_theta
-from ppc_mj.network import Network
-from ppc_mj.plant import Plant
-from ppc_mj.scenario import Scenario, load_scenario, scenario_from_dict
+from ppc_mj.maths.attitude import omega_to_qdot
+from ppc_mj.maths.graph import ring
+from ppc_mj.maths.model import inertia_from_theta
+from ppc_mj.physics.plant import Plant
+from ppc_mj.scenario.analysis import feasibility
+from ppc_mj.scenario.schema import Scenario, initial_envelope
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO1 = ROOT / "scenarios" / "scenario1.yaml"
@@ -88,9 +90,9 @@ def scenario(n: int, setup: str, backend: str = "fast", steps: int = 2000, log_r
 
 @contextlib.contextmanager
 def light_setup() -> Iterator[None]:
-    """runner.simulate with the feasibility estimate of N = 6 and one compiled model per plant set-up
+    """api.simulate with the feasibility estimate of N = 6 and one compiled model per plant set-up
     (neither enters the loop's wall time; both cost seconds at N = 600)."""
-    feas6 = runner.feasibility(scenario(6, "RK4 1ms"))
+    feas6 = feasibility(scenario(6, "RK4 1ms"))
     models: dict[tuple, mujoco.MjModel] = {}
     build = Plant.build
 
@@ -100,7 +102,7 @@ def light_setup() -> Iterator[None]:
             models[key] = build(n, theta, mass, **kw).model
         return Plant(models[key], mujoco.MjData(models[key]), n, kw.get("integrator", "RK4"))
 
-    with mock.patch.object(runner, "feasibility", lambda scn: feas6), mock.patch.object(Plant, "build", cached):
+    with mock.patch.object(api, "feasibility", lambda scn: feas6), mock.patch.object(Plant, "build", cached):
         yield
 
 
@@ -136,7 +138,7 @@ def loop_runner(scn: Scenario) -> Callable[[], tuple[float, float]]:
             step(plant, nstep)
 
         with mock.patch.object(Plant, "step", timed_step):
-            result = runner.simulate(scn, on_sample=lambda log, rows: marks.append(time.thread_time()))
+            result = api.simulate(scn, on_sample=lambda log, rows: marks.append(time.thread_time()))
         if result.status != "completed":
             raise SystemExit(f"{scn.name} {scn.controller.backend}: {result.status} ({result.message})")
         steps = result.metrics["steps"]
@@ -187,8 +189,8 @@ def continuous_loop(scn: Scenario) -> tuple[Callable[[float, np.ndarray], np.nda
     from the fast backend's control law at (t, x, x_dot), and theta_hat_dot of eq. (7d). Returns
     (rhs, y0) with y = [x, omega, theta_hat]."""
     n = scn.n
-    fast = build_controller(scn, runner.initial_envelope(scn))
-    network = Network(scn.graph)
+    fast = build_controller(scn, initial_envelope(scn))
+    src, ones, sees = scn.graph.src, np.ones(len(scn.graph.src)), scn.graph.a0[:, None]
     J = inertia_from_theta(scn.theta)
     J_inv = np.linalg.inv(J)
 
@@ -198,7 +200,9 @@ def continuous_loop(scn: Scenario) -> tuple[Callable[[float, np.ndarray], np.nda
         x_dot = omega_to_qdot(x, omega)
         fast.theta_hat[:] = theta_hat
         x0, x0_dot, x0_ddot = scn.leader.evaluate(t)
-        u = fast.update(t, x, x_dot, network.exchange(t, x, x_dot, theta_hat), x0, x0_dot, x0_ddot)
+        inbox = Inbox(ones, {"x": x[src], "x_dot": x_dot[src], "theta_hat": theta_hat[src]})
+        leader = LeaderView(x0 * sees, x0_dot * sees, x0_ddot * sees, sees[:, 0] > 0)
+        u = fast.command(t, Measurement(x, x_dot, omega), inbox, leader).u_B
         omega_dot = (u - np.cross(omega, omega @ J.T)) @ J_inv.T
         return np.concatenate([x_dot.ravel(), omega_dot.ravel(), fast.theta_dot.ravel()])
 
@@ -223,14 +227,14 @@ def scipy_case(n: int) -> dict[str, Any]:
 def recording_case(n: int) -> dict[str, Any] | None:
     """Wall time of write_recording for series of 100 and 1000 rows: its fixed part and its cost per row."""
     try:
-        from ppc_mj.recording import write_recording
+        from ppc_mj.outputs.recording import write_recording
     except ImportError:
         return None
     cost = {}
     with tempfile.TemporaryDirectory() as tmp:
         for rows in (100, 100, 1000):  # the first one warms the SDK up
             scn = scenario(n, "RK4 1ms", steps=rows, log_rate=1000.0)  # a row every step
-            result = runner.simulate(scn)
+            result = api.simulate(scn)
             t0 = time.perf_counter()
             write_recording(result, scn, Path(tmp) / "recording.rrd")
             cost[rows] = time.perf_counter() - t0
@@ -241,18 +245,18 @@ def recording_case(n: int) -> dict[str, Any] | None:
 def faithful_case(bare_run: Callable[[], tuple[float, float]]) -> dict[str, Any]:
     """scenarios/scenario1.yaml as shipped, end to end (load, simulate, save), then its recording; against
     the bare steps of the same plant measured right before and after it (min of 3 each)."""
-    from ppc_mj.runner import save
+    from ppc_mj.outputs.files import save
 
     bare = [bare_run() for _ in range(3)]
     with tempfile.TemporaryDirectory() as tmp:
         c0, t0 = time.process_time(), time.perf_counter()
         scn = load_scenario(SCENARIO1)
-        result = runner.simulate(scn)
+        result = api.simulate(scn)
         save(result, scn, Path(tmp))
         cpu, wall = time.process_time() - c0, time.perf_counter() - t0
         rec = None
         with contextlib.suppress(ImportError):
-            from ppc_mj.recording import write_recording
+            from ppc_mj.outputs.recording import write_recording
 
             t1 = time.perf_counter()
             write_recording(result, scn, Path(tmp) / "recording.rrd")

@@ -22,8 +22,8 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from ppc_mj.model import AttitudeModel
-from ppc_mj.plant import Plant
+from ppc_mj.maths.model import AttitudeModel
+from ppc_mj.physics.plant import Plant
 
 THETA = np.array([4.0, 3.5, 4.5, 0.5, 0.25, 0.35])  # the paper's inertia, THETA_NAMES order
 SIZES = (6, 600)

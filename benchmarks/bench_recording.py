@@ -23,7 +23,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from ppc_mj.recording import RECORDING_FILE, rerun_command
+from ppc_mj.outputs.recording import RECORDING_FILE, rerun_command
 
 ROOT = Path(__file__).resolve().parents[1]
 STAND_IN = ["--set", "controller.backend=reference", "--set", "timestep=0.001", "--set", "control_rate=1000",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ppc_mj.model import AttitudeModel, inertia_from_theta
+from ppc_mj.maths.model import AttitudeModel, inertia_from_theta
 
 # Section 4 of the paper, THETA_NAMES order (Jxx, Jyy, Jzz, Jxy, Jxz, Jyz).
 PAPER_THETA = np.array([4.0, 3.5, 4.5, 0.5, 0.25, 0.35])
@@ -91,7 +91,7 @@ def paper_raw(number: int = 1, overrides: dict | None = None) -> dict:
 @pytest.fixture(scope="session")
 def paper_scenario():
     """``paper_scenario(number, {"key.path": value, ...})``: the validated Scenario of ``paper_raw``."""
-    from ppc_mj.scenario import scenario_from_dict
+    from ppc_mj.api import scenario_from_dict
 
     def build(number: int = 1, overrides: dict | None = None):
         return scenario_from_dict(paper_raw(number, overrides))
@@ -103,4 +103,4 @@ def fastest_backend() -> str:
     """The compiled PPC backend where it exists, else the NumPy reference (for the long runs)."""
     import importlib.util
 
-    return "fast" if importlib.util.find_spec("ppc_mj.controllers.fast") else "reference"
+    return "fast" if importlib.util.find_spec("ppc_mj.controllers.ppc_fast") else "reference"

@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from ppc_mj.attitude import (
+from ppc_mj.maths.attitude import (
     Z,
     Z_dot,
     Z_inv,

@@ -10,17 +10,17 @@ import numpy as np
 import pytest
 from conftest import PAPER_GRAPHS, PAPER_THETA
 
-from ppc_mj.attitude import Z
-from ppc_mj.controllers import NOMINAL_THETA, build_controller
+from ppc_mj.api import load_scenario, simulate
+from ppc_mj.controllers import build_controller
+from ppc_mj.controllers.base import NOMINAL_THETA, ControllerSetup, Inbox, LeaderView, Measurement
 from ppc_mj.controllers.chung2009 import Chung2009Controller, Chung2009Gains
 from ppc_mj.controllers.smc import SlidingModeController, SMCGains, sat
-from ppc_mj.envelope import Envelope
 from ppc_mj.errors import ScenarioError
-from ppc_mj.graph import Graph
-from ppc_mj.model import AttitudeModel, closed_form_coriolis, closed_form_mass_matrix, inertia_from_theta
-from ppc_mj.network import Network
-from ppc_mj.runner import simulate
-from ppc_mj.scenario import load_scenario
+from ppc_mj.loop.network import Network
+from ppc_mj.maths.attitude import Z
+from ppc_mj.maths.envelope import Envelope
+from ppc_mj.maths.graph import Graph
+from ppc_mj.maths.model import AttitudeModel, closed_form_coriolis, closed_form_mass_matrix, inertia_from_theta
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 BASELINES = SCENARIOS / "baselines"
@@ -72,6 +72,31 @@ def _envelope() -> Envelope:
     return Envelope(np.full((N, 3), 2.0), 0.2, 0.16)
 
 
+def _build(cls: type, graph: Graph, gains, th0: np.ndarray, **options):
+    """A baseline controller of ``cls`` built from its setup (leader access as the class decides)."""
+    setup = ControllerSetup(N, graph, cls.leader_access(graph, options), DT, gains, options,
+                            AttitudeModel(NOMINAL_THETA), th0, _envelope())
+    return cls(setup)
+
+
+def _views(ctrl, x, xd, x0, x0d, x0dd) -> tuple[Measurement, LeaderView]:
+    """The measurement and the leader rows of the agents with leader access (others 0)."""
+    sees = np.asarray(ctrl.setup.leader_access, dtype=bool)
+    rows = [np.zeros((N, 3)) + np.where(sees[:, None], v, 0.0) for v in (x0, x0d, x0dd)]
+    return Measurement(x, xd, np.full_like(x, np.nan)), LeaderView(*rows, sees)
+
+
+def _period(ctrl, net: Network, t: float, meas: Measurement, leader: LeaderView):
+    """One control period by hand: every exchange round of the controller through the network, then the
+    command; returns (command, what round 1 broadcast or None)."""
+    inbox, sent = Inbox(net.ones), None
+    for r in range(ctrl.rounds):
+        out = ctrl.broadcast(r, t, meas, inbox, leader)
+        sent = out if r == 1 else sent
+        inbox = net.exchange(r, out, None, inbox)
+    return ctrl.command(t, meas, inbox, leader), sent
+
+
 @pytest.mark.parametrize("number", [1, 2])
 @pytest.mark.parametrize("knowledge", ["neighbours", "all"])
 def test_chung2009_law_matches_independent_evaluation(inputs, number, knowledge):
@@ -83,13 +108,10 @@ def test_chung2009_law_matches_independent_evaluation(inputs, number, knowledge)
     nb = PAPER_GRAPHS[number]
     graph = Graph.from_neighbors(nb, N)
     gains = Chung2009Gains(lam=0.7, k1=3.0, k2=1.5, Gamma=(0.1, 0.2, 0.3, 0.05, 0.04, 0.03))
-    ctrl = Chung2009Controller(graph, _envelope(), gains, AttitudeModel(NOMINAL_THETA), th0, DT, x,
-                               leader_knowledge=knowledge)
-    net = Network(graph)
-    rec = net.exchange(0.0, x, xd, th0)
-    s = ctrl.velocity_error(0.0, x, xd, rec, x0, x0d, x0dd)
-    rec.s = net.exchange_s(s)
-    u = ctrl.update(0.0, x, xd, rec, x0, x0d, x0dd)
+    ctrl = _build(Chung2009Controller, graph, gains, th0, leader_knowledge=knowledge)
+    assert ctrl.rounds == 2
+    cmd, sent = _period(ctrl, Network(graph), 0.0, *_views(ctrl, x, xd, x0, x0d, x0dd))
+    s, u, d = sent["s"], cmd.u_B, cmd.diagnostics
 
     e, ed = independent_errors(x, xd, x0, x0d, nb)
     if knowledge == "all":
@@ -104,37 +126,43 @@ def test_chung2009_law_matches_independent_evaluation(inputs, number, knowledge)
     u_true = np.einsum("nij,ni->nj", Z(x), tau)  # u = Z^T tau
     scale = np.abs(tau).max()
     assert np.abs(s - s_true).max() < 1e-12 * np.abs(s_true).max()
-    assert np.abs(ctrl.tau - tau).max() < 1e-12 * scale
+    assert np.abs(d["tau"] - tau).max() < 1e-12 * scale
     assert np.abs(u - u_true).max() < 1e-12 * np.abs(u_true).max()
     assert np.abs(ctrl.theta_hat - theta1).max() < 1e-12 * np.abs(th0).max()
-    np.testing.assert_allclose(ctrl.e, e, rtol=0, atol=1e-14)
-    np.testing.assert_allclose(ctrl.xi, e / 2.0, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(d["theta_hat"], ctrl.theta_hat, rtol=0, atol=0)
+    np.testing.assert_allclose(d["e"], e, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(d["xi"], e / 2.0, rtol=0, atol=1e-14)
 
 
 def test_chung2009_refuses_a_torque_without_this_periods_s(inputs):
-    """update() without this period's s_i and the neighbours' s_j is a programming error, not a stale law."""
+    """command() without this period's second round (own s_i and the neighbours' s_j) is a programming
+    error, not a stale law: before any round 1, and in a later period that skipped it."""
     x, xd, x0, x0d, x0dd, th0 = inputs
     graph = Graph.from_neighbors(PAPER_GRAPHS[1], N)
-    ctrl = Chung2009Controller(graph, _envelope(), Chung2009Gains(), AttitudeModel(NOMINAL_THETA), th0, DT, x)
-    rec = Network(graph).exchange(0.0, x, xd, th0)
-    with pytest.raises(RuntimeError, match="velocity_error"):
-        ctrl.update(0.0, x, xd, rec, x0, x0d, x0dd)
+    ctrl = _build(Chung2009Controller, graph, Chung2009Gains(), th0)
+    meas, leader = _views(ctrl, x, xd, x0, x0d, x0dd)
+    net = Network(graph)
+    for t in (0.0, DT):
+        inbox = net.exchange(0, ctrl.broadcast(0, t, meas, Inbox(net.ones), leader), None, Inbox(net.ones))
+        with pytest.raises((KeyError, RuntimeError)):
+            ctrl.command(t, meas, inbox, leader)
+        _period(ctrl, Network(graph), t, meas, leader)  # a complete period (the next one must not reuse it)
 
 
 def test_second_round_uses_the_same_links_and_delay():
-    """Network.exchange_s delivers s_j over the follower edges with the delay of the first round: with a
+    """The network delivers round 1 (s_j) over the follower edges with the delay of round 0: with a
     2-period delay both rounds deliver period k - 2's broadcasts (the oldest until two exist)."""
     graph = Graph.from_neighbors(PAPER_GRAPHS[2], N)
     net = Network(graph, delay=2)
     rng = np.random.default_rng(502)
     xs, ss = rng.normal(size=(2, 5, N, 3))
     for k in range(5):
-        rec = net.exchange(k * DT, xs[k], xs[k], np.zeros((N, 6)))
-        s_rx = net.exchange_s(ss[k])
+        first = net.exchange(0, {"x": xs[k], "x_dot": xs[k]}, None, Inbox(net.ones))
+        assert "s" not in first.fields  # the first round carries no velocity error
+        both = net.exchange(1, {"s": ss[k]}, None, first)
         sent = max(k - 2, 0)
-        np.testing.assert_array_equal(rec.x, xs[sent][graph.src])
-        np.testing.assert_array_equal(s_rx, ss[sent][graph.src])
-    assert rec.s is None  # the first round carries no velocity error
+        np.testing.assert_array_equal(both["x"], xs[sent][graph.src])
+        np.testing.assert_array_equal(both["s"], ss[sent][graph.src])
 
 
 @pytest.mark.parametrize("phi", [0.0, 0.05, 10.0])
@@ -145,18 +173,20 @@ def test_smc_law_matches_independent_evaluation(inputs, phi):
     x, xd, x0, x0d, x0dd, th0 = inputs
     nb = PAPER_GRAPHS[1]
     graph = Graph.from_neighbors(nb, N)
-    ctrl = SlidingModeController(graph, _envelope(), SMCGains(lam=0.8, k=4.0, eta=0.6, phi=phi),
-                                 AttitudeModel(NOMINAL_THETA), th0, DT, x)
-    rec = Network(graph).exchange(0.0, x, xd, th0)
+    ctrl = _build(SlidingModeController, graph, SMCGains(lam=0.8, k=4.0, eta=0.6, phi=phi), th0)
+    assert ctrl.rounds == 1
+    net = Network(graph)
     for _ in range(3):
-        u = ctrl.update(0.0, x, xd, rec, x0, x0d, x0dd)
+        cmd, _ = _period(ctrl, net, 0.0, *_views(ctrl, x, xd, x0, x0d, x0dd))
+    u = cmd.u_B
     e, ed = independent_errors(x, xd, x0, x0d, nb)
     s = ed + 0.8 * e
     switching = np.sign(s) if phi == 0.0 else np.array([[min(max(v / phi, -1.0), 1.0) for v in row] for row in s])
     tau = _mv(independent_regressor(x, xd, -0.8 * e, -0.8 * ed), th0) - 4.0 * s - 0.6 * switching
-    assert np.abs(ctrl.tau - tau).max() < 1e-12 * np.abs(tau).max()
+    assert np.abs(cmd.diagnostics["tau"] - tau).max() < 1e-12 * np.abs(tau).max()
     assert np.abs(u - np.einsum("nij,ni->nj", Z(x), tau)).max() < 1e-12 * np.abs(u).max()
     np.testing.assert_array_equal(ctrl.theta_hat, th0)  # not adapted
+    np.testing.assert_array_equal(cmd.diagnostics["theta_hat"], th0)
     if phi == 10.0:
         assert np.abs(s).max() < phi  # the case really is inside the layer
 
@@ -190,7 +220,7 @@ def test_sign_law_chatters_in_the_torque(paper_scenario):
         metrics[phi] = result.metrics
     ratio = metrics[0.0]["torque_total_variation"] / metrics[0.2]["torque_total_variation"]
     assert ratio > 20.0
-    assert metrics[0.0]["max_torque_norm"] < 3.0 * metrics[0.2]["max_torque_norm"]
+    assert metrics[0.0]["max_norm_u_B"] < 3.0 * metrics[0.2]["max_norm_u_B"]
 
 
 @pytest.mark.parametrize(("key", "value", "message"), [
@@ -199,14 +229,14 @@ def test_sign_law_chatters_in_the_torque(paper_scenario):
     ("controller.gains", {"Gamma": [0.1, 0.2]}, r"controller\.gains\.Gamma: expected one number or 6"),
     ("controller.leader_knowledge", "everyone", r"controller\.leader_knowledge: 'everyone' is not one of"),
     ("controller.leader_knowlege", "all", r"controller\.leader_knowlege: not a key of controller type 'chung2009'"),
-    ("controller.backend", "fast", r"controller\.backend: 'fast' exists for ppc only"),
+    ("controller.backend", "fast", r"controller\.backend: 'fast' is not a backend of chung2009"),
 ])
 def test_bad_baseline_settings_name_the_key(paper_scenario, key, value, message):
     """Unknown gains, misshapen gains, unknown options and the fast backend are ScenarioErrors that name
     the key path."""
-    scn = paper_scenario(1, {"controller.type": "chung2009", key: value})
-    with pytest.raises(ScenarioError, match=message):
-        build_controller(scn, _envelope())
+    with pytest.raises(ScenarioError, match=message):  # when the scenario is read, or at the latest when built
+        build_controller(paper_scenario(1, {"controller.type": "chung2009", "controller.gains": {}, key: value}),
+                         _envelope())
 
 
 def _short(path: Path, seconds: float):
@@ -268,6 +298,5 @@ def test_a_baseline_leaving_the_envelope_is_a_result(paper_scenario):
 
 def test_ppc_takes_no_controller_options(paper_scenario):
     """A controller key that PPC does not know is rejected for it too, naming the key."""
-    scn = paper_scenario(1, {"controller.leader_knowledge": "all"})
     with pytest.raises(ScenarioError, match=r"controller\.leader_knowledge: not a key of controller type 'ppc'"):
-        build_controller(scn, _envelope())
+        build_controller(paper_scenario(1, {"controller.leader_knowledge": "all"}), _envelope())

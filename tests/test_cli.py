@@ -14,11 +14,11 @@ import yaml
 from conftest import PAPER_GRAPHS, PAPER_THETA, paper_raw
 
 from ppc_mj.cli import main
-from ppc_mj.model import THETA_NAMES
+from ppc_mj.maths.model import THETA_NAMES
 
 METRICS_KEYS = {"scenario", "controller", "n_agents", "duration", "steps", "wall_time_s", "real_time_factor",
                 "status", "end_time", "envelope_violated", "first_violation_time", "max_abs_xi",
-                "final_max_abs_error", "max_abs_torque", "consensus_spread", "parameter_error", "sigma_min",
+                "final_max_abs_error", "max_abs_u_B", "consensus_spread", "parameter_error", "sigma_min",
                 "required_control_rate_hz"}
 
 

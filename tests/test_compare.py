@@ -13,11 +13,12 @@ import pytest
 import yaml
 from conftest import paper_raw
 
+from ppc_mj.api import load_scenario, simulate
 from ppc_mj.cli import main
-from ppc_mj.compare import SEARCH_RANGES, objective
+from ppc_mj.controllers import controller_type
 from ppc_mj.controllers.chung2009 import Chung2009Gains
-from ppc_mj.runner import simulate
-from ppc_mj.scenario import load_scenario
+from ppc_mj.scenario.schema import initial_envelope
+from ppc_mj.studies.compare import objective
 
 
 def _write(path: Path, raw: dict) -> Path:
@@ -55,7 +56,9 @@ def test_compare_runs_every_controller_on_the_same_task(compared):
     saved = {c: load_scenario(out / "paper1" / c / "scenario.yaml") for c in rows}
     for c in ("chung2009", "smc"):
         np.testing.assert_array_equal(series[c]["q"][0], series["ppc"]["q"][0])
-        np.testing.assert_array_equal(series[c]["rho"], series["ppc"]["rho"])
+        # same envelope: the spec exactly; rho(t) to rounding (PPC's compiled law vs the loop's yardstick)
+        np.testing.assert_array_equal(initial_envelope(saved[c]).rho0, initial_envelope(saved["ppc"]).rho0)
+        np.testing.assert_allclose(series[c]["rho"], series["ppc"]["rho"], rtol=1e-15, atol=0)
         np.testing.assert_array_equal(saved[c].x_init, saved["ppc"].x_init)
         np.testing.assert_array_equal(saved[c].controller.theta_hat0, saved["ppc"].controller.theta_hat0)
     assert all(r["rho_inf"] == 0.2 for r in rows.values())
@@ -79,7 +82,7 @@ def test_compare_figures_match_the_saved_series(compared):
         assert len(t) == 1500
         assert row["effort_sampled_at"] == "control rate"
         assert row["control_effort"] == pytest.approx(np.sum(norm**2) * 1e-3, rel=1e-9)
-        assert row["max_torque_norm"] == pytest.approx(norm.max(), rel=1e-12)
+        assert row["max_norm_u_B"] == pytest.approx(norm.max(), rel=1e-12)
         assert row["torque_total_variation"] == pytest.approx(np.linalg.norm(np.diff(u, axis=0), axis=-1).sum(),
                                                               rel=1e-9)
         assert row["rms_error_after_transient"] == pytest.approx(np.sqrt(np.mean(e[t >= 0.5] ** 2)), rel=1e-12)
@@ -108,7 +111,7 @@ def test_compare_prints_the_table(tmp_path, capsys):
 
 
 @pytest.mark.parametrize(("argv", "message"), [
-    (["--controllers", "ppc,lqr"], "--controllers: 'lqr' is not one of"),
+    (["--controllers", "ppc,lqr"], "--controllers: controller.type: 'lqr' is not a registered controller"),
     (["--set", "lqr:controller.gains.k=1"], "--set lqr:controller.gains.k=1: 'lqr' is not a controller"),
 ])
 def test_compare_bad_input_names_the_option(tmp_path, capsys, argv, message):
@@ -129,11 +132,10 @@ def test_tune_writes_the_best_sample_and_it_reproduces(tmp_path, capsys):
     with table.open() as fh:
         rows = list(csv.DictReader(fh))
     assert [int(r["sample"]) for r in rows] == [0, 1, 2, 3]
-    defaults = Chung2009Gains()
-    assert {k: float(rows[0][k]) for k in SEARCH_RANGES["chung2009"]} == {
-        k: getattr(defaults, k) for k in SEARCH_RANGES["chung2009"]}
+    defaults, ranges = Chung2009Gains(), controller_type("chung2009").search_ranges
+    assert {k: float(rows[0][k]) for k in ranges} == {k: getattr(defaults, k) for k in ranges}
     for r in rows[1:]:
-        for k, (lo, hi) in SEARCH_RANGES["chung2009"].items():
+        for k, (lo, hi) in ranges.items():
             assert lo * 0.995 <= float(r[k]) <= hi * 1.005
     typed = [{"status": r["status"], "max_abs_xi": float(r["max_abs_xi"]), "end_time": float(r["end_time"]),
               "control_effort": float(r["control_effort"])} for r in rows]
@@ -141,7 +143,7 @@ def test_tune_writes_the_best_sample_and_it_reproduces(tmp_path, capsys):
     assert int(rows[best]["rank"]) == 1
     scn = load_scenario(out)
     assert scn.controller.type == "chung2009" and scn.name == "paper1_chung2009"
-    assert dict(scn.controller.gains) == {k: float(rows[best][k]) for k in SEARCH_RANGES["chung2009"]}
+    assert dict(scn.controller.gains) == {k: float(rows[best][k]) for k in ranges}
     again = simulate(scn).metrics
     assert again["control_effort"] == pytest.approx(typed[best]["control_effort"], rel=1e-12)
     assert again["max_abs_xi"] == pytest.approx(typed[best]["max_abs_xi"], rel=1e-12)

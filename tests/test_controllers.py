@@ -10,14 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from conftest import paper_raw
 
 import ppc_mj
 from ppc_mj.controllers import build_controller, registered
 from ppc_mj.controllers.base import Inbox, LeaderView, Measurement
 from ppc_mj.errors import ControllerError, ScenarioError
 from ppc_mj.scenario.schema import initial_envelope
-
-from conftest import paper_raw
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = f"{ROOT / 'examples' / 'pd_consensus.py'}:PDConsensus"

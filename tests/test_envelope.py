@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ppc_mj.envelope import DEFAULT_RHO0_FACTOR, DEFAULT_RHO0_FLOOR, Envelope, initial_rho
 from ppc_mj.errors import ScenarioError
-from ppc_mj.runner import initial_envelope
+from ppc_mj.maths.envelope import DEFAULT_RHO0_FACTOR, DEFAULT_RHO0_FLOOR, Envelope, initial_rho
+from ppc_mj.scenario.schema import initial_envelope
 
 
 @pytest.fixture
@@ -62,14 +62,14 @@ def test_default_rule_and_explicit_override():
 def test_scenario_envelope_contains_the_initial_errors(paper_scenario):
     """From a scenario: rho(0) follows the default rule on each agent's own e_i(0), so |xi(0)| = 1/2
     wherever 2|e0| is above the floor, and a forced rho0 below |e(0)| is rejected at load with its key path."""
-    from ppc_mj.controllers.ppc import neighbourhood_error
-    from ppc_mj.network import Network
+    from ppc_mj.maths.formation import neighbourhood_error
 
     for number in (1, 2):
         scn = paper_scenario(number)
         env = initial_envelope(scn)
-        rec = Network(scn.graph).exchange(0.0, scn.x_init, np.zeros((6, 3)), np.zeros((6, 6)))
-        e0 = neighbourhood_error(scn.x_init, rec, scn.graph, scn.leader.evaluate(0.0)[0], scn.graph.a0)
+        g, x, zero = scn.graph, scn.x_init, np.zeros((6, 3))
+        e0, _ = neighbourhood_error(g, x, zero, x[g.src], zero[g.src], np.ones(len(g.src)),
+                                    scn.leader.evaluate(0.0)[0], zero)
         np.testing.assert_array_equal(env.rho0, np.maximum(2.0 * np.abs(e0), 1.0))
         assert np.max(np.abs(e0) / env.rho0) == pytest.approx(0.5) or np.all(2 * np.abs(e0) < 1.0)
         assert env.rho_inf == 0.01 and env.decay == 0.16

@@ -1,4 +1,4 @@
-"""The compiled PPC backend (controllers/fast.py) against the reference backend (NumPy + Pinocchio):
+"""The compiled PPC backend (controllers/ppc_fast.py) against the reference backend (NumPy + Pinocchio):
 the regressor it builds from Pinocchio's tensors, one control period at a time on random states and
 graphs, and whole closed-loop runs through the runner, with and without sensor and link impairments.
 
@@ -14,19 +14,21 @@ import numpy as np
 import pytest
 from conftest import PAPER_GRAPHS, PAPER_THETA, paper_raw
 
-from ppc_mj.attitude import mrp_to_quat
-from ppc_mj.controllers import NOMINAL_THETA
-from ppc_mj.controllers.fast import FastPPCController
+from ppc_mj.api import scenario_from_dict, simulate
+from ppc_mj.controllers import ppc_fast
+from ppc_mj.controllers.base import NOMINAL_THETA, ControllerSetup, Inbox, LeaderView, Measurement
 from ppc_mj.controllers.ppc import PPCController, PPCGains
-from ppc_mj.envelope import Envelope
-from ppc_mj.errors import Diverged, EnvelopeBreach
-from ppc_mj.faults import Impairments
-from ppc_mj.graph import Graph
-from ppc_mj.leader import Cone
-from ppc_mj.model import AttitudeModel, inertia_from_theta
-from ppc_mj.network import Network
-from ppc_mj.runner import Log, LoopState, simulate
-from ppc_mj.scenario import scenario_from_dict
+from ppc_mj.controllers.ppc_fast import FastPPCController
+from ppc_mj.errors import EnvelopeBreach
+from ppc_mj.loop.compiled import NONFINITE, OK, CompiledPeriod
+from ppc_mj.loop.log import Log
+from ppc_mj.loop.sensors import Sensors
+from ppc_mj.maths.attitude import mrp_to_quat
+from ppc_mj.maths.envelope import Envelope
+from ppc_mj.maths.graph import Graph
+from ppc_mj.maths.leader import Cone
+from ppc_mj.maths.model import AttitudeModel, inertia_from_theta
+from ppc_mj.scenario.faults import Impairments
 
 MODEL = AttitudeModel(NOMINAL_THETA)
 
@@ -69,12 +71,34 @@ GRAPHS = _graphs()
 
 
 def _pair(graph: Graph, rng: np.random.Generator, dt: float = 2e-3, rho0: float = 6.0) -> tuple:
+    """The reference and the fast controller built from the same setup."""
     n = graph.n
     env = Envelope(np.full((n, 3), rho0) * rng.uniform(0.8, 1.2, size=(n, 3)), 0.01, 0.16)
     gains = PPCGains(kp=1.3, kv=4.0, Gamma=(0.06, 0.05, 0.07, 0.02, 0.03, 0.04), gamma=0.7)
     theta_hat = PAPER_THETA * (1.0 + rng.uniform(-0.5, 0.5, size=(n, 6)))
-    x_init = rng.normal(scale=0.5, size=(n, 3))
-    return tuple(cls(graph, env, gains, MODEL, theta_hat, dt, x_init) for cls in (PPCController, FastPPCController))
+    setup = ControllerSetup(n, graph, graph.a0 > 0, dt, gains, {}, MODEL, theta_hat, env)
+    return PPCController(setup), FastPPCController(setup)
+
+
+def _leader(graph: Graph, t: float) -> LeaderView:
+    """The cone leader at t as the agents with a_i0 > 0 see it (other rows 0)."""
+    sees = graph.a0 > 0
+    x0, x0_dot, x0_ddot = (np.broadcast_to(np.asarray(a, dtype=float).reshape(-1, 3)[0], (graph.n, 3))
+                           * sees[:, None] for a in Cone(np.pi / 6, 1.0).evaluate(t))
+    return LeaderView(x0, x0_dot, x0_ddot, sees)
+
+
+def _inbox(graph: Graph, x: np.ndarray, x_dot: np.ndarray, theta_hat: np.ndarray,
+           weight: np.ndarray | None = None) -> Inbox:
+    """What the agents' broadcasts (x, x_dot, theta_hat) deliver without delay, one row per edge."""
+    w = np.ones(len(graph.src)) if weight is None else weight
+    return Inbox(w, {"x": x[graph.src], "x_dot": x_dot[graph.src], "theta_hat": theta_hat[graph.src]})
+
+
+def _fast_xi(fast: FastPPCController) -> np.ndarray:
+    """xi (N, 3) as the compiled law last wrote it into its state buffer."""
+    h, n = fast.F.view(np.int64), fast.setup.n
+    return fast.F[h[ppc_fast.O_XI]:h[ppc_fast.O_XI] + 3 * n].reshape(n, 3)
 
 
 def test_regressor_from_pinocchio_tensors_equals_the_model_regressor(record_property, random_mrp):
@@ -97,33 +121,32 @@ def test_regressor_from_pinocchio_tensors_equals_the_model_regressor(record_prop
 
 @pytest.mark.parametrize("index", range(len(GRAPHS)), ids=[g[0] for g in GRAPHS])
 def test_backends_agree_call_by_call(record_property, index, random_mrp):
-    """measure() and update() of the two backends, five consecutive control periods (the estimates carry
-    over) with random own and neighbour states, links going down and up, formation offsets where the
-    graph has them: the same x, x_dot, e, rho, xi, tau, u and theta_hat to 1e-10."""
+    """command() of the two backends, five consecutive control periods (the estimates carry over) with
+    random sensor readings, neighbour broadcasts unlike the own states, links going down and up, formation
+    offsets where the graph has them: the same e, rho, xi, tau, u_B and theta_hat to 1e-10."""
     graph = GRAPHS[index][1]
     rng = np.random.default_rng(100 + index)
     ref, fast = _pair(graph, rng)
-    net = Network(graph)
-    leader = Cone(np.pi / 6, 1.0)
+    sensors = Sensors(rng.normal(scale=0.5, size=(graph.n, 3)))
     worst = 0.0
     for k in range(5):
         t = 0.3 + 0.002 * k
         quat = mrp_to_quat(random_mrp(rng, graph.n))
         quat *= rng.uniform(0.9, 1.1, size=(graph.n, 1))  # the sensor's quaternion need not be unit
         omega = rng.normal(scale=0.5, size=(graph.n, 3))
-        x, x_dot = ref.measure(quat, omega)
-        xf, x_dotf = fast.measure(quat, omega)
-        _close(xf, x, 1e-13)
-        _close(x_dotf, x_dot, 1e-13)
+        meas = sensors.read(quat, omega)
+        x, x_dot = meas.x, meas.x_dot
         # the neighbours' broadcasts are not the agents' own states (as after a delay)
         theta_hat = ref.theta_hat + rng.normal(scale=0.1, size=ref.theta_hat.shape)
         weight = (rng.uniform(size=len(graph.src)) > 0.2).astype(float)
-        rec = net.exchange(t, x + rng.normal(scale=0.05, size=x.shape), x_dot, theta_hat, weight)
-        x0, x0_dot, x0_ddot = leader.evaluate(t)
-        u = ref.update(t, x, x_dot, rec, x0, x0_dot, x0_ddot)
-        uf = fast.update(t, x, x_dot, rec, x0, x0_dot, x0_ddot)
-        for a, b, tol in ((uf, u, 1e-10), (fast.tau, ref.tau, 1e-10), (fast.theta_hat, ref.theta_hat, 1e-12),
-                          (fast.e, ref.e, 1e-13), (fast.rho, ref.rho, 1e-14), (fast.xi, ref.xi, 1e-13)):
+        inbox = _inbox(graph, x + rng.normal(scale=0.05, size=x.shape), x_dot, theta_hat, weight)
+        leader = _leader(graph, t)
+        cmd = ref.command(t, meas, inbox, leader)
+        cmdf = fast.command(t, meas, inbox, leader)
+        d, df = cmd.diagnostics, cmdf.diagnostics
+        for a, b, tol in ((cmdf.u_B, cmd.u_B, 1e-10), (df["tau"], d["tau"], 1e-10),
+                          (fast.theta_hat, ref.theta_hat, 1e-12), (df["theta_hat"], d["theta_hat"], 1e-12),
+                          (df["e"], d["e"], 1e-13), (df["rho"], d["rho"], 1e-14), (df["xi"], d["xi"], 1e-13)):
             _close(a, b, tol)
             worst = max(worst, float(np.abs(a - b).max() / max(1.0, np.abs(b).max())))
     record_property("max_rel_err", worst)
@@ -137,18 +160,22 @@ def test_backends_raise_the_same_breach():
     ref, fast = _pair(graph, rng, rho0=0.05)
     x = rng.normal(scale=0.3, size=(6, 3))
     x_dot = rng.normal(scale=0.3, size=(6, 3))
-    rec = Network(graph).exchange(0.1, x, x_dot, ref.theta_hat)
+    meas = Measurement(x, x_dot, rng.normal(size=(6, 3)))
+    inbox = _inbox(graph, x, x_dot, ref.theta_hat)
+    leader = _leader(graph, 0.1)
     before = fast.theta_hat.copy()
+    before_ref = ref.theta_hat.copy()
     errors = []
     for ctl in (ref, fast):
         with pytest.raises(EnvelopeBreach) as info:
-            ctl.update(0.1, x, x_dot, rec, *Cone().evaluate(0.1))
+            ctl.command(0.1, meas, inbox, leader)
         errors.append(info.value)
     assert (errors[0].agent, errors[0].axis) == (errors[1].agent, errors[1].axis)
     assert errors[1].xi == pytest.approx(errors[0].xi, rel=1e-13)
     assert str(errors[0]) == str(errors[1])
     np.testing.assert_array_equal(fast.theta_hat, before)
-    _close(fast.xi, ref.xi, 1e-13)
+    np.testing.assert_array_equal(ref.theta_hat, before_ref)
+    _close(_fast_xi(fast), ref.xi, 1e-13)
 
 
 def _runs(overrides: dict) -> tuple:
@@ -172,23 +199,23 @@ def _compare_runs(ref, fast, record_property) -> None:
             worst = max(worst, float(np.nanmax(np.abs(b - a), initial=0.0) / max(1.0, np.nanmax(np.abs(a)))))
         else:
             np.testing.assert_array_equal(b, a)
-    for key in ("max_abs_xi", "max_abs_torque", "end_time", "final_max_abs_error", "parameter_error",
-                "max_torque_norm", "control_effort", "torque_total_variation"):
+    for key in ("max_abs_xi", "max_abs_u_B", "end_time", "final_max_abs_error", "parameter_error",
+                "max_norm_u_B", "control_effort", "torque_total_variation"):
         assert fast.metrics[key] == pytest.approx(ref.metrics[key], rel=1e-9), key
     record_property("max_rel_err", worst)
 
 
-def test_fused_step_reproduces_the_reference_closed_loop(record_property):
-    """Scenario 1 for 1 s at 1 kHz (RK4): the runner's series and metrics with the fused compiled step
-    equal those of the reference step (sensors, exchange, control law, actuators and log in Python)."""
+def test_compiled_loop_reproduces_the_reference_closed_loop(record_property):
+    """Scenario 1 for 1 s at 1 kHz (RK4): the runner's series and metrics with the compiled control
+    period equal those of the reference backend (Python period: sensors, exchange, law, actuators, log)."""
     ref, fast = _runs({})
     assert ref.status == "completed" and len(ref.series["t"]) == 100
     _compare_runs(ref, fast, record_property)
 
 
-def test_fused_step_reproduces_the_reference_with_impairments(record_property):
+def test_compiled_loop_reproduces_the_reference_with_impairments(record_property):
     """The same with seeded sensor noise, two links lost for a while, a 5-period delay on the
-    neighbours' broadcasts and agent 3's actuators failing at 0.6 s: both steps read the same impairment
+    neighbours' broadcasts and agent 3's actuators failing at 0.6 s: both paths read the same impairment
     tables, so the runs coincide. The faults did act: the run differs from the clean one, and agent 3
     tumbles torque-free after its failure (its kinetic energy stays constant while agent 1's changes)."""
     faults = {"sensor_noise": {"attitude": 0.002, "rate": 0.001}, "delay": 0.005,
@@ -196,7 +223,8 @@ def test_fused_step_reproduces_the_reference_with_impairments(record_property):
               "link_loss": [{"start": 0.2, "end": 0.5, "links": ["2,1", "5,4"]}]}
     ref, fast = _runs({"faults": faults})
     clean, _ = _runs({})
-    assert ref.status == "completed"
+    assert ref.status == "completed", ref.message
+    assert fast.status == "completed", fast.message
     assert np.abs(ref.series["u"] - clean.series["u"]).max() > 1e-3
     J = inertia_from_theta(PAPER_THETA)
     after = ref.series["t"] > 0.605
@@ -209,8 +237,8 @@ def test_fused_step_reproduces_the_reference_with_impairments(record_property):
     _compare_runs(ref, fast, record_property)
 
 
-def test_fused_step_breach_ends_the_run_like_the_reference(record_property):
-    """Actuators saturated far too low and an envelope that shrinks fast: both steps end the run with
+def test_compiled_loop_breach_ends_the_run_like_the_reference(record_property):
+    """Actuators saturated far too low and an envelope that shrinks fast: both paths end the run with
     the same breach (time, agent, axis, |xi|) and the same partial series."""
     ref, fast = _runs({"faults": {"torque_limit": 1e-4}, "controller.performance.decay": 3.0})
     assert ref.status == "breach" and 0.0 < ref.metrics["end_time"] < 1.0
@@ -218,52 +246,59 @@ def test_fused_step_breach_ends_the_run_like_the_reference(record_property):
     _compare_runs(ref, fast, record_property)
 
 
-def _fused(ctrl: FastPPCController, n: int, steps: int = 3) -> tuple:
-    """A fused step on arrays laid out as MuJoCo's (quat and omega strided, torque contiguous)."""
+def _compiled(ctrl: FastPPCController, steps: int = 3) -> tuple:
+    """The loop's compiled control period around ``ctrl`` on arrays laid out as MuJoCo's (quat and omega
+    strided, torque contiguous), no impairments, the leader loaded for ``steps`` periods."""
+    n, graph, dt = ctrl.setup.n, ctrl.setup.graph, ctrl.setup.control_period
     qpos, qvel = np.zeros((n, 7)), np.zeros((n, 6))
     quat, omega, torque = qpos[:, 3:7], qvel[:, 3:6], np.zeros((n, 3))
-    quat[:] = mrp_to_quat(ctrl.x)
-    log, state = Log.allocate(4, n, 6), LoopState()
+    x_init = np.random.default_rng(0).normal(scale=0.5, size=(n, 3))
+    quat[:] = mrp_to_quat(x_init)
+    log = Log.allocate(4, n)
     scn = scenario_from_dict(paper_raw(1))
-    imp = Impairments(scn.faults, ctrl.graph, n, ctrl.dt, 0)
-    t = np.arange(steps) * ctrl.dt
-    leader = dict(zip(("x0", "x0_dot", "x0_ddot"), Cone().evaluate(t), strict=True))
+    imp = Impairments(scn.faults, graph, n, dt, 0)
+    assert not imp.active
+    period = CompiledPeriod(ctrl, n, graph, x_init, graph.a0 > 0, dt, imp, quat, omega, torque, log)
+    t = np.arange(steps) * dt
     imp.chunk(t)
-    return ctrl.fused_step(quat, omega, torque, leader, log, state, imp), torque, log, state
+    period.load_chunk(np.concatenate(Cone().evaluate(t), axis=1))
+    return period, torque, log
 
 
-def test_fused_step_reports_a_non_finite_torque():
-    """An estimate that is not finite makes the torque non-finite: the fused step raises Diverged and
-    leaves the actuators as they were."""
+def test_compiled_period_reports_a_non_finite_torque():
+    """An estimate that is not finite makes the torque non-finite: the compiled period returns NONFINITE
+    (the loop ends the run as diverged) and leaves the actuators as they were."""
     rng = np.random.default_rng(2)
     fast = _pair(GRAPHS[0][1], rng)[1]
     fast.theta_hat[2, 0] = np.inf
-    step, torque, _, _ = _fused(fast, 6)
+    period, torque, _ = _compiled(fast)
     torque[:] = 7.0
-    with pytest.raises(Diverged, match=r"non-finite torque at t = 0\.000000 s"):
-        step(0, 0, 0.0, True)
+    assert period.step(0, 0.0, True) == NONFINITE
     np.testing.assert_array_equal(torque, 7.0)
 
 
-def test_fused_step_allocates_nothing_per_period():
-    """Many control periods of the fused step leave Python's traced memory where it was (its buffers are
-    preallocated), and the log and running maxima are written only at log instants and on flush."""
+def test_compiled_period_allocates_nothing_per_period():
+    """Many control periods of the compiled path leave Python's traced memory where it was (its buffers
+    are preallocated); the log is written only at log instants and the running maxima follow every
+    period."""
     rng = np.random.default_rng(4)
     fast = _pair(GRAPHS[0][1], rng, dt=1e-4)[1]
-    step, torque, log, state = _fused(fast, 6, steps=2000)
+    period, torque, log = _compiled(fast, steps=2000)
     u_max, xi_max = np.zeros(2000), np.zeros(2000)
-    step(0, 0, 0.0, True)
-    u_max[0], xi_max[0] = np.abs(fast.u).max(), np.abs(fast.xi).max()
+    assert period.step(0, 0.0, True) == OK
+    u_max[0], xi_max[0] = np.abs(torque).max(), np.abs(_fast_xi(fast)).max()
+    figures, _ = period.effort()
+    assert (figures["max_abs_u_B"], figures["max_abs_xi"]) == (u_max[0], xi_max[0])
     tracemalloc.start()
     before = tracemalloc.get_traced_memory()[0]
     for k in range(1, 2000):
-        step(k, k, k * 1e-4, False)
-        u_max[k], xi_max[k] = np.abs(fast.u).max(), np.abs(fast.xi).max()
+        code = period.step(k, k * 1e-4, False)
+        u_max[k], xi_max[k] = np.abs(torque).max(), np.abs(_fast_xi(fast)).max()
+        assert code == OK
     grown = tracemalloc.get_traced_memory()[0] - before
     tracemalloc.stop()
     assert grown < 2048, grown
     assert log.rows == 1 and np.all(np.isfinite(torque))
-    assert (state.max_abs_torque, state.max_abs_xi) == (u_max[0], xi_max[0])  # as of the log instant
-    step.flush()
-    assert (state.max_abs_torque, state.max_abs_xi) == (u_max.max(), xi_max.max())
+    figures, _ = period.effort()
+    assert (figures["max_abs_u_B"], figures["max_abs_xi"]) == (u_max.max(), xi_max.max())
     assert u_max.max() > u_max[0]

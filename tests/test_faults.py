@@ -16,12 +16,14 @@ import pytest
 from conftest import PAPER_GRAPHS, PAPER_THETA, paper_raw
 from scipy.spatial.transform import Rotation
 
-from ppc_mj import cli, runner
-from ppc_mj.faults import Impairments
-from ppc_mj.graph import Graph
-from ppc_mj.network import Network
-from ppc_mj.runner import simulate
-from ppc_mj.scenario import load_scenario, scenario_from_dict
+import ppc_mj.loop.runner as runner
+from ppc_mj import cli
+from ppc_mj.api import load_scenario, scenario_from_dict, simulate
+from ppc_mj.controllers.base import Inbox
+from ppc_mj.loop.network import Network
+from ppc_mj.loop.sensors import Sensors
+from ppc_mj.maths.graph import Graph
+from ppc_mj.scenario.faults import Impairments
 
 FAULT_SCENARIOS = sorted((Path(__file__).parents[1] / "scenarios" / "faults").glob("*.yaml"))
 FEASIBLE = {"controller.performance.rho_inf": 0.2}
@@ -29,27 +31,22 @@ FEASIBLE = {"controller.performance.rho_inf": 0.2}
 
 @pytest.fixture
 def captured(monkeypatch):
-    """The plant and controller a run builds, and every sensor reading with the true state beside it."""
+    """The plant a run builds, and every sensor reading (MRP, gyro) with the true state beside it."""
     seen: dict = {"readings": []}
-    build_plant, build_controller = runner.Plant.build, runner.build_controller
+    build_plant = runner.Plant.build
 
     def plant(*args, **kwargs):
         seen["plant"] = built = build_plant(*args, **kwargs)
         return built
 
-    def controller(scn, envelope):
-        seen["controller"] = built = build_controller(scn, envelope)
-        measure, p = built.measure, seen["plant"]
-
-        def reading(quat, omega):
-            seen["readings"].append((quat.copy(), omega.copy(), p.quat.copy(), p.omega.copy()))
-            return measure(quat, omega)
-
-        built.measure = reading
-        return built
+    class Recorded(Sensors):
+        def read(self, quat, omega, *noise):
+            m = super().read(quat, omega, *noise)
+            seen["readings"].append((m.x, m.omega_B, quat.copy(), omega.copy()))
+            return m
 
     monkeypatch.setattr(runner.Plant, "build", plant)
-    monkeypatch.setattr(runner, "build_controller", controller)
+    monkeypatch.setattr(runner, "Sensors", Recorded)
     return seen
 
 
@@ -82,9 +79,9 @@ def test_sensor_noise_has_the_stated_statistics(paper_scenario, captured):
     att, rate = 0.002, 0.0005
     scn = paper_scenario(1, {**FEASIBLE, "duration": 0.5, "faults.sensor_noise": {"attitude": att, "rate": rate}})
     simulate(scn)
-    quat_read, omega_read, quat_true, omega_true = (np.array(a) for a in zip(*captured["readings"], strict=True))
+    mrp_read, omega_read, quat_true, omega_true = (np.array(a) for a in zip(*captured["readings"], strict=True))
     rot = (Rotation.from_quat(quat_true.reshape(-1, 4), scalar_first=True).inv()
-           * Rotation.from_quat(quat_read.reshape(-1, 4), scalar_first=True)).as_rotvec()
+           * Rotation.from_mrp(mrp_read.reshape(-1, 3))).as_rotvec()
     gyro = (omega_read - omega_true).reshape(-1, 3)
     assert len(rot) == 500 * 6  # one reading per control period and spacecraft
     for noise, std in ((rot, att), (gyro, rate)):
@@ -161,9 +158,9 @@ def test_network_delivers_broadcasts_late():
     net = Network(graph, delay=3)
     sent = [np.full((6, 3), float(k)) + np.arange(6)[:, None] for k in range(8)]
     for k, x in enumerate(sent):
-        rec = net.exchange(k * 1e-3, x, -x, np.zeros((6, 6)))
+        rec = net.exchange(0, {"x": x, "x_dot": -x}, None, Inbox(np.ones(len(graph.src))))
         old = sent[max(k - 3, 0)]
-        assert np.array_equal(rec.x, old[graph.src]) and np.array_equal(rec.x_dot, -old[graph.src])
+        assert np.array_equal(rec["x"], old[graph.src]) and np.array_equal(rec["x_dot"], -old[graph.src])
 
 
 def test_delay_lags_neighbour_states_by_the_stated_time(paper_scenario):
@@ -224,8 +221,8 @@ def test_fault_scenarios_are_scenario_1_with_one_fault(path: Path):
     base = load_scenario(path.parents[1] / "scenario1_1khz.yaml")
     scn = load_scenario(path)
     assert scn.faults != base.faults
-    changed = [k for k, v in vars(scn.faults).items() if v != vars(base.faults)[k]]
-    assert len(changed) == 1 or changed == ["attitude_noise", "rate_noise"]
+    changed = [k for k, v in scn.faults.items.items() if v != base.faults[k]]
+    assert len(changed) == 1  # sensor noise (attitude and rate) is one fault
     assert np.array_equal(scn.x_init, base.x_init) and np.array_equal(scn.controller.theta_hat0,
                                                                        base.controller.theta_hat0)
     assert (scn.timestep, scn.control_rate, scn.controller.performance.rho_inf) == (0.001, 1000.0, 0.2)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from ppc_mj.cli import EXIT_BAD_INPUT, EXIT_OK, main
-from ppc_mj.figures import FIGURES, errors_figure, estimates_figure, load_run
+from ppc_mj.outputs.figures import FIGURES, errors_figure, estimates_figure, load_run
 
 mpl_image = pytest.importorskip("matplotlib.image")
 

@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 from conftest import PAPER_GRAPHS, paper_raw
 
-from ppc_mj.controllers.ppc import neighbourhood_error
+from ppc_mj.api import scenario_from_dict
+from ppc_mj.controllers.base import Inbox
 from ppc_mj.errors import GraphError, ScenarioError
-from ppc_mj.graph import Graph, random_balanced_digraph, ring
-from ppc_mj.network import Network
-from ppc_mj.scenario import scenario_from_dict
+from ppc_mj.loop.network import Network
+from ppc_mj.maths.formation import neighbourhood_error
+from ppc_mj.maths.graph import Graph, random_balanced_digraph, ring
 
 # Written out from the neighbour sets of Section 4 (row i: whom agent i listens to; a_ij = 1).
 A_SCENARIO1 = np.array([
@@ -159,13 +160,16 @@ def test_formation_offsets_of_eq5(number):
     np.testing.assert_allclose(g.formation_offsets(), c, atol=1e-12)
     x0 = rng.normal(size=3)
     x = rng.normal(size=(6, 3))
-    net = Network(g)
-    rec = net.exchange(0.0, x, np.zeros_like(x), np.zeros((6, 6)))
-    e = neighbourhood_error(x, rec, g, x0, g.a0)
+    x_dot, x0_dot = rng.normal(size=(6, 3)), rng.normal(size=3)
+
+    def errors(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        rec = Network(g).exchange(0, {"x": x, "x_dot": x_dot}, None, Inbox(np.ones(len(g.src))))
+        return neighbourhood_error(g, x, x_dot, rec["x"], rec["x_dot"], rec.weight, x0, x0_dot)
+
+    e, e_dot = errors(x)
     np.testing.assert_allclose(e, g.L_plus_A0 @ (x - x0 + c), atol=1e-12)
-    x_formation = x0 - c
-    rec = net.exchange(0.0, x_formation, np.zeros_like(x), np.zeros((6, 6)))
-    np.testing.assert_allclose(neighbourhood_error(x_formation, rec, g, x0, g.a0), 0.0, atol=1e-12)
+    np.testing.assert_allclose(e_dot, g.L_plus_A0 @ (x_dot - x0_dot), atol=1e-12)  # offsets are constant
+    np.testing.assert_allclose(errors(x0 - c)[0], 0.0, atol=1e-12)
 
 
 def test_inconsistent_or_misplaced_offsets_are_rejected():

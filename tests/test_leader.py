@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ppc_mj.leader import Cone, Constant, MultiSine
+from ppc_mj.maths.leader import Cone, Constant, MultiSine, SineTerm
 
 T = np.linspace(0.0, 40.0, 57)
 H = 1e-4  # central differences: truncation ~ H^2 |x'''| / 6, round-off ~ 1e-16 / H
@@ -24,10 +24,8 @@ LEADERS = [
     Cone(),  # scenario 1
     Cone(np.pi / 6, 1.0, 1.0),  # scenario 2
     Cone(0.9, 2.3, 0.4),
-    MultiSine((0.1, -0.2, 0.05),
-              ((0.40, 0.35, 0.30), (0.20, 0.25, 0.25)),
-              ((1.1, 1.7, 1.3), (2.3, 0.7, 2.9)),
-              ((0.0, 0.5, 1.0), (1.5, 0.0, 2.0))),
+    MultiSine((SineTerm((0.40, 0.35, 0.30), (1.1, 1.7, 1.3), (0.0, 0.5, 1.0)),
+               SineTerm((0.20, 0.25, 0.25), (2.3, 0.7, 2.9), (1.5, 0.0, 2.0))), (0.1, -0.2, 0.05)),
 ]
 
 
@@ -79,7 +77,7 @@ def test_multisine_value_and_constant():
     """The multisine is offset + sum of A sin(w t + p) per axis; a constant leader does not move."""
     ms = LEADERS[-1]
     t = 1.7
-    A, w, p = (np.asarray(v) for v in (ms.amplitude, ms.frequency, ms.phase))
+    A, w, p = (np.asarray([getattr(term, k) for term in ms.terms]) for k in ("amplitude", "frequency", "phase"))
     expected = np.asarray(ms.offset) + (A * np.sin(w * t + p)).sum(0)
     np.testing.assert_allclose(ms.evaluate(t)[0], expected, rtol=1e-14)
     x, xd, xdd = Constant((0.1, -0.3, 0.2)).evaluate(T)

@@ -16,9 +16,10 @@ import pytest
 import yaml
 from conftest import paper_raw
 
-from ppc_mj import cli, runner
-from ppc_mj.runner import atomic_write_bytes, save, simulate, write_json
-from ppc_mj.scenario import load_scenario
+from ppc_mj import cli
+from ppc_mj.api import load_scenario, simulate
+from ppc_mj.outputs import files
+from ppc_mj.outputs.files import atomic_write_bytes, save, write_json
 
 FEASIBLE = {"controller.performance.rho_inf": 0.2}
 
@@ -61,7 +62,7 @@ def test_failed_sync_leaves_no_half_written_metrics(tmp_path: Path, monkeypatch)
     def fail(_fd: int) -> None:
         raise OSError(5, "Input/output error")
 
-    monkeypatch.setattr(runner.os, "fsync", fail)
+    monkeypatch.setattr(files.os, "fsync", fail)
     with pytest.raises(OSError, match="Input/output"):
         write_json(path, {"status": "breach", "end_time": 1.0})
     assert json.loads(path.read_text()) == {"status": "completed"}
@@ -85,7 +86,7 @@ def test_failure_while_saving_series_writes_no_metrics(paper_scenario, tmp_path:
         fh.write(b"PK\x03\x04 partial")
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(runner.np, "savez", broken_savez)
+    monkeypatch.setattr(files.np, "savez", broken_savez)
     with pytest.raises(OSError):
         save(result, scn, tmp_path / "run")
     assert list((tmp_path / "run").iterdir()) == []
@@ -187,6 +188,6 @@ def test_log_is_sized_by_log_rate_not_by_steps(paper_scenario):
         captured = []
         simulate(scn, on_sample=lambda log, rows, c=captured: c.append(log))
         log = captured[0]
-        sizes.append((len(log.t), sum(a.nbytes for a in log.arrays.values())))
+        sizes.append((len(log.t), sum(a.nbytes for a in log.arrays())))
     assert sizes[0] == sizes[1] and sizes[0][0] == 10
 

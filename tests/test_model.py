@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ppc_mj.attitude import Z_dot, Z_inv, skew
 from ppc_mj.errors import ModelError
-from ppc_mj.model import (
+from ppc_mj.maths.attitude import Z_dot, Z_inv, skew
+from ppc_mj.maths.model import (
     THETA_NAMES,
     AttitudeModel,
     check_inertia,

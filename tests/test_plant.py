@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from ppc_mj.attitude import Z, Z_dot, Z_inv, mrp_to_quat, omega_to_qdot, quat_to_mrp
 from ppc_mj.errors import ModelError
-from ppc_mj.model import AttitudeModel, inertia_from_theta
-from ppc_mj.plant import Plant, control_callback
+from ppc_mj.maths.attitude import Z, Z_dot, Z_inv, mrp_to_quat, omega_to_qdot, quat_to_mrp
+from ppc_mj.maths.model import AttitudeModel, inertia_from_theta
+from ppc_mj.physics.plant import Plant, control_callback
 
 # An asymmetric inertia with products of inertia (THETA_NAMES order), principal moments 1.8..4.2.
 ASYM_THETA = np.array([2.0, 3.0, 4.0, 0.3, -0.2, 0.4])

@@ -7,18 +7,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import PAPER_GRAPHS, PAPER_THETA, fastest_backend
+from conftest import PAPER_GRAPHS, PAPER_THETA
 
-from ppc_mj.attitude import Z, Z_inv
-from ppc_mj.controllers import NOMINAL_THETA
-from ppc_mj.controllers.ppc import PPCController, PPCGains, reference_velocity
-from ppc_mj.envelope import Envelope
-from ppc_mj.graph import Graph
-from ppc_mj.leader import Cone
-from ppc_mj.model import AttitudeModel, closed_form_coriolis, closed_form_mass_matrix, inertia_from_theta
-from ppc_mj.network import Network
-from ppc_mj.runner import feasibility, simulate
-from ppc_mj.scenario import load_scenario
+from ppc_mj.api import load_scenario, simulate
+from ppc_mj.controllers.base import NOMINAL_THETA, Command, ControllerSetup, Inbox, LeaderView, Measurement
+from ppc_mj.controllers.ppc import PPCController, PPCGains
+from ppc_mj.controllers.ppc_fast import FastPPCController
+from ppc_mj.controllers.ppc_law import reference_velocity
+from ppc_mj.loop.network import Network
+from ppc_mj.maths.attitude import Z, Z_inv
+from ppc_mj.maths.envelope import Envelope
+from ppc_mj.maths.graph import Graph
+from ppc_mj.maths.leader import Cone
+from ppc_mj.maths.model import AttitudeModel, closed_form_coriolis, closed_form_mass_matrix, inertia_from_theta
+from ppc_mj.scenario.analysis import feasibility
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 
@@ -96,21 +98,27 @@ def _random_state(rng: np.random.Generator, n: int = 6) -> dict:
     }
 
 
-def _backends() -> list[type]:
-    """The reference controller, and the compiled one where it exists (same interface and maths)."""
-    if fastest_backend() == "fast":
-        from ppc_mj.controllers.fast import FastPPCController
-
-        return [PPCController, FastPPCController]
-    return [PPCController]
-
-
-BACKENDS = _backends()
+BACKENDS = [PPCController, FastPPCController]  # the reference and the compiled backend (same maths)
+FAST = "fast"  # the compiled backend, for the long closed-loop runs
 
 
 def _controller(graph: Graph, env: Envelope, gains: PPCGains, theta_hat: np.ndarray, dt: float = 1e-3,
                 backend: type = PPCController) -> PPCController:
-    return backend(graph, env, gains, AttitudeModel(NOMINAL_THETA), theta_hat, dt, np.zeros((graph.n, 3)))
+    setup = ControllerSetup(graph.n, graph, graph.a0 > 0, dt, gains, {}, AttitudeModel(NOMINAL_THETA), theta_hat, env)
+    return backend(setup)
+
+
+def _period(ctl: PPCController, graph: Graph, t: float, x: np.ndarray, x_dot: np.ndarray,
+            weight: np.ndarray | None = None, leader: Cone | None = None) -> Command:
+    """One control period by hand: the agents' broadcasts through the network block (no delay), the
+    leader as the agents with a_i0 > 0 see it, then the command."""
+    sees = graph.a0 > 0
+    x0, x0_dot, x0_ddot = ((np.zeros((graph.n, 3)) + v) * sees[:, None] for v in (leader or Cone()).evaluate(t))
+    view = LeaderView(x0, x0_dot, x0_ddot, sees)
+    meas = Measurement(x, x_dot, np.full_like(x, np.nan))  # PPC does not read the gyro rate
+    inbox = Inbox(np.ones(len(graph.src)) if weight is None else weight)
+    inbox = Network(graph).exchange(0, ctl.broadcast(0, t, meas, inbox, view), weight, inbox)
+    return ctl.command(t, meas, inbox, view)
 
 
 @pytest.mark.parametrize("backend", BACKENDS, ids=lambda b: b.__name__)
@@ -127,7 +135,7 @@ def test_torque_and_estimator_match_an_independent_evaluation(number, backend):
     st = _random_state(rng)
     x, x_dot, theta_hat = st["x"], st["x_dot"], st["theta_hat"]
     t, dt = 0.7, 2e-3
-    x0, x0_dot, x0_ddot = Cone(np.pi / 6, 1.0).evaluate(t)
+    x0, x0_dot, _ = Cone(np.pi / 6, 1.0).evaluate(t)
     weight = np.ones(len(graph.src))
     weight[rng.integers(len(weight))] = 0.0
     edge_weight = {(int(d) + 1, int(s) + 1): w for d, s, w in zip(graph.dst, graph.src, weight, strict=True)}
@@ -149,8 +157,8 @@ def test_torque_and_estimator_match_an_independent_evaluation(number, backend):
     gains = PPCGains(kp=1.3, kv=4.0, Gamma=tuple(Gamma), gamma=0.7)
 
     ctl = _controller(graph, env, gains, theta_hat, dt, backend)
-    rec = Network(graph).exchange(t, x, x_dot, theta_hat, weight)
-    u = ctl.update(t, x, x_dot, rec, x0, x0_dot, x0_ddot)
+    cmd = _period(ctl, graph, t, x, x_dot, weight, Cone(np.pi / 6, 1.0))
+    u, d = cmd.u_B, cmd.diagnostics
 
     xi, v_d, v_d_dot = reference_velocity(e, e_dot, rho, rho_dot, gains.kp)  # (7a), tested above
     s = x_dot - v_d  # (7b)
@@ -164,23 +172,27 @@ def test_torque_and_estimator_match_an_independent_evaluation(number, backend):
                           for i in range(1, 7)])
     theta_next = theta_hat - dt * Gamma * (np.einsum("nij,ni->nj", Y, s) + gains.gamma * consensus)  # (7d)
 
-    np.testing.assert_allclose(ctl.e, e, atol=1e-14)
-    np.testing.assert_allclose(ctl.rho, rho, rtol=1e-15)
-    np.testing.assert_allclose(ctl.xi, xi, atol=1e-15)
-    np.testing.assert_allclose(ctl.tau, tau, rtol=1e-10, atol=1e-10 * np.abs(tau).max())
+    np.testing.assert_allclose(d["e"], e, atol=1e-14)
+    np.testing.assert_allclose(d["rho"], rho, rtol=1e-15)
+    np.testing.assert_allclose(d["xi"], xi, atol=1e-15)
+    np.testing.assert_allclose(d["theta_hat"], theta_next, rtol=1e-12)
+    np.testing.assert_allclose(d["tau"], tau, rtol=1e-10, atol=1e-10 * np.abs(tau).max())
     np.testing.assert_allclose(ctl.theta_hat, theta_next, rtol=1e-12)
     np.testing.assert_allclose(_mv(np.swapaxes(Z_inv(x), -1, -2), u), tau, rtol=1e-10, atol=1e-12)  # tau = Z^-T u
     np.testing.assert_allclose(u, _mv(np.swapaxes(Z(x), -1, -2), tau), rtol=1e-12, atol=1e-14)
 
 
 # --- locality -----------------------------------------------------------------------------------
-def _one_step(graph: Graph, st: dict, backend: type, leader: Cone | None = None, t: float = 1.1) -> PPCController:
+def _one_step(graph: Graph, st: dict, backend: type, leader: Cone | None = None, t: float = 1.1) -> Command:
+    """One period from state ``st``: the command, with the next estimates as diagnostics."""
     env = Envelope(np.full((6, 3), 5.0), 0.01, 0.16)
     ctl = _controller(graph, env, PPCGains(), st["theta_hat"], backend=backend)
-    x0, x0_dot, x0_ddot = (leader or Cone()).evaluate(t)
-    rec = Network(graph).exchange(t, st["x"], st["x_dot"], st["theta_hat"])
-    ctl.update(t, st["x"], st["x_dot"], rec, x0, x0_dot, x0_ddot)
-    return ctl
+    return _period(ctl, graph, t, st["x"], st["x_dot"], leader=leader)
+
+
+def _th(cmd: Command) -> np.ndarray:
+    """The estimates after the period (the command's theta_hat diagnostic)."""
+    return cmd.diagnostics["theta_hat"]
 
 
 def _perturbed(st: dict, agent: int, key: str, rng: np.random.Generator) -> dict:
@@ -204,15 +216,15 @@ def test_locality_agent_uses_only_its_neighbourhood(number, backend):
         for j in set(range(1, 7)) - neighbours - {i}:
             for key in ("x", "x_dot", "theta_hat"):
                 other = _one_step(graph, _perturbed(st, j - 1, key, rng), backend)
-                assert np.array_equal(other.u[i - 1], base.u[i - 1]), (i, j, key)
-                assert np.array_equal(other.theta_hat[i - 1], base.theta_hat[i - 1]), (i, j, key)
+                assert np.array_equal(other.u_B[i - 1], base.u_B[i - 1]), (i, j, key)
+                assert np.array_equal(_th(other)[i - 1], _th(base)[i - 1]), (i, j, key)
         for j in neighbours:
             for key in ("x", "x_dot"):
                 other = _one_step(graph, _perturbed(st, j - 1, key, rng), backend)
-                assert np.all(other.u[i - 1] != base.u[i - 1]), (i, j, key)
+                assert np.all(other.u_B[i - 1] != base.u_B[i - 1]), (i, j, key)
             other = _one_step(graph, _perturbed(st, j - 1, "theta_hat", rng), backend)
-            assert np.array_equal(other.u[i - 1], base.u[i - 1])
-            assert not np.array_equal(other.theta_hat[i - 1], base.theta_hat[i - 1])
+            assert np.array_equal(other.u_B[i - 1], base.u_B[i - 1])
+            assert not np.array_equal(_th(other)[i - 1], _th(base)[i - 1])
 
 
 @pytest.mark.parametrize("backend", BACKENDS, ids=lambda b: b.__name__)
@@ -224,7 +236,7 @@ def test_only_agents_that_see_the_leader_read_it(backend):
     st = _random_state(rng)
     base = _one_step(graph, st, backend, leader=Cone())
     other = _one_step(graph, st, backend, leader=Cone(np.pi / 6, 0.13))
-    changed = [not np.array_equal(other.u[k], base.u[k]) for k in range(6)]
+    changed = [not np.array_equal(other.u_B[k], base.u_B[k]) for k in range(6)]
     assert changed == [True, False, False, True, False, False]
 
 
@@ -256,7 +268,7 @@ def test_1khz_variants_hold_the_envelope_and_reach_the_rho_inf_band(name):
     estimate calls them feasible, |xi| < 1 throughout and every |e_ij| ends inside the rho_inf band;
     their rho_inf is no smaller than what the estimate suggests for the paper's rho_inf = 0.01."""
     path = SCENARIOS / f"{name}.yaml"
-    scn = load_scenario(path, ["duration=30.0", f"controller.backend={fastest_backend()}"])
+    scn = load_scenario(path, ["duration=30.0", f"controller.backend={FAST}"])
     assert scn.control_rate == 1000.0
     assert dict(scn.controller.gains) == {"kp": 1.0, "kv": 4.0, "Gamma": 0.06, "gamma": 1.0}  # the paper's
     assert feasibility(scn).feasible
@@ -273,7 +285,7 @@ def test_estimates_reach_consensus_with_gamma_1(paper_scenario):
     for gamma in (0.0, 1.0):
         scn = paper_scenario(1, {"duration": 20.0, "timestep": 0.01, "control_rate": 100.0, "log_rate": 10.0,
                                  "controller.performance.rho_inf": 0.5, "controller.gains.gamma": gamma,
-                                 "controller.backend": fastest_backend()})
+                                 "controller.backend": FAST})
         assert feasibility(scn).feasible
         result = simulate(scn)
         assert result.status == "completed", result.message

@@ -16,14 +16,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from ppc_mj.attitude import mrp_to_rotation
+from ppc_mj.api import load_scenario
 from ppc_mj.cli import EXIT_BAD_INPUT, EXIT_EARLY, EXIT_OK, main
 from ppc_mj.errors import PPCError
-from ppc_mj.model import THETA_NAMES
-from ppc_mj.plant import ring_positions
-from ppc_mj.recording import LEADER_HEIGHT, RECORDING_FILE, grpc_url, rerun_command
-from ppc_mj.runner import initial_envelope
-from ppc_mj.scenario import load_scenario
+from ppc_mj.maths.attitude import mrp_to_rotation
+from ppc_mj.maths.model import THETA_NAMES
+from ppc_mj.outputs.recording import LEADER_HEIGHT, RECORDING_FILE, grpc_url, rerun_command
+from ppc_mj.physics.plant import ring_positions
+from ppc_mj.scenario.schema import initial_envelope
 
 rr_chunk = pytest.importorskip("rerun.chunk")
 

@@ -11,14 +11,17 @@ import numpy as np
 import pytest
 from conftest import fastest_backend, paper_raw
 
-import ppc_mj.runner as runner
+import ppc_mj.loop.runner as runner
+from ppc_mj.api import load_scenario, scenario_from_dict, simulate
+from ppc_mj.controllers.base import Command
 from ppc_mj.controllers.ppc import PPCController
-from ppc_mj.envelope import Envelope
-from ppc_mj.feasibility import STABILITY_LIMIT, assess, closed_loop_rate, kappa
-from ppc_mj.graph import Graph
-from ppc_mj.model import inertia_from_theta
-from ppc_mj.runner import feasibility, initial_envelope, save, simulate
-from ppc_mj.scenario import load_scenario, scenario_from_dict
+from ppc_mj.maths.envelope import Envelope
+from ppc_mj.maths.feasibility import STABILITY_LIMIT, assess, closed_loop_rate, kappa
+from ppc_mj.maths.graph import Graph
+from ppc_mj.maths.model import inertia_from_theta
+from ppc_mj.outputs.files import save
+from ppc_mj.scenario.analysis import feasibility
+from ppc_mj.scenario.schema import initial_envelope
 
 SERIES_SHAPES = {"q": (6, 3), "omega": (6, 3), "q_leader": (3,), "e": (6, 3), "rho": (6, 3), "u": (6, 3),
                  "tau": (6, 3), "theta_hat": (6, 6)}
@@ -38,15 +41,15 @@ def recorded(monkeypatch):
 
         return install(wrapped)
 
-    update = PPCController.update
+    command = PPCController.command
 
-    def counted_update(self, t, *args, **kwargs):
-        u = update(self, t, *args, **kwargs)
-        updates.append((t, u.copy(), self.theta_hat.copy()))
-        return u
+    def counted_command(self, t, *args, **kwargs):
+        cmd = command(self, t, *args, **kwargs)
+        updates.append((t, cmd.u_B.copy(), self.theta_hat.copy()))
+        return cmd
 
     monkeypatch.setattr(runner, "control_callback", counting)
-    monkeypatch.setattr(PPCController, "update", counted_update)
+    monkeypatch.setattr(PPCController, "command", counted_command)
     return calls, updates
 
 
@@ -90,14 +93,14 @@ def test_same_seed_same_arrays(paper_scenario, backend, noise):
     for key in a:
         assert np.array_equal(a[key], b[key]), key
     assert not np.array_equal(a["q"], c["q"]) and not np.array_equal(a["u"], c["u"])
-    for key in ("max_abs_xi", "max_abs_torque", "consensus_spread", "parameter_error", "final_max_abs_error"):
+    for key in ("max_abs_xi", "max_abs_u_B", "consensus_spread", "parameter_error", "final_max_abs_error"):
         assert runs[0].metrics[key] == runs[1].metrics[key]
 
 
 def test_logged_series_are_consistent_with_the_plant(paper_scenario):
     """Logged neighbourhood errors equal eq. (4) on the logged true attitudes (MuJoCo's, as MRPs) and
     leader, and logged body torques map to the logged MRP torques by tau = Z^-T u."""
-    from ppc_mj.attitude import Z_inv
+    from ppc_mj.maths.attitude import Z_inv
 
     scn = paper_scenario(1, {"duration": 0.5})
     s = simulate(scn).series
@@ -151,14 +154,14 @@ def test_breach_from_a_torque_limit_ends_cleanly(paper_scenario, tmp_path):
 def test_controller_exception_ends_cleanly(paper_scenario, monkeypatch, tmp_path):
     """An exception inside the control callback stops the run with status 'error', its type and the
     time in the metrics, and partial results."""
-    update = PPCController.update
+    command = PPCController.command
 
     def failing(self, t, *args, **kwargs):
         if t >= 0.2:
             raise RuntimeError("sensor bus fault")
-        return update(self, t, *args, **kwargs)
+        return command(self, t, *args, **kwargs)
 
-    monkeypatch.setattr(PPCController, "update", failing)
+    monkeypatch.setattr(PPCController, "command", failing)
     scn = paper_scenario(1, {"duration": 1.0})
     result = simulate(scn)
     assert result.status == "error" and result.message == "RuntimeError: sensor bus fault"
@@ -240,13 +243,13 @@ def test_mujoco_instability_ends_the_run_as_diverged_with_its_text(paper_scenari
     """A controller that commands an absurd (finite) torque after 0.2 s: MuJoCo flags the control as
     unstable; the run ends "diverged" at that chunk with MuJoCo's own message, which is captured (not
     printed, no MUJOCO_LOG.TXT) and kept in metrics.json."""
-    original = PPCController.update
+    original = PPCController.command
 
     def absurd(self, t, *args, **kwargs):
-        u = original(self, t, *args, **kwargs)
-        return u * 1e200 if t > 0.2 else u
+        cmd = original(self, t, *args, **kwargs)
+        return Command(cmd.u_B * 1e200, cmd.diagnostics) if t > 0.2 else cmd
 
-    monkeypatch.setattr(PPCController, "update", absurd)
+    monkeypatch.setattr(PPCController, "command", absurd)
     scn = paper_scenario(1, {"duration": 0.5, "controller.backend": "reference",
                              "controller.performance.rho_inf": 0.2})
     result = simulate(scn)

@@ -16,11 +16,10 @@ import numpy as np
 import pytest
 import yaml
 
+from ppc_mj.api import load_scenario, scenario_from_dict, simulate
 from ppc_mj.errors import GraphError, PPCError, ScenarioError
-from ppc_mj.graph import Graph, random_balanced_digraph
-from ppc_mj.runner import simulate
-from ppc_mj.scenario import load_scenario, scenario_from_dict
-from ppc_mj.sweep import (
+from ppc_mj.maths.graph import Graph, random_balanced_digraph
+from ppc_mj.studies.sweep import (
     Distribution,
     Variation,
     failure_rate_bound,
@@ -155,7 +154,7 @@ def test_local_and_ray_give_identical_results_and_failed_runs_are_reported(tmp_p
     by_variant = {v: [r for r in rows if r["variant"] == v] for v in VARIANTS}
     for r in by_variant["ok"]:
         assert r["status"] == "completed" and r["envelope_respected"] and r["max_abs_xi"] < 1.0
-        assert r["error"] is None and r["max_abs_u"] > 0
+        assert r["error"] is None and r["max_abs_u_B"] > 0
     for r in by_variant["invalid"]:
         assert r["status"] == "error" and "controller.gains.kp" in r["error"] and not r["envelope_respected"]
     for r in by_variant["breach"]:

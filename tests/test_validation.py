@@ -18,10 +18,10 @@ import yaml
 from conftest import paper_raw
 
 from ppc_mj import cli
+from ppc_mj.api import load_scenario
 from ppc_mj.controllers import build_controller
 from ppc_mj.errors import GraphError, ScenarioError
-from ppc_mj.runner import initial_envelope
-from ppc_mj.scenario import load_scenario
+from ppc_mj.scenario.schema import initial_envelope
 
 Mutation = Callable[[dict], None]
 

@@ -35,7 +35,8 @@ def load_external(type_name: str) -> type[Controller]:
     try:
         obj = found[0].load()
     except Exception as exc:
-        raise ControllerError(f"{KEY}: entry point '{type_name}' failed to load ({type(exc).__name__}: {exc})") from None
+        why = f"{type(exc).__name__}: {exc}"
+        raise ControllerError(f"{KEY}: entry point '{type_name}' failed to load ({why})") from None
     return check_class(obj, type_name)
 
 

@@ -179,7 +179,8 @@ class FastPPCController(PPCBase):
         graph, env, g = setup.graph, setup.envelope, setup.gains
         n, ne = graph.n, len(graph.src)
         if self.theta_hat.shape[1] != Q:
-            raise ValueError(f"theta_hat0: expected {Q} parameters {THETA_NAMES} per agent, got {self.theta_hat.shape[1]}")
+            raise ValueError(f"theta_hat0: expected {Q} parameters {THETA_NAMES} per agent, "
+                             f"got {self.theta_hat.shape[1]}")
         tensor = feature_tensor(*setup.model.regressor_tensors())
         sizes = {O_PTR: n + 1, O_OFFSETS: 3 * ne, O_A0: n, O_OFFSETS0: 3 * n, O_SPAN: 3 * n, O_TH: n * Q,
                  O_TDOT: n * Q, O_E: 3 * n, O_EDOT: 3 * n, O_RHO: 3 * n, O_XI: 3 * n, O_VD: 3 * n, O_VDD: 3 * n,

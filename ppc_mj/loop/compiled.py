@@ -97,8 +97,7 @@ def period_logged(broadcast: Any, law: Any, F: Array, L: Array, quat: Array, ome
 def _entry_point(dispatcher: Any, *args: Any) -> Callable[..., int]:
     """The compiled entry point of ``dispatcher`` for the types of ``args``. The loop's argument types
     never change, so calling it directly skips numba's per-call type dispatch."""
-    dispatcher.compile(tuple(numba.typeof(a) for a in args))
-    return dispatcher.overloads[dispatcher.signatures[-1]].entry_point
+    return dispatcher.compile(tuple(numba.typeof(a) for a in args))
 
 
 class CompiledPeriod:

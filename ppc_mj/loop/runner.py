@@ -197,8 +197,8 @@ def run(scn: Scenario, controller: Controller | None = None, quiet: bool = True,
                 chunk = min(spl, steps - done)
                 k0 = done // spc
                 tk = (k0 + np.arange((chunk + spc - 1) // spc)) * dt_c
+                imp.chunk(tk)  # before load_chunk: the compiled path copies these tables
                 path.load_chunk(np.concatenate(scn.leader.evaluate(tk), axis=1))
-                imp.chunk(tk)
                 chunk_first[0] = k0
                 plant.step(chunk)
                 done += chunk

@@ -137,7 +137,8 @@ def _final_e(r: Run) -> float | None:
     return float(np.max(np.abs(r.s["e"][r.rows - 1]))) if r.rows else None
 
 
-@metric("settling_time", "s", "log", "first logged time after which max_ij |e_ij| <= rho_inf for the rest of the run")
+@metric("settling_time", "s", "log",
+        "first logged time after which max_ij |e_ij| <= rho_inf for the rest of the run")
 def _settle(r: Run) -> float | None:
     if r.result.status != "completed" or not r.rows:
         return None
@@ -189,7 +190,9 @@ def _spread(r: Run) -> float | None:
 @metric("parameter_error", "", "log", "final max_i ||theta_hat_i - theta|| / ||theta||")
 def _perr(r: Run) -> float | None:
     last = _last_estimate(r)
-    return None if last is None else float(np.max(np.linalg.norm(last - r.scn.theta, axis=-1)) / np.linalg.norm(r.scn.theta))
+    if last is None:
+        return None
+    return float(np.max(np.linalg.norm(last - r.scn.theta, axis=-1)) / np.linalg.norm(r.scn.theta))
 
 
 @metric("estimate_convergence_time", "s", "log", "every ||theta_hat_i - theta|| / ||theta|| <= 5 % from then on")
@@ -197,7 +200,8 @@ def _conv(r: Run) -> float | None:
     return estimate_convergence_time(r.s["t"], r.s["theta_hat"], r.scn.theta)
 
 
-@metric("estimate_convergence_time_elementwise", "s", "log", "every |theta_hat_ik - theta_k| <= 5 % |theta_k| from then on")
+@metric("estimate_convergence_time_elementwise", "s", "log",
+        "every |theta_hat_ik - theta_k| <= 5 % |theta_k| from then on")
 def _conv_each(r: Run) -> float | None:
     return estimate_convergence_time(r.s["t"], r.s["theta_hat"], r.scn.theta, elementwise=True)
 

@@ -78,7 +78,8 @@ def controller_variant(raw: Mapping[str, Any], controller: str,
     return out
 
 
-def split_overrides(overrides: Sequence[str], controllers: Sequence[str] = ()) -> tuple[list[str], dict[str, list[str]]]:
+def split_overrides(overrides: Sequence[str],
+                    controllers: Sequence[str] = ()) -> tuple[list[str], dict[str, list[str]]]:
     """``key.path=value`` for every run, ``controller:key.path=value`` for one controller's runs (a
     registered type or one of ``controllers``)."""
     names = sorted({*registered(), *controllers}, key=len, reverse=True)  # longest first: file paths hold ':'
@@ -318,7 +319,6 @@ def tuned_scenario_text(raw: Mapping[str, Any], controller: str, best: Mapping[s
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
-    from .cli import EXIT_OK
     out = args.out if args.out is not None else baseline_file(args.scenario, args.controller)
     if out.exists() and not args.force:
         raise PPCError(f"--out: {out} exists; pass --force to overwrite it or choose another --out")
