@@ -13,6 +13,11 @@ symmetric in its two velocity arguments, C(q, a) b = C(q, b) a. It satisfies C(q
 Coriolis term and skew-symmetry of M_dot - 2C (Property 2), so by polarisation
 C(q, a) b = (Q(q, a + b) - Q(q, a - b)) / 4 with Q(q, x) = C(q, x) x, and Q's regressor is Pinocchio's.
 (The paper's printed C of eq. (20) is wrong; see ``closed_form_coriolis`` for the corrected one.)
+
+The corrected C of eq. (20), ``coriolis="paper"``, is another valid factorisation: the same C q_dot, a
+different C v for v != q_dot, hence a different controller, since the controller evaluates C(x, x_dot) v_d.
+Its regressor needs no polarisation: with b = Z^-1 v, a = Z^-1 (v_dot - Z_dot b) and w = Z^-1 q_dot,
+M v_dot + C v = Z^-T (J a + b x J w), and J a, J w are Pinocchio body regressors at zero velocity.
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ if not MODEL_PATH.exists():  # installed as a wheel: the models folder ships ins
     MODEL_PATH = Path(__file__).resolve().parent / "models" / "spacecraft.xml"
 
 THETA_NAMES: tuple[str, ...] = ("Jxx", "Jyy", "Jzz", "Jxy", "Jxz", "Jyz")
+CORIOLIS_FORMS: tuple[str, ...] = ("christoffel", "paper")  # the factorisations of C the model offers
 # Pinocchio dynamic parameters: [m, mcx, mcy, mcz, Ixx, Ixy, Iyy, Ixz, Iyz, Izz].
 _PIN_COLUMNS = np.array([4, 6, 9, 5, 7, 8])  # columns of Pinocchio's regressor in THETA_NAMES order
 
@@ -129,10 +135,24 @@ class AttitudeModel:
         R = self.body_regressor(omega.reshape(-1, 3), alpha.reshape(-1, 3))
         return np.swapaxes(Zi, -1, -2) @ R.reshape(omega.shape[:-1] + (3, 6))
 
-    def regressor(self, q: ArrayLike, q_dot: ArrayLike, v: ArrayLike, v_dot: ArrayLike) -> Array:
+    def _paper_regressor(self, q: Array, qd: Array, v: Array, vd: Array) -> Array:
+        """Corrected eq. (20): Y theta = M v_dot + C v = Z^-T (J a + b x J w), b = Z^-1 v,
+        a = Z^-1 (v_dot - Z_dot b), w = Z^-1 q_dot; J a and J w from one Pinocchio batch of 2N."""
+        Zi = Z_inv(q)
+        b = np.einsum("...ij,...j->...i", Zi, v)
+        a = np.einsum("...ij,...j->...i", Zi, vd - np.einsum("...ij,...j->...i", Z_dot(q, qd), b))
+        w = np.einsum("...ij,...j->...i", Zi, qd)
+        # At zero body rate the body regressor is R(0, alpha) theta = J alpha, linear in alpha.
+        Ja, Jw = self.body_regressor(np.zeros((2 * len(q), 3)), np.concatenate([a, w])).reshape(2, -1, 3, 6)
+        return np.swapaxes(Zi, -1, -2) @ (Ja + skew(b) @ Jw)
+
+    def regressor(self, q: ArrayLike, q_dot: ArrayLike, v: ArrayLike, v_dot: ArrayLike,
+                  coriolis: str = "christoffel") -> Array:
         """Property 1 with four arguments: Y(q, q_dot, v, v_dot) theta = M(q) v_dot + C(q, q_dot) v,
-        shape (N, 3, 6)."""
+        shape (N, 3, 6), with C the Christoffel C or the corrected C of eq. (20) (``coriolis="paper"``)."""
         q, qd, v, vd = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (q, q_dot, v, v_dot))
+        if _coriolis_form(coriolis) == "paper":
+            return self._paper_regressor(q, qd, v, vd)
         # Polarisation of the quadratic Coriolis term; M v_dot is split evenly across both halves, which
         # go through one batch of 2N (one NumPy call per step, not two).
         n = len(q)
@@ -141,13 +161,14 @@ class AttitudeModel:
                                         np.broadcast_to(Z_inv(q), (2, n, 3, 3)))
         return 0.25 * (both[0] - both[1])
 
-    def coriolis_matrix(self, q: ArrayLike, q_dot: ArrayLike) -> Array:
-        """C(q, q_dot) (Christoffel symbols), shape (N, 3, 3): column k is Y(q, q_dot, e_k, 0) theta."""
+    def coriolis_matrix(self, q: ArrayLike, q_dot: ArrayLike, coriolis: str = "christoffel") -> Array:
+        """C(q, q_dot) of eq. (20) (Christoffel symbols, or the corrected paper form), shape (N, 3, 3):
+        column k is Y(q, q_dot, e_k, 0) theta."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
         qd = np.atleast_2d(np.asarray(q_dot, dtype=float))
         zero = np.zeros_like(q)
         cols = [
-            self.regressor(q, qd, np.broadcast_to(e, q.shape), zero) @ self.theta for e in np.eye(3)
+            self.regressor(q, qd, np.broadcast_to(e, q.shape), zero, coriolis) @ self.theta for e in np.eye(3)
         ]
         return np.stack(cols, axis=-1)
 
@@ -176,6 +197,46 @@ class AttitudeModel:
                 G[i, j] = G[j, i] = 0.5 * (both - diag[i] - diag[j])
         return L, G
 
+    def paper_regressor_tensors(self) -> tuple[Array, Array]:
+        """Exact tensors of the corrected eq. (20)'s body regressor, from Pinocchio at zero velocity:
+        J a + b x J w = (sum_l a_l L[l] + sum_{l,m} b_l w_m K[l, m]) theta, K[l, m] = S(e_l) L[m]."""
+        L = self.body_regressor(np.zeros((3, 3)), np.eye(3))  # R(0, e_l) theta = J e_l
+        return L, np.einsum("lij,mjk->lmik", skew(np.eye(3)), L)
+
+
+def _coriolis_form(coriolis: str) -> str:
+    if coriolis not in CORIOLIS_FORMS:
+        raise ModelError(f"coriolis must be one of {CORIOLIS_FORMS}, got {coriolis!r}")
+    return coriolis
+
+
+def regressor_from_tensors(tensors: tuple[Array, Array], q: ArrayLike, q_dot: ArrayLike, v: ArrayLike,
+                           v_dot: ArrayLike, coriolis: str = "christoffel") -> Array:
+    """Y(q, q_dot, v, v_dot) of Property 1 from extracted tensors, NumPy only (the compiled backends'
+    reference): ``tensors`` is ``regressor_tensors()`` (L, G) for the Christoffel C, evaluated by
+    polarisation as in ``AttitudeModel.regressor``, or ``paper_regressor_tensors()`` (L, K) for the
+    corrected eq. (20)."""
+    q, qd, v, vd = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (q, q_dot, v, v_dot))
+    L, quadratic = tensors
+    Zi = Z_inv(q)
+
+    def mv(A: Array, x: Array) -> Array:
+        return np.einsum("...ij,...j->...i", A, x)
+
+    if _coriolis_form(coriolis) == "paper":
+        b = mv(Zi, v)
+        a = mv(Zi, vd - mv(Z_dot(q, qd), b))
+        R = np.einsum("nl,lij->nij", a, L) + np.einsum("nl,nm,lmij->nij", b, mv(Zi, qd), quadratic)
+        return np.swapaxes(Zi, -1, -2) @ R
+
+    def half(x: Array, accel: Array) -> Array:  # Z^-T R(omega, alpha) at MRP rate x, acceleration accel
+        omega = mv(Zi, x)
+        alpha = mv(Zi, accel - mv(Z_dot(q, x), omega))
+        R = np.einsum("nl,lij->nij", alpha, L) + np.einsum("nl,nm,lmij->nij", omega, omega, quadratic)
+        return np.swapaxes(Zi, -1, -2) @ R
+
+    return 0.25 * (half(qd + v, 2.0 * vd) - half(qd - v, -2.0 * vd))
+
 
 def closed_form_mass_matrix(q: ArrayLike, J: ArrayLike) -> Array:
     """Eq. (20): M(q) = Z^-T J Z^-1, written out independently of Pinocchio."""
@@ -191,3 +252,21 @@ def closed_form_coriolis(q: ArrayLike, q_dot: ArrayLike, J: ArrayLike) -> Array:
     J = np.asarray(J)
     omega = np.einsum("...ij,...j->...i", Zi, q_dot)
     return -ZiT @ J @ Zi @ Z_dot(q, q_dot) @ Zi - ZiT @ skew(np.einsum("ij,...j->...i", J, omega)) @ Zi
+
+
+def closed_form_paper_regressor(q: ArrayLike, q_dot: ArrayLike, v: ArrayLike, v_dot: ArrayLike) -> Array:
+    """Corrected eq. (20) written out without Pinocchio: Y theta = Z^-T (J a + b x J w) with J x = E(x) theta
+    (E(x) the 3x6 map in THETA_NAMES order), b = Z^-1 v, a = Z^-1 (v_dot - Z_dot b), w = Z^-1 q_dot."""
+    q = np.asarray(q, dtype=float)
+    Zi = Z_inv(q)
+
+    def E(x: Array) -> Array:  # J x = E(x) theta for theta = (Jxx, Jyy, Jzz, Jxy, Jxz, Jyz)
+        x0, x1, x2 = np.moveaxis(x, -1, 0)
+        o = np.zeros_like(x0)
+        return np.stack([np.stack([x0, o, o, x1, x2, o], -1), np.stack([o, x1, o, x0, o, x2], -1),
+                         np.stack([o, o, x2, o, x0, x1], -1)], -2)
+
+    b = np.einsum("...ij,...j->...i", Zi, v)
+    a = np.einsum("...ij,...j->...i", Zi, np.asarray(v_dot) - np.einsum("...ij,...j->...i", Z_dot(q, q_dot), b))
+    w = np.einsum("...ij,...j->...i", Zi, q_dot)
+    return np.swapaxes(Zi, -1, -2) @ (E(a) + skew(b) @ E(w))

@@ -18,7 +18,9 @@ from ppc_mj.model import (
     check_inertia,
     closed_form_coriolis,
     closed_form_mass_matrix,
+    closed_form_paper_regressor,
     inertia_from_theta,
+    regressor_from_tensors,
     theta_from_inertia,
 )
 
@@ -179,15 +181,17 @@ def test_regressor_is_M_vdot_plus_C_v(record_property, model, J, random_mrp):
     assert _rel(_mv(christoffel_coriolis(q, v, J), qd), _mv(C, v)) < 1e-13
 
 
-@pytest.mark.parametrize("which", ["model", "closed_form"])
+@pytest.mark.parametrize("which", ["model", "model_paper", "closed_form"])
 def test_M_dot_minus_2C_is_skew(record_property, model, J, random_mrp, which):
     """Property 2: M_dot - 2C is skew-symmetric, M_dot by central differences of M along the flow
-    (fourth-order stencil, h = 1e-4), for the model's Christoffel C and for closed_form_coriolis; 200
-    agents. Measured |N + N^T| / |M_dot|: 7.8e-11 for both, all finite-difference error (6e-9 at
-    h = 1e-3, 4e-10 at h = 1e-5; the second-order stencil gives 7e-7 at h = 1e-4); tolerance 5e-9 (~60x)."""
+    (fourth-order stencil, h = 1e-4), for the model's Christoffel C, the model's paper-form C and
+    closed_form_coriolis; 200 agents. Measured |N + N^T| / |M_dot|: 7.8e-11 for all three, all
+    finite-difference error (6e-9 at h = 1e-3, 4e-10 at h = 1e-5; the second-order stencil gives 7e-7 at
+    h = 1e-4); tolerance 5e-9 (~60x)."""
     rng = np.random.default_rng(205)
     q, qd, _, _ = _states(rng, random_mrp, 200)
-    C = model.coriolis_matrix(q, qd) if which == "model" else closed_form_coriolis(q, qd, J)
+    C = closed_form_coriolis(q, qd, J) if which == "closed_form" else model.coriolis_matrix(
+        q, qd, "paper" if which == "model_paper" else "christoffel")
     err = float(_skew_residuals(q, qd, C, J).max())
     record_property("max_err", err)
     assert err < 5e-9
@@ -229,6 +233,94 @@ def test_regressor_tensors_reproduce_body_regressor(record_property, model):
     err = max(_rel(R, R_pin), _rel(R_pin @ model.theta, euler))
     record_property("max_err", err)
     assert err < 2e-13
+
+
+# --- the corrected eq. (20) factorisation ("paper") -------------------------------------------------
+def test_paper_coriolis_is_the_corrected_eq_20(record_property, model, J, random_mrp):
+    """coriolis_matrix(q, q_dot, "paper") = closed_form_coriolis (C = -Z^-T J Z^-1 Z_dot Z^-1
+    - Z^-T S(J omega) Z^-1), and its C q_dot = the Coriolis term of Euler's equation mapped by Z^-T; 200
+    agents, |q| up to 3. Measured relative 3.0e-16 (matrix) and 3.1e-15 (C q_dot); tolerance 1e-13
+    (~30x)."""
+    rng = np.random.default_rng(211)
+    q, qd, _, _ = _states(rng, random_mrp, 200)
+    C = model.coriolis_matrix(q, qd, "paper")
+    err_matrix = _rel(C, closed_form_coriolis(q, qd, J))
+    err_euler = _rel(_mv(C, qd), euler_coriolis(q, qd, J))
+    record_property("max_err_matrix", err_matrix)
+    record_property("max_err_euler", err_euler)
+    assert max(err_matrix, err_euler) < 1e-13
+
+
+def test_paper_regressor_is_M_vdot_plus_C_v(record_property, model, J, random_mrp):
+    """Property 1 for the corrected eq. (20): Y(q, q_dot, v, v_dot, "paper") theta = M v_dot + C v with
+    C = closed_form_coriolis, for random (q, q_dot, v, v_dot), 200 agents batched; Y equals
+    closed_form_paper_regressor (J x written as E(x) theta, no Pinocchio) and does not depend on the model's
+    own theta. Measured relative 1.2e-15 (identity) and 0 (closed form: Pinocchio's zero-velocity regressor
+    is the same products); tolerance 1e-13."""
+    rng = np.random.default_rng(212)
+    q, qd, v, vd = _states(rng, random_mrp, 200)
+    Y = model.regressor(q, qd, v, vd, coriolis="paper")
+    assert Y.shape == (200, 3, 6)
+    truth = _mv(closed_form_mass_matrix(q, J), vd) + _mv(closed_form_coriolis(q, qd, J), v)
+    err = max(_rel(Y @ model.theta, truth), _rel(Y, closed_form_paper_regressor(q, qd, v, vd)))
+    record_property("max_err", err)
+    assert err < 1e-13
+    assert _rel(AttitudeModel(ASYM_THETA).regressor(q, qd, v, vd, coriolis="paper"), Y) < 1e-14
+
+
+def test_the_two_factorisations_agree_on_C_qdot_only(record_property, model, random_mrp):
+    """Christoffel and paper C give the same C(q, q_dot) q_dot (measured relative 2.0e-15; tolerance
+    1e-13) but different C(q, q_dot) v for v != q_dot: on 200 random states with v, q_dot ~ N(0, I) the
+    relative difference |C_paper v - C_chr v| / |C_chr v| is at least 0.085, median 1.7 (required > 0.05
+    everywhere, median > 0.5). The difference is (C_paper - C_chr)(q, q_dot) v, which vanishes at v = q_dot."""
+    rng = np.random.default_rng(213)
+    q, qd, v, _ = _states(rng, random_mrp, 200)
+    C_chr = model.coriolis_matrix(q, qd)
+    C_paper = model.coriolis_matrix(q, qd, "paper")
+    same = _rel(_mv(C_paper, qd), _mv(C_chr, qd))
+    diff = np.linalg.norm(_mv(C_paper - C_chr, v), axis=-1) / np.linalg.norm(_mv(C_chr, v), axis=-1)
+    record_property("max_err_C_qdot", same)
+    record_property("min_C_v_difference", float(diff.min()))
+    record_property("median_C_v_difference", float(np.median(diff)))
+    assert same < 1e-13
+    assert diff.min() > 0.05 and np.median(diff) > 0.5
+
+
+def test_default_regressor_is_the_christoffel_one(model, random_mrp):
+    """The positional four-argument call (used across the package) is bit-identical to
+    coriolis="christoffel"; an unknown factorisation name is refused."""
+    q, qd, v, vd = _states(np.random.default_rng(214), random_mrp, 7)
+    np.testing.assert_array_equal(model.regressor(q, qd, v, vd), model.regressor(q, qd, v, vd, coriolis="christoffel"))
+    np.testing.assert_array_equal(model.coriolis_matrix(q, qd), model.coriolis_matrix(q, qd, "christoffel"))
+    with pytest.raises(ModelError, match="coriolis must be one of"):
+        model.regressor(q, qd, v, vd, coriolis="printed")
+
+
+def test_paper_regressor_tensors_are_J_and_the_cross_product(record_property, model):
+    """paper_regressor_tensors: sum_l a_l L[l] theta = J a and sum_lm b_l w_m K[l, m] theta = b x J w for
+    200 random (a, b, w). Measured relative 3.8e-15; tolerance 5e-14 (~13x)."""
+    rng = np.random.default_rng(215)
+    a, b, w = rng.normal(size=(3, 200, 3)) * 3.0
+    L, K = model.paper_regressor_tensors()
+    assert L.shape == (3, 3, 6) and K.shape == (3, 3, 3, 6)
+    J = inertia_from_theta(model.theta)
+    err = max(_rel(np.einsum("nl,lij->nij", a, L) @ model.theta, _mv(J, a)),
+              _rel(np.einsum("nl,nm,lmij->nij", b, w, K) @ model.theta, np.cross(b, _mv(J, w))))
+    record_property("max_err", err)
+    assert err < 5e-14
+
+
+@pytest.mark.parametrize("coriolis", ["christoffel", "paper"])
+def test_regressor_from_tensors_is_the_pinocchio_regressor(record_property, model, random_mrp, coriolis):
+    """regressor_from_tensors (NumPy contraction of the extracted tensors, the compiled backends'
+    reference) equals AttitudeModel.regressor for both factorisations on 200 random states, |q| up to 3.
+    Measured relative 0 (christoffel) and 1.3e-16 (paper); tolerance 1e-13."""
+    rng = np.random.default_rng(216)
+    q, qd, v, vd = _states(rng, random_mrp, 200)
+    tensors = model.paper_regressor_tensors() if coriolis == "paper" else model.regressor_tensors()
+    err = _rel(regressor_from_tensors(tensors, q, qd, v, vd, coriolis), model.regressor(q, qd, v, vd, coriolis))
+    record_property("max_err", err)
+    assert err < 1e-13
 
 
 @pytest.mark.parametrize("n", [1, 3, 5])
