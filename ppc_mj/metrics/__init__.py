@@ -13,6 +13,7 @@ import numpy as np
 from ..loop.runner import RunResult
 from ..maths.attitude import Array
 from ..maths.feasibility import Feasibility
+from ..provenance import provenance
 from ..registry import Registry
 from ..scenario.schema import Scenario
 
@@ -240,6 +241,11 @@ def _faults(r: Run) -> dict:
 @metric("mujoco_warnings", "", "run", "MuJoCo's warnings (at most 10)")
 def _warnings(r: Run) -> list:
     return r.result.loop["mujoco_warnings"]
+
+
+@metric("provenance", "", "run", "what produced the run: versions, git commit and whether the tree was dirty")
+def _provenance(r: Run) -> dict:
+    return provenance()
 
 
 # Figures of the comparison table and the sweep outcomes (not repeated in metrics.json order above).

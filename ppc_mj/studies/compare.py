@@ -36,6 +36,7 @@ from ..controllers import controller_type, registered
 from ..errors import EXIT_OK, PPCError, ScenarioError
 from ..metrics import METRICS, TRANSIENT, evaluate, rms_after
 from ..outputs.files import atomic_write_bytes, output_dir, save, write_json
+from ..provenance import provenance
 from ..scenario.fields import set_path
 from ..scenario.schema import Scenario
 
@@ -175,7 +176,7 @@ def compare(paths: Sequence[Path], controllers: Sequence[str], out: Path, overri
             row["gains_from"] = str(source) if tuned is not None else "defaults"
             row["scenario_file"] = str(path)
             rows.append(row)
-    report = {"transient": transient, "definitions": DEFINITIONS, "rows": rows}
+    report = {"transient": transient, "definitions": DEFINITIONS, "rows": rows, "provenance": provenance()}
     write_json(out / "comparison.json", report)
     return report
 
