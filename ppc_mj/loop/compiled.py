@@ -37,7 +37,12 @@ def _v2(L: Array, o: int, rows: int, cols: int) -> Array:
     return L[o:o + rows * cols].reshape((rows, cols))
 
 
-@numba.njit(**JIT)
+# Not cached: numba cannot write a cache index whose signatures hold dispatcher types (the controller's
+# kernels) once their objects are gone; these two sequence cached functions and compile in about a second.
+NOCACHE = {**JIT, "cache": False}
+
+
+@numba.njit(**NOCACHE)
 def period(broadcast: Any, law: Any, F: Array, L: Array, quat: Array, omega: Array, ctrl: Array, j: int,
            t: float) -> int:
     """One control period at chunk instant j: sensors, broadcast and network, the law, actuators, effort."""
@@ -78,7 +83,7 @@ def period(broadcast: Any, law: Any, F: Array, L: Array, quat: Array, omega: Arr
     return OK
 
 
-@numba.njit(**JIT)
+@numba.njit(**NOCACHE)
 def period_logged(broadcast: Any, law: Any, F: Array, L: Array, quat: Array, omega: Array, ctrl: Array, j: int,
                   t: float, row: int, log_t: Array, log_x0: Array, log_quat: Array, log_omega: Array, log_diag: Array,
                   log_u: Array) -> int:

@@ -617,13 +617,29 @@ def _is_sweep_file(path: Path) -> bool:
 def sweep_from_args(args: argparse.Namespace) -> Sweep:
     """The sweep a command line names: a sweep file with command-line additions, or a scenario file."""
     overrides = list(args.overrides) + ([f"duration={args.duration!r}"] if args.duration is not None else [])
-    variants = {name: (f"controller.type={name}",) for name in args.controllers} if args.controllers else None
     if _is_sweep_file(args.spec):
         sweep = load_sweep(args.spec, overrides)
         return make_sweep(sweep.base, args.samples or sweep.samples, sweep.seed if args.seed is None else args.seed,
-                          [v.text for v in sweep.vary] + list(args.vary), variants or sweep.variants, sweep.source)
+                          [v.text for v in sweep.vary] + list(args.vary),
+                          _controller_variants(args.controllers, sweep.base) or sweep.variants, sweep.source)
     base = dict(load_scenario(args.spec, overrides).raw)
-    return make_sweep(base, args.samples or 1, args.seed or 0, args.vary, variants, str(args.spec))
+    return make_sweep(base, args.samples or 1, args.seed or 0, args.vary, _controller_variants(args.controllers, base),
+                      str(args.spec))
+
+
+def _controller_variants(controllers: Sequence[str] | None,
+                         base: Mapping[str, Any]) -> dict[str, tuple[str, ...]] | None:
+    """One variant per controller type; a type other than the base scenario's runs at its default gains."""
+    if not controllers:
+        return None
+    own = base["controller"]["type"]
+    return {_variant_name(c): (f"controller.type={c}",) + (() if c == own else ("controller.gains={}",))
+            for c in controllers}
+
+
+def _variant_name(controller: str) -> str:
+    """A folder-safe variant name for a controller type (a file or module reference keeps its class name)."""
+    return re.sub(r"[^A-Za-z0-9_.+-]", "_", controller.rpartition(":")[2] if ":" in controller else controller)
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -664,7 +680,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
                    help="fixed override of the base scenario (value in YAML)")
     p.add_argument("--duration", type=float, help="override the simulated duration [s]")
-    p.add_argument("--controllers", nargs="+", metavar="TYPE", help="run every sample with each controller type")
+    p.add_argument("--controllers", nargs="+", metavar="TYPE",
+                   help="run every sample with each controller type (registered or path/to/file.py:Class; a type "
+                   "other than the scenario's at its default gains)")
     p.add_argument("--backend", choices=BACKENDS, default="local", help="local process pool (default) or ray")
     p.add_argument("--address", help="Ray cluster address (default: start a local Ray for the sweep)")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes / local Ray CPUs")
