@@ -4,6 +4,11 @@ The plant knows nothing of controllers. It builds the model, sets states, applie
 through the three joint motors of each free joint, steps MuJoCo, and installs whatever control
 callback the caller gives it (``mujoco.set_mjcb_control`` is process-global, so installation is a
 context manager that always restores the previous callback).
+
+Optional hardware the controller's model does not know (``ppc_mj.hardware``): reaction wheels, which
+replace the bus torque motors, flexible solar panels, and body-frame torque disturbances such as the
+gravity gradient. Each spacecraft's joints are contiguous in mjData: the free joint, then its wheel
+hinges, then its panel hinges.
 """
 
 from __future__ import annotations
@@ -16,9 +21,10 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .attitude import Array, mrp_to_quat, quat_to_mrp
+from .attitude import Array, mrp_to_quat, mrp_to_rotation, quat_to_mrp
 from .errors import ModelError
-from .model import MODEL_PATH, THETA_NAMES, check_inertia, inertia_from_theta
+from .hardware import PanelSpec, WheelSpec, add_panels, add_wheels, hardware_share
+from .model import MODEL_PATH, THETA_NAMES, check_inertia, inertia_from_theta, theta_from_inertia
 
 INTEGRATORS = {
     "Euler": mujoco.mjtIntegrator.mjINT_EULER,
@@ -48,9 +54,17 @@ def build_spec(
     integrator: str = "RK4",
     torque_limit: float | None = None,
     path: str = str(MODEL_PATH),
+    wheels: WheelSpec | None = None,
+    panels: PanelSpec | None = None,
 ) -> mujoco.MjSpec:
     """MjSpec of n spacecraft ``sc1..scN`` (bodies, motors ``scK/torque_x``...) on a ring, with the
-    true inertia ``theta`` (THETA_NAMES order) and mass; optionally a mocap ghost ``leader``."""
+    true inertia ``theta`` (THETA_NAMES order) and mass; optionally a mocap ghost ``leader``.
+
+    With ``wheels`` the three bus torque motors are removed (a wheeled bus has no torquer of its own;
+    keeping idle motors would let a caller's bus torque act silently) and each spacecraft gets wheel
+    bodies ``scK/wheelI`` with motors ``scK/wheelI``; with ``panels`` the rigid visual panels give way to
+    hinged panel bodies ``scK/panelI``. The hardware's mass and inertia are taken from the bus so that
+    the spacecraft keeps the scenario's mass and J (see ``ppc_mj.hardware``)."""
     if n < 1:
         raise ModelError(f"spacecraft.count: need at least one spacecraft, got {n}")
     if not mass > 0.0 or not np.isfinite(mass):
@@ -58,6 +72,9 @@ def build_spec(
     theta = check_inertia(theta, "spacecraft.inertia")
     if integrator not in INTEGRATORS:
         raise ModelError(f"integrator: '{integrator}' is not one of {sorted(INTEGRATORS)}")
+    if wheels is not None and torque_limit is not None:
+        raise ModelError("faults.torque_limit: limits the bus torque motors, which a spacecraft with reaction "
+                         "wheels does not have; limit the wheels with spacecraft.actuators.max_torque")
     with open(path) as fh:
         xml = fh.read()
     spec = mujoco.MjSpec.from_string(xml)
@@ -70,6 +87,15 @@ def build_spec(
     # Free bodies with visual-only geoms: no contacts or constraints to solve.
     spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
     fullinertia = theta[[0, 1, 2, 3, 4, 5]]  # THETA_NAMES order is MJCF fullinertia order
+    if wheels is not None or panels is not None:
+        bus_half_size = mujoco.MjSpec.from_string(xml).geom("bus").size  # panels hinge at its edges
+        extra_mass, extra_inertia = hardware_share(wheels, panels, bus_half_size)
+        mass -= extra_mass
+        if not mass > 0.0:
+            raise ModelError(f"spacecraft.mass: {mass + extra_mass} kg cannot hold wheels and panels of "
+                             f"{extra_mass} kg; raise the mass or lighten the hardware")
+        fullinertia = check_inertia(theta_from_inertia(inertia_from_theta(theta) - extra_inertia),
+                                    "spacecraft.inertia (bus without wheels and panels)")
     for k, pos in enumerate(ring_positions(n), start=1):
         template = mujoco.MjSpec.from_string(xml)
         # Match the parent's options, or attach warns of a conflict for any non-default value.
@@ -84,6 +110,14 @@ def build_spec(
             for motor in template.actuators:
                 motor.ctrllimited = True
                 motor.ctrlrange = [-torque_limit, torque_limit]
+        if wheels is not None:
+            for motor in list(template.actuators):
+                template.delete(motor)
+            add_wheels(template, body, wheels)
+        if panels is not None:
+            for name in ("panel_pos_y", "panel_neg_y"):
+                template.delete(template.geom(name))
+            add_panels(body, panels, bus_half_size)
         frame = spec.worldbody.add_frame(pos=pos)
         attached = frame.attach_body(body, f"sc{k}/", "")
         attached.name = f"sc{k}"
@@ -104,30 +138,93 @@ class Plant:
     data: mujoco.MjData
     n: int
     integrator: str
+    wheels: WheelSpec | None = None
+    panels: PanelSpec | None = None
 
     @classmethod
     def build(cls, n: int, theta: ArrayLike, mass: float = 10.0, *, leader_ghost: bool = False,
-              timestep: float = 0.001, integrator: str = "RK4", torque_limit: float | None = None) -> Plant:
+              timestep: float = 0.001, integrator: str = "RK4", torque_limit: float | None = None,
+              wheels: WheelSpec | None = None, panels: PanelSpec | None = None) -> Plant:
         """Build and compile the plant (see ``build_spec``)."""
-        spec = build_spec(n, theta, mass, leader_ghost, timestep, integrator, torque_limit)
+        spec = build_spec(n, theta, mass, leader_ghost, timestep, integrator, torque_limit,
+                          wheels=wheels, panels=panels)
         model = spec.compile()
-        return cls(model, mujoco.MjData(model), n, integrator)
+        return cls(model, mujoco.MjData(model), n, integrator, wheels, panels)
+
+    @property
+    def n_wheels(self) -> int:
+        """Reaction wheels per spacecraft (0 without wheels)."""
+        return 0 if self.wheels is None else len(self.wheels.axes)
+
+    @property
+    def n_panels(self) -> int:
+        """Flexible panels per spacecraft (0 without panels)."""
+        return 0 if self.panels is None else self.panels.count
+
+    def _qpos(self) -> Array:
+        """qpos as (N, 7 + W + P): each spacecraft's free joint, wheel and panel hinges in a row."""
+        return self.data.qpos.reshape(self.n, 7 + self.n_wheels + self.n_panels)
+
+    def _qvel(self) -> Array:
+        """qvel as (N, 6 + W + P), the rows laid out as in ``_qpos``."""
+        return self.data.qvel.reshape(self.n, 6 + self.n_wheels + self.n_panels)
 
     # --- views: MuJoCo free joint qpos = [pos(3), quat wxyz(4)], qvel = [v_world(3), omega_body(3)]
     @property
     def quat(self) -> Array:
         """Attitude quaternions (N, 4), wxyz, a view into mjData."""
-        return self.data.qpos.reshape(self.n, 7)[:, 3:7]
+        return self._qpos()[:, 3:7]
 
     @property
     def omega(self) -> Array:
         """Body-frame angular velocities (N, 3), a view into mjData."""
-        return self.data.qvel.reshape(self.n, 6)[:, 3:6]
+        return self._qvel()[:, 3:6]
 
     @property
     def torque(self) -> Array:
         """Body-frame torques u (N, 3) held on the motors, a view into mjData.ctrl."""
+        if self.wheels is not None:
+            raise ModelError("this plant has reaction wheels and no bus torque motors: write wheel_torque "
+                             "(see ppc_mj.hardware.allocate_wheel_torque)")
         return self.data.ctrl[: 3 * self.n].reshape(self.n, 3)
+
+    @property
+    def wheel_axes(self) -> Array:
+        """Unit spin axes (W, 3) of every spacecraft's wheels in its body frame ((0, 3) without wheels)."""
+        return np.zeros((0, 3)) if self.wheels is None else self.wheels.axes
+
+    @property
+    def wheel_speed(self) -> Array:
+        """Wheel speeds relative to the bus (N, W) [rad/s], a view into mjData.qvel."""
+        return self._qvel()[:, 6 : 6 + self.n_wheels]
+
+    @property
+    def wheel_torque(self) -> Array:
+        """Wheel motor torques (N, W) [N m] (the bus feels the opposite), a view into mjData.ctrl."""
+        return self.data.ctrl[: self.n * self.n_wheels].reshape(self.n, self.n_wheels)
+
+    @property
+    def panel_deflection(self) -> Array:
+        """Panel hinge angles (N, count) [rad], positive lifting the tip towards body +z; a view."""
+        return self._qpos()[:, 7 + self.n_wheels :]
+
+    @property
+    def bus_ids(self) -> Array:
+        """Body ids of sc1..scN (the bodies of the free joints, in order)."""
+        return self.model.jnt_bodyid[self.model.jnt_type == mujoco.mjtJoint.mjJNT_FREE]
+
+    def apply_body_torque_disturbance(self, tau_B: ArrayLike) -> None:
+        """Hold the body-frame torques tau_B (N, 3) on the buses as external torques, unknown to any
+        controller (e.g. ``hardware.gravity_gradient_torque``).
+
+        MuJoCo's xfrc_applied is a world-frame wrench at the body's centre of mass, so tau_B is rotated
+        to the world frame with the attitude at the time of the call and then held fixed in the world
+        while the body turns: call it again as the attitude changes. Once per control period is ample for
+        a gravity gradient (it varies at the orbit rate and with the attitude; the rotation during a
+        period is |omega| dt). The force part is left at zero.
+        """
+        rot = mrp_to_rotation(quat_to_mrp(self.quat))
+        self.data.xfrc_applied[self.bus_ids, 3:] = np.einsum("nij,nj->ni", rot, np.asarray(tau_B, dtype=float))
 
     @property
     def calls_per_step(self) -> int:
@@ -151,13 +248,14 @@ class Plant:
 
     def body_inertia(self) -> Array:
         """The inertia of each spacecraft as MuJoCo holds it, rotated back from its principal axes
-        to the body frame: J = R diag(body_inertia) R^T with R from ``body_iquat``; shape (N, 3, 3)."""
+        to the body frame: J = R diag(body_inertia) R^T with R from ``body_iquat``; shape (N, 3, 3). With wheels
+or panels this is the bus alone, without them."""
         out = np.empty((self.n, 3, 3))
         R = np.empty(9)
-        for k in range(self.n):
-            mujoco.mju_quat2Mat(R, self.model.body_iquat[k + 1])
+        for k, body in enumerate(self.bus_ids):
+            mujoco.mju_quat2Mat(R, self.model.body_iquat[body])
             Rm = R.reshape(3, 3)
-            out[k] = Rm @ np.diag(self.model.body_inertia[k + 1]) @ Rm.T
+            out[k] = Rm @ np.diag(self.model.body_inertia[body]) @ Rm.T
         return out
 
     def step(self, nstep: int = 1) -> None:

@@ -1,0 +1,243 @@
+"""Spacecraft hardware the controller's rigid-body model does not know: reaction wheels, flexible solar
+panels and the gravity-gradient torque of a circular orbit.
+
+Everything here is opt-in (``build_spec(..., wheels=..., panels=...)``); without it the plant is the
+rigid body of ``models/spacecraft.xml``.
+
+Inertia accounting. Wheels sit at the bus centre (their mass does not move the centre of mass) and
+panels lie symmetrically, so with the panels undeflected the spacecraft's centre of mass stays at the
+body origin. The bus body gets the scenario's mass and J *minus* the hardware's share, chosen so that
+what the controller's model calls J is exactly the inertia that rotates rigidly with the bus:
+
+* a wheel contributes its transverse inertia ``I_t (I - a a^T)``, subtracted from the bus; its spin
+  inertia ``I_s a a^T`` is not subtracted. Under motor-torque input the wheel's spin momentum changes
+  only by its motor torque, so the bus's own dynamics are ``J omega_dot + omega x (J omega + h_w) =
+  -A tau_w`` with ``h_w = A I_s (A^T omega + wheel_speed)`` (absolute spin momenta): the controller's
+  model plus the gyroscopic term of the stored momentum, and nothing else. (Subtracting the spin
+  inertia too would make the locked total equal J but leave the bus with ``J - I_s A A^T``, an inertia
+  error on top of the gyroscopic one.) The locked spacecraft, as MuJoCo's mass matrix holds it at zero
+  panel deflection, therefore has ``J + I_s A A^T``.
+* a panel contributes its whole inertia about the body origin at zero deflection, subtracted from the
+  bus, so the undeflected spacecraft with the panels locked is exactly the scenario's rigid body.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .attitude import Array, mrp_to_rotation, quat_to_mrp
+from .errors import ModelError
+from .model import theta_from_inertia  # THETA_NAMES order is MJCF fullinertia order
+
+LAYOUTS = ("orthogonal", "pyramid")
+WHEEL_MASS = 0.3  # [kg] per wheel; at the bus centre it only matters for translation
+# I_t / I_s of a solid disc of thickness 0.77 r, (3 r^2 + h^2) / (6 r^2); a thin disc (0.5) sits exactly on
+# the triangle inequality, which MuJoCo rejects by round-off.
+WHEEL_TRANSVERSE_RATIO = 0.6
+PANEL_THICKNESS = 0.02  # [m]
+# Outward directions of the panels, in the order they are attached: +y, -y (count 2), then +x, -x.
+PANEL_DIRECTIONS = np.array([[0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])
+MU_EARTH = 3.986004418e14  # [m^3/s^2]
+R_EARTH = 6378137.0  # [m], equatorial
+
+
+def _positive(value: float, key: str, unit: str) -> None:
+    if not (np.isfinite(value) and value > 0.0):
+        raise ModelError(f"{key}: must be positive{unit}, got {value}")
+
+
+@dataclass(frozen=True)
+class WheelSpec:
+    """Reaction wheels of every spacecraft: layout, spin-axis inertia [kg m^2], motor torque limit
+    [N m], speed limit [rad/s] and, for the pyramid, the angle beta [deg] of each spin axis from body z."""
+
+    layout: str
+    wheel_inertia: float
+    max_torque: float
+    max_speed: float
+    pyramid_angle_deg: float = 54.7356
+
+    def __post_init__(self) -> None:
+        """Reject a layout or limit that cannot describe real wheels, naming the scenario key."""
+        key = "spacecraft.actuators"
+        if self.layout not in LAYOUTS:
+            raise ModelError(f"{key}.layout: '{self.layout}' is not one of {list(LAYOUTS)}")
+        _positive(self.wheel_inertia, f"{key}.wheel_inertia", " (kg m^2)")
+        _positive(self.max_torque, f"{key}.max_torque", " (N m)")
+        _positive(self.max_speed, f"{key}.max_speed", " (rad/s)")
+        # beta = 0 stacks all four axes on z and beta = 90 lays them in a plane: neither spans 3-D.
+        if not (np.isfinite(self.pyramid_angle_deg) and 0.0 < self.pyramid_angle_deg < 90.0):
+            raise ModelError(
+                f"{key}.pyramid_angle_deg: must lie strictly between 0 and 90 degrees, got {self.pyramid_angle_deg}"
+            )
+
+    @property
+    def axes(self) -> Array:
+        """Unit spin axes (W, 3) in the body frame: x, y, z, or four axes at beta from z, azimuths 0, 90,
+        180, 270 degrees (beta = 54.7356 makes A A^T = 4/3 I, the same authority about every axis)."""
+        if self.layout == "orthogonal":
+            return np.eye(3)
+        beta = np.deg2rad(self.pyramid_angle_deg)
+        phi = np.deg2rad([0.0, 90.0, 180.0, 270.0])
+        return np.stack([np.sin(beta) * np.cos(phi), np.sin(beta) * np.sin(phi), np.full(4, np.cos(beta))], -1)
+
+    @property
+    def transverse_inertia(self) -> float:
+        """I_t [kg m^2] of each wheel about any axis across its spin axis."""
+        return WHEEL_TRANSVERSE_RATIO * self.wheel_inertia
+
+
+@dataclass(frozen=True)
+class PanelSpec:
+    """Flexible solar panels of every spacecraft: count (2 along +/-y, 4 adds +/-x), mass [kg] each, the
+    first modal frequency [Hz] and damping ratio of one panel on a fixed hub, length and width [m]."""
+
+    count: int
+    mass: float
+    modal_frequency_hz: float
+    damping_ratio: float
+    length: float = 1.0
+    width: float = 0.5
+
+    def __post_init__(self) -> None:
+        """Reject a panel that cannot be built or has no oscillating mode, naming the scenario key."""
+        key = "spacecraft.panels"
+        if self.count not in (2, 4):
+            raise ModelError(f"{key}.count: must be 2 or 4, got {self.count}")
+        _positive(self.mass, f"{key}.mass", " (kg)")
+        _positive(self.modal_frequency_hz, f"{key}.modal_frequency_hz", " (Hz)")
+        _positive(self.length, f"{key}.length", " (m)")
+        _positive(self.width, f"{key}.width", " (m)")
+        if not (np.isfinite(self.damping_ratio) and 0.0 <= self.damping_ratio < 1.0):
+            raise ModelError(f"{key}.damping_ratio: must lie in [0, 1) (an oscillating mode), got {self.damping_ratio}")
+
+    @property
+    def hinge_inertia(self) -> float:
+        """Inertia [kg m^2] of one uniform plate (length x thickness) about its hinge edge."""
+        return self.mass * (4.0 * self.length**2 + PANEL_THICKNESS**2) / 12.0
+
+    @property
+    def stiffness(self) -> float:
+        """Hinge stiffness [N m/rad] giving the modal frequency on a fixed hub: k = I (2 pi f)^2."""
+        return self.hinge_inertia * (2.0 * np.pi * self.modal_frequency_hz) ** 2
+
+    @property
+    def damping(self) -> float:
+        """Hinge damping [N m s/rad] giving the damping ratio on a fixed hub: c = 2 zeta sqrt(k I)."""
+        return 2.0 * self.damping_ratio * np.sqrt(self.stiffness * self.hinge_inertia)
+
+
+def _panel_frames(panels: PanelSpec, bus_half_size: Array) -> tuple[Array, Array, Array]:
+    """Outward directions d, hinge points (at the bus edge) and hinge axes d x z (positive deflection
+    lifts the tip towards +z), each (count, 3)."""
+    d = PANEL_DIRECTIONS[: panels.count]
+    hinge = d * (np.abs(d) @ bus_half_size)[:, None]
+    return d, hinge, np.cross(d, [0.0, 0.0, 1.0])
+
+
+def _panel_inertia_at_com(panels: PanelSpec, d: Array, axis: Array) -> Array:
+    """Body-frame inertia (count, 3, 3) of each plate about its centre of mass."""
+    m, L, w, t = panels.mass, panels.length, panels.width, PANEL_THICKNESS
+    z = np.array([0.0, 0.0, 1.0])
+    out = (m * (w**2 + t**2) / 12.0) * d[:, :, None] * d[:, None, :]
+    out += (m * (L**2 + t**2) / 12.0) * axis[:, :, None] * axis[:, None, :]
+    return out + (m * (L**2 + w**2) / 12.0) * np.outer(z, z)
+
+
+def hardware_share(wheels: WheelSpec | None, panels: PanelSpec | None, bus_half_size: Array) -> tuple[float, Array]:
+    """Mass [kg] and body-frame inertia (3, 3) about the body origin that the hardware takes from the
+    scenario's spacecraft (see the module docstring for what is and is not counted)."""
+    mass, inertia = 0.0, np.zeros((3, 3))
+    if wheels is not None:
+        A = wheels.axes.T
+        mass += WHEEL_MASS * A.shape[1]
+        inertia += wheels.transverse_inertia * (A.shape[1] * np.eye(3) - A @ A.T)
+    if panels is not None:
+        d, hinge, axis = _panel_frames(panels, bus_half_size)
+        com = hinge + 0.5 * panels.length * d
+        parallel = np.einsum("ki,ki->k", com, com)[:, None, None] * np.eye(3) - com[:, :, None] * com[:, None, :]
+        mass += panels.mass * panels.count
+        inertia += (_panel_inertia_at_com(panels, d, axis) + panels.mass * parallel).sum(axis=0)
+    return mass, inertia
+
+
+def add_wheels(template: mujoco.MjSpec, body: mujoco.MjsBody, wheels: WheelSpec) -> None:
+    """Wheel bodies ``wheelI`` on hinges ``wheelI`` along the spin axes inside ``body``, each with a
+    joint motor ``wheelI`` limited to +/- max_torque (joint motors: site transmissions make mj_step
+    O(N^2) in the number of spacecraft)."""
+    I_s, I_t = wheels.wheel_inertia, wheels.transverse_inertia
+    for i, a in enumerate(wheels.axes):
+        wheel = body.add_body(name=f"wheel{i}")
+        wheel.mass = WHEEL_MASS
+        wheel.ipos = [0.0, 0.0, 0.0]  # an unset ipos (NaN) makes the compiler drop fullinertia's axes
+        wheel.fullinertia = theta_from_inertia(I_t * np.eye(3) + (I_s - I_t) * np.outer(a, a))
+        wheel.explicitinertial = True
+        wheel.add_joint(name=f"wheel{i}", type=mujoco.mjtJoint.mjJNT_HINGE, axis=a)
+        wheel.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, fromto=np.concatenate([0.08 * a, 0.11 * a]),
+                       size=[0.07, 0.0, 0.0], rgba=[0.3, 0.3, 0.3, 1.0])
+        motor = template.add_actuator(name=f"wheel{i}", target=f"wheel{i}", trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        motor.set_to_motor()
+        motor.ctrllimited = True
+        motor.ctrlrange = [-wheels.max_torque, wheels.max_torque]
+
+
+def add_panels(body: mujoco.MjsBody, panels: PanelSpec, bus_half_size: Array) -> None:
+    """Panel bodies ``panelI`` hinged at the bus edges inside ``body``, with the stiffness and damping
+    of the requested mode (spring at rest at zero deflection)."""
+    d, hinge, axis = _panel_frames(panels, bus_half_size)
+    inertia = _panel_inertia_at_com(panels, d, axis)
+    half = 0.5 * np.array([panels.length, panels.width, PANEL_THICKNESS])
+    for i in range(panels.count):
+        panel = body.add_body(name=f"panel{i}", pos=hinge[i])
+        panel.mass = panels.mass
+        panel.ipos = 0.5 * panels.length * d[i]
+        panel.fullinertia = theta_from_inertia(inertia[i])
+        panel.explicitinertial = True
+        panel.add_joint(name=f"panel{i}", type=mujoco.mjtJoint.mjJNT_HINGE, axis=axis[i],
+                        stiffness=panels.stiffness, damping=panels.damping)
+        # Box half-sizes along x, y, z: the length runs along d, the width along the hinge axis.
+        size = np.abs(d[i]) * half[0] + np.abs(axis[i]) * half[1] + [0.0, 0.0, half[2]]
+        panel.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, pos=0.5 * panels.length * d[i], size=size,
+                       rgba=[0.15, 0.25, 0.70, 1.0])
+
+
+def allocate_wheel_torque(u_B: ArrayLike, wheel_speed: ArrayLike, spec: WheelSpec,
+                          axes: ArrayLike) -> tuple[Array, Array, Array]:
+    """Wheel motor torques (N, W) that give the bus the body torque u_B (N, 3), with the masks (N, W) of
+    wheels clipped at max_torque and of wheels zeroed at max_speed.
+
+    A motor torque tau on a wheel acts as -tau about its axis on the bus, so the bus receives -A tau_w
+    with A = axes^T (3, W); tau_w = -pinv(A) u_B is the minimum-norm exact solution (unique for three
+    orthogonal wheels). Each wheel is then clipped to +/- max_torque on its own (the torque direction
+    may change), and a wheel already at |speed| >= max_speed gets zero torque if its torque has the sign
+    of its speed (it would spin it further up); torque that spins it down is kept.
+    """
+    u_B = np.asarray(u_B, dtype=float)
+    speed = np.asarray(wheel_speed, dtype=float)
+    tau = -u_B @ np.linalg.pinv(np.asarray(axes, dtype=float).T).T
+    saturated_torque = np.abs(tau) > spec.max_torque
+    tau = np.clip(tau, -spec.max_torque, spec.max_torque)
+    saturated_speed = (np.abs(speed) >= spec.max_speed) & (tau * speed > 0.0)
+    return np.where(saturated_speed, 0.0, tau), saturated_torque, saturated_speed
+
+
+def gravity_gradient_torque(quat_wxyz: ArrayLike, J: ArrayLike, t: float, altitude_km: float,
+                            mu: float = MU_EARTH, R_earth: float = R_EARTH) -> Array:
+    """Body-frame gravity-gradient torque (N, 3) = 3 mu / R^3 o x (J o) in a circular orbit.
+
+    Orbit frame: the world frame is Earth-centred inertial, the orbit lies in its x-y plane and the
+    spacecraft is at R (cos nt, sin nt, 0), R = R_earth + altitude, n = sqrt(mu / R^3) (at +x at t = 0).
+    o is the unit nadir -position/|position| rotated into the body frame by the attitude (MuJoCo
+    quaternions, body to world). J is the spacecraft's true inertia (3, 3) or one per agent (N, 3, 3).
+    """
+    R = R_earth + 1e3 * altitude_km
+    n = np.sqrt(mu / R**3)
+    nadir = -np.array([np.cos(n * t), np.sin(n * t), 0.0])
+    rot = mrp_to_rotation(quat_to_mrp(np.atleast_2d(quat_wxyz)))  # body to world
+    o = np.einsum("nji,j->ni", rot, nadir)
+    Jo = (np.asarray(J, dtype=float) @ o[..., None])[..., 0]
+    return 3.0 * mu / R**3 * np.cross(o, Jo)
