@@ -94,7 +94,10 @@ class WheelSpec:
 @dataclass(frozen=True)
 class PanelSpec:
     """Flexible solar panels of every spacecraft: count (2 along +/-y, 4 adds +/-x), mass [kg] each, the
-    first modal frequency [Hz] and damping ratio of one panel on a fixed hub, length and width [m]."""
+    first modal frequency [Hz] and damping ratio of one panel on a fixed hub, length and width [m].
+
+    On the free spacecraft the hub recoils, so the coupled mode lies above the fixed-hub frequency; an
+    explicit integrator must resolve it (RK4 needs 2 pi f timestep well below 2.8)."""
 
     count: int
     mass: float
