@@ -12,9 +12,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from ppc_mj.attitude import axis_angle_to_quat, mrp_to_quat, quat_multiply
 from ppc_mj.errors import ModelError
-from ppc_mj.hardware import (
+from ppc_mj.maths.attitude import axis_angle_to_quat, mrp_to_quat, quat_multiply
+from ppc_mj.maths.model import inertia_from_theta
+from ppc_mj.physics.hardware import (
     MU_EARTH,
     R_EARTH,
     PanelSpec,
@@ -22,8 +23,7 @@ from ppc_mj.hardware import (
     allocate_wheel_torque,
     gravity_gradient_torque,
 )
-from ppc_mj.model import inertia_from_theta
-from ppc_mj.plant import Plant
+from ppc_mj.physics.plant import Plant
 
 WHEELS = {
     "orthogonal": WheelSpec("orthogonal", wheel_inertia=0.02, max_torque=0.2, max_speed=600.0),

@@ -29,9 +29,9 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .attitude import Array, mrp_to_rotation, quat_to_mrp
-from .errors import ModelError
-from .model import theta_from_inertia  # THETA_NAMES order is MJCF fullinertia order
+from ..errors import ModelError
+from ..maths.attitude import Array, mrp_to_rotation, quat_to_mrp
+from ..maths.model import theta_from_inertia  # THETA_NAMES order is MJCF fullinertia order
 
 LAYOUTS = ("orthogonal", "pyramid")
 WHEEL_MASS = 0.3  # [kg] per wheel; at the bus centre it only matters for translation

@@ -21,10 +21,10 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .attitude import Array, mrp_to_quat, mrp_to_rotation, quat_to_mrp
-from .errors import ModelError
+from ..errors import ModelError
+from ..maths.attitude import Array, mrp_to_quat, mrp_to_rotation, quat_to_mrp
+from ..maths.model import MODEL_PATH, THETA_NAMES, check_inertia, inertia_from_theta, theta_from_inertia
 from .hardware import PanelSpec, WheelSpec, add_panels, add_wheels, hardware_share
-from .model import MODEL_PATH, THETA_NAMES, check_inertia, inertia_from_theta, theta_from_inertia
 
 INTEGRATORS = {
     "Euler": mujoco.mjtIntegrator.mjINT_EULER,
