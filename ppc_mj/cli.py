@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from .api import load_scenario, simulate
+from .controllers import controller_class
 from .errors import EXIT_BAD_INPUT, EXIT_EARLY, EXIT_INTERRUPTED, EXIT_OK, PPCError
 from .outputs import figures, recording
 from .outputs.files import output_dir, save
@@ -43,8 +44,9 @@ def load(args: argparse.Namespace):
 def cmd_validate(args: argparse.Namespace) -> int:
     scn = load(args)
     feas = feasibility(scn)
+    backend = controller_class(scn.controller).backend
     print(f"{args.scenario}: valid ({scn.n} spacecraft, {scn.steps} steps, controller {scn.controller.type}/"
-          f"{scn.controller.backend}, sigma_min(L+A0) = {scn.graph.sigma_min:.4g} "
+          f"{backend}, sigma_min(L+A0) = {scn.graph.sigma_min:.4g} "
           f"(topology-free bound {scn.graph.sigma_min_lower_bound:.3g}))")
     if scn.controller.type == "ppc":  # the stiffness estimate is PPC's (its log barrier)
         print(("" if feas.feasible else "warning: ") + feas.message())
@@ -83,7 +85,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(line, file=sys.stderr)
     if not args.quiet:
         print(f"running {scn.name}: {scn.n} spacecraft, {scn.duration:g} s, timestep {scn.timestep:g} s "
-              f"({scn.integrator}), control {scn.control_rate:g} Hz, backend {scn.controller.backend}",
+              f"({scn.integrator}), control {scn.control_rate:g} Hz, "
+              f"backend {controller_class(scn.controller).backend}",
               file=sys.stderr)
     live = None
     if args.spawn or args.connect:

@@ -314,7 +314,7 @@ def format_search(rows: Sequence[Mapping[str, Any]]) -> str:
 def tuned_scenario_text(raw: Mapping[str, Any], controller: str, best: Mapping[str, Any], header: str) -> str:
     """A runnable baseline scenario: ``raw`` with ``controller`` and the best gains, under a comment header."""
     out = _with_gains(raw, {k: best[k] for k in controller_type(controller, "--controller").search_ranges})
-    out["name"] = f"{raw['name']}_{controller}"
+    out["name"] = f"{raw['name']}_{folder_name(controller)}"
     comment = "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines())
     return comment + yaml.safe_dump(out, sort_keys=False, default_flow_style=None, width=110)
 
