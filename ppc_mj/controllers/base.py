@@ -129,10 +129,6 @@ class Controller(ABC):
     def command(self, t: float, meas: Measurement, inbox: Inbox, leader: LeaderView) -> Command:
         """Body torques u_B (N, 3) for this period, from local information only."""
 
-    def state(self) -> Mapping[str, Array]:
-        """Internal state worth logging at the end of a run (e.g. theta_hat); empty by default."""
-        return {}
-
 
 CONTROLLERS: Registry[dict[str, type[Controller]]] = Registry("controller type")
 

@@ -4,8 +4,6 @@ baseline leaving the envelope is a result, not an error)."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-
 import numpy as np
 
 from ..maths.attitude import Array, Z
@@ -31,6 +29,3 @@ class BaselineController(Controller):
     def body_torque(x: Array, tau: Array) -> Array:
         """u_B = Z^T tau (tau = Z^-T u_B of eq. 20): the body torque the actuators apply."""
         return np.einsum("nji,nj->ni", Z(x), tau)
-
-    def state(self) -> Mapping[str, Array]:
-        return {"theta_hat": self.theta_hat}

@@ -42,9 +42,6 @@ class PPCBase(Controller):
         """Own MRP, its rate and the current estimate (the consensus term of 7d needs the neighbours')."""
         return {"x": meas.x, "x_dot": meas.x_dot, "theta_hat": self.theta_hat}
 
-    def state(self) -> Mapping[str, Array]:
-        return {"theta_hat": self.theta_hat}
-
 
 @register
 class PPCController(PPCBase):

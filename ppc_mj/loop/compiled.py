@@ -171,8 +171,3 @@ class CompiledPeriod:
         first = float(self.L[a + NE + 1])
         return dict(zip(EFFORT, (float(v) for v in self.L[a:a + NE]), strict=True)), (first if first >= 0 else None)
 
-    def measured(self) -> Array:
-        """The sensors' current MRP readings (N, 3)."""
-        h, n = self.L.view(np.int64), self.L.view(np.int64)[H_N]
-        return self.L[h[O_X]:h[O_X] + 3 * n].reshape(n, 3)
-

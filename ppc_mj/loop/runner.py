@@ -21,6 +21,7 @@ from ..controllers import build_controller, controller_name
 from ..controllers.base import DIAGNOSTICS, Command, Controller, Inbox, LeaderView
 from ..errors import ControllerError, Diverged, EnvelopeBreach
 from ..maths.attitude import Array, omega_to_qdot, quat_to_mrp
+from ..maths.envelope import Envelope
 from ..maths.formation import neighbourhood_error
 from ..maths.model import THETA_NAMES
 from ..physics.plant import Plant, captured_warnings, control_callback
@@ -62,8 +63,8 @@ class RunResult:
 class PythonPeriod:
     """One control period in Python around any ``Controller``, with the shared compiled blocks."""
 
-    def __init__(self, controller: Controller, scn: Scenario, sees: Array, imp: Impairments, plant: Plant,
-                 log: Log) -> None:
+    def __init__(self, controller: Controller, scn: Scenario, envelope: Envelope, sees: Array, imp: Impairments,
+                 plant: Plant, log: Log) -> None:
         self.c, self.scn, self.imp, self.plant, self.log = controller, scn, imp, plant, log
         n = scn.n
         self.sensors = Sensors(scn.x_init)
@@ -73,7 +74,7 @@ class PythonPeriod:
         self.diag = np.full((n, DW), np.nan)
         self.count, self.first_outside = 0, None
         self.x_true = np.array(scn.x_init, dtype=float)  # branch reference of the yardstick
-        self.envelope = initial_envelope(scn)
+        self.envelope = envelope
         self.lead, self.row = np.zeros((0, 9)), np.zeros(9)
         self.ones = np.ones(n)
 
@@ -159,7 +160,7 @@ def run(scn: Scenario, controller: Controller | None = None, quiet: bool = True,
         path: Any = CompiledPeriod(controller, scn.n, scn.graph, scn.x_init, sees, dt_c, imp, plant.quat,
                                    plant.omega, plant.torque, log)
     else:
-        path = PythonPeriod(controller, scn, sees, imp, plant, log)
+        path = PythonPeriod(controller, scn, envelope, sees, imp, plant, log)
     chunk_first = [0]  # control index of the chunk's first control instant
     calls_per_control = plant.calls_per_step * spc
 

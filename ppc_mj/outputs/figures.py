@@ -11,7 +11,6 @@ A run that ended early has its end marked in every panel.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -21,6 +20,7 @@ import numpy as np
 from ..errors import PPCError
 from ..maths.attitude import Array
 from ..maths.model import THETA_NAMES
+from . import files
 from .recording import AGENT_COLOURS, AXES, AXIS_COLOURS
 
 FIGURES_DIR = "figures"
@@ -153,9 +153,8 @@ def load_run(run_dir: Path) -> tuple[dict[str, Array], dict[str, Any]]:
     for path in (npz, mjson):
         if not path.is_file():
             raise PPCError(f"plot: {path} is missing; give a folder written by `ppc-mj run ... --out DIR`")
-    with np.load(npz) as data:
-        series = {k: data[k] for k in data.files}
-    return series, json.loads(mjson.read_text())
+    run = files.load_run(run_dir)
+    return {k: v for k, v in run.items() if k not in ("metrics", "scenario")}, run["metrics"]
 
 
 def plot_run(run_dir: Path, out_dir: Path | None = None) -> list[Path]:
