@@ -16,24 +16,22 @@ from ppc_mj.maths.graph import Graph
 
 
 @pytest.mark.parametrize("number", [1, 2])
-@pytest.mark.parametrize("knowledge", ["none", "all", "received"])
+@pytest.mark.parametrize("knowledge", ["neighbours", "all"])
 def test_chung2009_law_matches_independent_evaluation(baseline_inputs, number, knowledge):
-    """q_dot_r = -Lambda e with velocity_feedforward: none (or q_dot_d - Lambda (q - q_d) with
-    leader_knowledge: all, or with velocity_feedforward: received, the default, the mean of the received
-    rates (the leader's included where it is a neighbour) minus Lambda e / |N_i-bar|, q_ddot_r the same of
-    the neighbours' broadcast q_ddot_r (the leader's acceleration) minus Lambda e_dot / |N_i-bar|),
-    s = q_dot - q_dot_r, tau = Y(q, q_dot, q_dot_r, q_ddot_r) theta_hat - K1 s - K2 sum_j a_ij (s_i - s_j),
-    theta_hat_dot = -Gamma Y^T s, on the paper's two graphs, with s_j delivered by the second exchange
-    round. Measured relative error 6e-16; tolerance 1e-12."""
+    """With leader_knowledge: neighbours (the default) q_dot_r,i is the mean over N_i-bar of the neighbours'
+    broadcast q_dot_r,j of the last period (the leader's x0_dot where it is a neighbour) minus Lambda e_i /
+    |N_i-bar|, and q_ddot_r,i the same of their q_ddot_r,j (the leader's x0_ddot) minus Lambda e_dot_i /
+    |N_i-bar|; with leader_knowledge: all q_dot_r = q_dot_d - Lambda (q - q_d), q_ddot_r = q_ddot_d - Lambda
+    (q_dot - q_dot_d). Then s = q_dot - q_dot_r, tau = Y(q, q_dot, q_dot_r, q_ddot_r) theta_hat - K1 s - K2
+    sum_j a_ij (s_i - s_j), theta_hat_dot = -Gamma Y^T s, on the paper's two graphs, with s_j delivered by
+    the second exchange round. Measured relative error 6e-16; tolerance 1e-12."""
     x, xd, x0, x0d, x0dd, th0 = baseline_inputs
     nb = PAPER_GRAPHS[number]
     graph = Graph.from_neighbors(nb, N)
     gains = Chung2009Gains(lam=0.7, k1=3.0, k2=1.5, Gamma=(0.1, 0.2, 0.3, 0.05, 0.04, 0.03))
-    options = {"all": {"leader_knowledge": "all"}, "none": {"velocity_feedforward": "none"},
-               "received": {}}[knowledge]  # received is the default
-    ctrl = _build(Chung2009Controller, graph, gains, th0, **options)
-    previous = np.random.default_rng(7).normal(scale=0.2, size=(N, 3))  # the last period's q_ddot_r
-    ctrl.qr_ddot = previous.copy()
+    ctrl = _build(Chung2009Controller, graph, gains, th0, **({"leader_knowledge": "all"} if knowledge == "all" else {}))
+    previous = np.random.default_rng(7).normal(scale=0.2, size=(2, N, 3))  # the last period's reference pair
+    ctrl.qr_dot, ctrl.qr_ddot = previous.copy()
     assert ctrl.rounds == 2
     cmd, sent = _period(ctrl, Network(graph), 0.0, *_views(ctrl, x, xd, x0, x0d, x0dd))
     s, u, d = sent["s"], cmd.u_B, cmd.diagnostics
@@ -41,15 +39,12 @@ def test_chung2009_law_matches_independent_evaluation(baseline_inputs, number, k
     e, ed = independent_errors(x, xd, x0, x0d, nb)
     if knowledge == "all":
         qr_d, qr_dd = x0d - 0.7 * (x - x0), x0dd - 0.7 * (xd - x0d)
-    elif knowledge == "received":
-        rates = np.vstack([x0d, xd])
+    else:
+        rates, accels = np.vstack([x0d, previous[0]]), np.vstack([x0dd, previous[1]])
         qr_d = np.array([np.mean([rates[j] for j in nb[i]], axis=0) - 0.7 * e[i - 1] / len(nb[i])
                          for i in range(1, N + 1)])
-        accels = np.vstack([x0dd, previous])
         qr_dd = np.array([np.mean([accels[j] for j in nb[i]], axis=0) - 0.7 * ed[i - 1] / len(nb[i])
                           for i in range(1, N + 1)])
-    else:
-        qr_d, qr_dd = -0.7 * e, -0.7 * ed
     s_true = xd - qr_d
     coupling = np.array([sum(s_true[i - 1] - s_true[j - 1] for j in nb[i] if j) for i in range(1, N + 1)])
     Y = independent_regressor(x, xd, qr_d, qr_dd)
@@ -64,6 +59,9 @@ def test_chung2009_law_matches_independent_evaluation(baseline_inputs, number, k
     np.testing.assert_allclose(d["theta_hat"], ctrl.theta_hat, rtol=0, atol=0)
     np.testing.assert_allclose(d["e"], e, rtol=0, atol=1e-14)
     np.testing.assert_allclose(d["xi"], e / 2.0, rtol=0, atol=1e-14)
+    for key, want in (("qr_dot", qr_d), ("qr_ddot", qr_dd)):  # logged, and broadcast next period
+        assert np.abs(d[key] - want).max() < 1e-12 * np.abs(want).max()
+        np.testing.assert_array_equal(getattr(ctrl, key), d[key])
 
 
 def test_chung2009_refuses_a_torque_without_this_periods_s(baseline_inputs):

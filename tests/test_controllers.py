@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = f"{ROOT / 'examples' / 'pd_consensus.py'}:PDConsensus"
 TYPES = [(name, backend) for name, backends in registered().items() for backend in backends] + [(EXAMPLE, None)]
 # Variants other than the default: each one's locality is checked too.
-VARIANTS = [("chung2009", {"velocity_feedforward": "none"}), ("smc", {"feedforward": "legacy"}),
+VARIANTS = [("chung2009", {"leader_knowledge": "all"}),
             ("ppc", {"coriolis": "christoffel"})]
 CASES = [(k, b, {}) for k, b in TYPES] + [(k, None, o) for k, o in VARIANTS]
 

@@ -15,20 +15,19 @@ from ppc_mj.maths.attitude import Z
 from ppc_mj.maths.graph import Graph
 
 
-@pytest.mark.parametrize("feedforward", ["legacy", "equivalent"])
+@pytest.mark.parametrize("number", [1, 2])
 @pytest.mark.parametrize("phi", [0.0, 0.05, 10.0])
-def test_smc_law_matches_independent_evaluation(baseline_inputs, phi, feedforward):
-    """s = e_dot + Lambda e, tau = Y(q, q_dot, v, v_dot) theta_0 - K s - eta sat(s / phi), with theta_0 fixed
-    over several periods; phi = 0 (sign), inside (10) and across (0.05) the boundary layer. legacy:
-    v = -Lambda e, v_dot = -Lambda e_dot; equivalent: the x_dot, x_ddot at which s = 0 and s_dot = 0,
-    solved from e_dot and its derivative written per agent, with the neighbours' v_dot of the period before
-    (0 before the first) for their accelerations.
+def test_smc_law_matches_independent_evaluation(baseline_inputs, phi, number):
+    """s = x_dot - q_dot_r, tau = Y(q, q_dot, q_dot_r, q_ddot_r) theta_0 - K s - eta sat(s / phi), with theta_0
+    fixed, after several periods on the same inputs; phi = 0 (sign), inside (10) and across (0.05) the
+    boundary layer. The reference pair is iterated per agent from the neighbours' pair of the period before
+    (0 before the first, the leader's x0_dot, x0_ddot where it is a neighbour): q_dot_r,i = (sum_j
+    q_dot_r,j - Lambda e_i) / |N_i-bar|, q_ddot_r,i = (sum_j q_ddot_r,j - Lambda e_dot_i) / |N_i-bar|.
     Measured relative error 3.5e-16; tolerance 1e-12."""
     x, xd, x0, x0d, x0dd, th0 = baseline_inputs
-    nb = PAPER_GRAPHS[1]
+    nb = PAPER_GRAPHS[number]
     graph = Graph.from_neighbors(nb, N)
-    ctrl = _build(SlidingModeController, graph, SMCGains(lam=0.8, k=4.0, eta=0.6, phi=phi), th0,
-                  feedforward=feedforward)
+    ctrl = _build(SlidingModeController, graph, SMCGains(lam=0.8, k=4.0, eta=0.6, phi=phi), th0)
     assert ctrl.rounds == 1
     net = Network(graph)
     periods = 3
@@ -36,19 +35,13 @@ def test_smc_law_matches_independent_evaluation(baseline_inputs, phi, feedforwar
         cmd, _ = _period(ctrl, net, 0.0, *_views(ctrl, x, xd, x0, x0d, x0dd))
     u = cmd.u_B
     e, ed = independent_errors(x, xd, x0, x0d, nb)
-    s = ed + 0.8 * e
-    switching = np.sign(s) if phi == 0.0 else np.array([[min(max(v / phi, -1.0), 1.0) for v in row] for row in s])
-    if feedforward == "legacy":
-        v, v_dot = -0.8 * e, -0.8 * ed
-    else:  # e_dot_i(v) = sum_j (v - x_dot_j) = -0.8 e_i and its derivative = -0.8 e_dot_i, solved for v, v_dot
-        rates = np.vstack([x0d, xd])
+    v, v_dot = np.zeros_like(xd), np.zeros_like(xd)  # what the agents broadcast before the first period
+    for _ in range(periods):
+        rates, accels = np.vstack([x0d, v]), np.vstack([x0dd, v_dot])
         v = np.array([(sum(rates[j] for j in nb[i]) - 0.8 * e[i - 1]) / len(nb[i]) for i in range(1, N + 1)])
-        v_dot = np.zeros_like(xd)  # the neighbours' q_ddot_r of the period before, 0 before the first
-        for _ in range(periods):
-            accels = np.vstack([x0dd, v_dot])
-            v_dot = np.array([(sum(accels[j] for j in nb[i]) - 0.8 * ed[i - 1]) / len(nb[i]) for i in range(1, N + 1)])
-        s_at_v = np.array([sum(v[i - 1] - rates[j] for j in nb[i]) for i in range(1, N + 1)]) + 0.8 * e
-        assert np.abs(s_at_v).max() < 1e-12  # v is on the surface
+        v_dot = np.array([(sum(accels[j] for j in nb[i]) - 0.8 * ed[i - 1]) / len(nb[i]) for i in range(1, N + 1)])
+    s = xd - v
+    switching = np.sign(s) if phi == 0.0 else np.array([[min(max(c / phi, -1.0), 1.0) for c in row] for row in s])
     tau = _mv(independent_regressor(x, xd, v, v_dot), th0) - 4.0 * s - 0.6 * switching
     assert np.abs(cmd.diagnostics["tau"] - tau).max() < 1e-12 * np.abs(tau).max()
     assert np.abs(u - np.einsum("nij,ni->nj", Z(x), tau)).max() < 1e-12 * np.abs(u).max()

@@ -1,27 +1,21 @@
-"""Distributed first-order sliding mode on the neighbourhood error: the second baseline of the paper's
-comparative study (Section 4.1), reference backend.
+"""Distributed first-order sliding mode on the reference pair of the neighbourhood error: the second
+baseline of the paper's comparative study (Section 4.1), reference backend.
 
-The paper cites it as "Yang et al. 2013"; that reference could not be identified, so this module
-implements the standard structure such a controller has: a linear sliding surface with a boundary-layer
-switching term (Slotine & Li, Applied Nonlinear Control, 1991, Sections 7.1-7.2), written on the
-neighbourhood error e_i of eq. (3), as distributed sliding-mode consensus trackers do (e.g. Khoo, Xie &
-Man 2009, IEEE/ASME Trans. Mechatronics 14(2), with a terminal rather than a linear surface):
+The paper cites it as "Yang et al. 2013"; that reference could not be identified, so this module stands
+in for it with the standard structure of sliding control for Lagrangian systems (Slotine & Li, Applied
+Nonlinear Control, 1991, Chapter 7), distributed as consensus trackers are, through the reference pair
+(q_dot_r,i, q_ddot_r,i) of ``BaselineController.received_reference`` that each agent forms from its
+neighbours' references and, where it sees it, the leader:
 
-    s_i = e_dot_i + Lambda e_i
-    tau_i = Y(q_i, q_dot_i, -Lambda e_i, -Lambda e_dot_i) theta_0,i - K s_i - eta sat(s_i / phi)   (legacy)
+    surface          s_i = x_dot_i - q_dot_r,i
+                     (= x_dot_i - x0_dot + Lambda (x_i - x0 + c_i) at the pair's fixed point)
+    equivalent ctrl  Y(x_i, x_dot_i, q_dot_r,i, q_ddot_r,i) theta_0,i = M_hat q_ddot_r,i + C_hat q_dot_r,i
+    reaching law     - K s_i - eta sat(s_i / phi)
+    tau_i = Y(x_i, x_dot_i, q_dot_r,i, q_ddot_r,i) theta_0,i - K s_i - eta sat(s_i / phi)
 
-theta_0 is the initial estimate, fixed (no adaptation); sat is the unit saturation, linear inside the
-boundary layer |s| < phi; phi = 0 gives the sign law, whose chattering shows in the torque.
-
-``feedforward: legacy`` keeps that law. Its feed-forward is not the equivalent control of the surface
-(Slotine & Li 1991, Section 7.1): since
-e_dot_i = d_i x_dot_i - sum_j a_ij x_dot_j - a_i0 x0_dot, s_i = d_i (x_dot_i - q_dot_r,i) with
-q_dot_r,i = (sum_j a_ij x_dot_j + a_i0 x0_dot - Lambda e_i) / d_i, and s_dot_i = 0 needs
-x_ddot_i = q_ddot_r,i = (sum_j a_ij x_ddot_j + a_i0 x0_ddot - Lambda e_dot_i) / d_i, with the neighbours'
-last q_ddot_r,j (broadcast with their states) for their accelerations. ``feedforward: equivalent`` (the
-default) uses that control, ``BaselineController.received_reference``:
-
-    tau_i = Y(q_i, q_dot_i, q_dot_r,i, q_ddot_r,i) theta_0,i - K s_i - eta sat(s_i / phi)
+theta_0 is the initial estimate, fixed (no adaptation), so the equivalent control is the estimated one;
+sat is the unit saturation, linear inside the boundary layer |s| < phi; phi = 0 gives the sign law, whose
+chattering shows in the torque.
 """
 
 from __future__ import annotations
@@ -32,17 +26,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..maths.attitude import Array
-from .base import GAIN, Command, ControllerSetup, Inbox, LeaderView, Measurement, register
+from .base import GAIN, Command, Inbox, LeaderView, Measurement, register
 from .baseline import BaselineController
-
-FEEDFORWARD = ("equivalent", "legacy")  # default first: the surface's equivalent control, or Y(., -Lambda e, ...)
 
 
 @dataclass(frozen=True)
 class SMCGains:
     """Lambda, K, the switching gain eta and the boundary-layer width phi (0 = sign law)."""
 
-    lam: float = field(default=1.0, metadata={**GAIN, "doc": "Lambda of the surface s = e_dot + Lambda e"})
+    lam: float = field(default=1.0, metadata={**GAIN, "doc": "Lambda of the reference q_dot_r of the surface"})
     k: float = field(default=10.0, metadata={**GAIN, "doc": "K, the linear feedback on s"})
     eta: float = field(default=0.5, metadata={**GAIN, "doc": "The switching gain"})
     phi: float = field(default=0.05, metadata={**GAIN, "doc": "Boundary-layer width (0: the sign law)"})
@@ -62,32 +54,19 @@ class SlidingModeController(BaselineController):
 
     name = "smc"
     Gains = SMCGains
-    options = {"feedforward": FEEDFORWARD}
     search_ranges = {"lam": (0.1, 10.0), "k": (0.5, 50.0), "eta": (0.01, 5.0), "phi": (5e-3, 0.5)}
-
-    def __init__(self, setup: ControllerSetup) -> None:
-        super().__init__(setup)
-        self.equivalent = self.option("feedforward") == "equivalent"
 
     def broadcast(self, round: int, t: float, meas: Measurement, inbox: Inbox,
                   leader: LeaderView) -> Mapping[str, Array]:
-        """Own x, x_dot, and with the equivalent control the last period's q_ddot_r."""
-        if self.equivalent:
-            return self.broadcast_accel(meas)
-        return super().broadcast(round, t, meas, inbox, leader)
+        """Own x, x_dot and the last period's reference pair."""
+        return self.broadcast_reference(meas)
 
     def command(self, t: float, meas: Measurement, inbox: Inbox, leader: LeaderView) -> Command:
-        """Body torques from the neighbourhood error and its rate only."""
+        """Body torques from the reference pair on the neighbourhood error."""
         g = self.setup.gains
         y = self.yardstick(t, meas, inbox, leader)
-        e, e_dot = y["e"], y["e_dot"]
-        s = e_dot + g.lam * e
-        if self.equivalent:
-            v, v_dot = self.received_reference(inbox, leader, e, e_dot, g.lam)
-            self.qr_ddot = v_dot
-        else:
-            v, v_dot = -g.lam * e, -g.lam * e_dot
-        Y = self.setup.model.regressor(meas.x, meas.x_dot, v, v_dot)
+        qr_dot, qr_ddot = self.received_reference(inbox, leader, y["e"], y["e_dot"], g.lam)
+        s = meas.x_dot - qr_dot
+        Y = self.setup.model.regressor(meas.x, meas.x_dot, qr_dot, qr_ddot)
         tau = np.einsum("nij,nj->ni", Y, self.theta_hat) - g.k * s - g.eta * sat(s, g.phi)
-        return Command(self.body_torque(meas.x, tau), {"e": e, "rho": y["rho"], "xi": y["xi"], "tau": tau,
-                                                       "theta_hat": self.theta_hat})
+        return self.report(meas.x, tau, y, qr_dot, qr_ddot)

@@ -30,7 +30,6 @@ graph:
 controller:
   type: chung2009
   backend: reference
-  velocity_feedforward: received
   performance: {decay: 0.16, rho_inf: 0.2, rho0: auto}
   initial_estimate: {relative_error: 0.5}
   gains: {lam: 0.114, k1: 0.886, k2: 2.78, Gamma: 0.0874}

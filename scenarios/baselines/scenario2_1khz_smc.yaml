@@ -28,7 +28,6 @@ graph:
 controller:
   type: smc
   backend: reference
-  feedforward: equivalent
   gains: {lam: 0.114, k: 0.886, eta: 0.646, phi: 0.0985}
   performance: {decay: 0.16, rho_inf: 0.2, rho0: auto}
   initial_estimate: {relative_error: 0.5}
