@@ -7,12 +7,15 @@ import numpy as np
 import pytest
 from baselines_common import DT, N, _build, _mv, _period, _views, independent_errors, independent_regressor
 from conftest import PAPER_GRAPHS
+from scipy.integrate import solve_ivp
 
-from ppc_mj.controllers.base import Inbox
+from ppc_mj.controllers.base import NOMINAL_THETA, Inbox
 from ppc_mj.controllers.chung2009 import Chung2009Controller, Chung2009Gains
 from ppc_mj.loop.network import Network
-from ppc_mj.maths.attitude import Z
+from ppc_mj.maths.attitude import Z, omega_to_qdot
+from ppc_mj.maths.formation import segment_sum
 from ppc_mj.maths.graph import Graph
+from ppc_mj.maths.model import AttitudeModel
 
 
 @pytest.mark.parametrize("number", [1, 2])
@@ -93,3 +96,64 @@ def test_second_round_uses_the_same_links_and_delay():
         sent = max(k - 2, 0)
         np.testing.assert_array_equal(both["x"], xs[sent][graph.src])
         np.testing.assert_array_equal(both["s"], ss[sent][graph.src])
+
+
+def test_chung2009_energy_identity_in_continuous_time(paper_scenario):
+    """The law in continuous time on scenario 1 (6 agents, undirected graph, the leader, true inertia,
+    initial estimates 50 % off) with the leader-tracking reference q_dot_r = x0_dot - Lambda (x - x0 + c) of
+    every agent (the fixed point of the distributed pair), integrated by SciPy (DOP853, rtol 1e-11) with the
+    package's M, C (forward dynamics) and regressor: E = 1/2 sum_i s_i^T M s_i + 1/2 sum_i theta_tilde_i^T
+    Gamma^-1 theta_tilde_i obeys dE/dt = -K1 |s|^2 - K2 s^T L s, checked in integral form, E(t) - E(0) =
+    int_0^t (-K1 |s|^2 - K2 s^T L s) dt (the integral as an extra ODE state), at 50 instants over 4 s, in
+    which the damping takes 0.8 of the initial s energy. Measured largest mismatch 5e-14 of E(0); tolerance
+    1e-9 (the solver's). The theta_tilde term is needed: without it the identity misses by 8e-3 E(0)
+    (required > 1e-3)."""
+    scn = paper_scenario(1)
+    n, graph = scn.n, scn.graph
+    gains = Chung2009Gains(lam=1.0, k1=3.0, k2=1.0, Gamma=0.5)
+    law = AttitudeModel(NOMINAL_THETA)  # the controller's model: the regressor does not depend on theta
+    plant = AttitudeModel(scn.theta)
+    theta = np.asarray(scn.theta, dtype=float)
+    c = graph.formation_offsets()
+    shapes = [(n, 3), (n, 3), (n, 6), (1,)]
+    sizes = [int(np.prod(s)) for s in shapes]
+
+    def split(z: np.ndarray) -> list[np.ndarray]:
+        return [part.reshape(s) for part, s in zip(np.split(z, np.cumsum(sizes)[:-1]), shapes, strict=True)]
+
+    def sliding(t: float, x: np.ndarray, x_dot: np.ndarray) -> tuple[np.ndarray, ...]:
+        x0, x0_dot, x0_ddot = (v[0] for v in scn.leader.evaluate(np.array([t])))
+        qr_dot = x0_dot - gains.lam * (x - x0 + c)
+        qr_ddot = x0_ddot - gains.lam * (x_dot - x0_dot)
+        return x_dot - qr_dot, qr_dot, qr_ddot
+
+    def laplacian(s: np.ndarray) -> np.ndarray:
+        return segment_sum(s[graph.dst] - s[graph.src], graph)  # (L s)_i = sum_j a_ij (s_i - s_j)
+
+    def rhs(t: float, z: np.ndarray) -> np.ndarray:
+        x, x_dot, theta_hat, _ = split(z)
+        s, qr_dot, qr_ddot = sliding(t, x, x_dot)
+        Y = law.regressor(x, x_dot, qr_dot, qr_ddot)
+        tau = _mv(Y, theta_hat) - gains.k1 * s - gains.k2 * laplacian(s)
+        x_ddot = plant.forward_dynamics(x, x_dot, tau)
+        theta_hat_dot = -gains.Gamma * np.einsum("nij,ni->nj", Y, s)
+        power = -gains.k1 * np.sum(s * s) - gains.k2 * np.sum(s * laplacian(s))
+        return np.concatenate([x_dot.ravel(), x_ddot.ravel(), theta_hat_dot.ravel(), [power]])
+
+    def energies(t: float, z: np.ndarray) -> tuple[float, float, float]:
+        x, x_dot, theta_hat, work = split(z)
+        s = sliding(t, x, x_dot)[0]
+        kinetic = 0.5 * np.einsum("ni,nij,nj->", s, plant.mass_matrix(x), s)
+        estimate = 0.5 * np.sum((theta_hat - theta) ** 2) / gains.Gamma
+        return kinetic, estimate, float(work[0])
+
+    x_dot0 = omega_to_qdot(scn.x_init, scn.omega_init)
+    z0 = np.concatenate([np.ravel(scn.x_init), x_dot0.ravel(), np.ravel(scn.controller.theta_hat0), [0.0]])
+    t_eval = np.linspace(0.0, 4.0, 50)
+    sol = solve_ivp(rhs, (0.0, 4.0), z0, method="DOP853", t_eval=t_eval, rtol=1e-11, atol=1e-12)
+    assert sol.success and np.isfinite(sol.y).all()
+    kinetic, estimate, work = np.array([energies(t, z) for t, z in zip(sol.t, sol.y.T, strict=True)]).T
+    energy = kinetic + estimate
+    assert work[-1] < -0.5 * kinetic[0]  # the run dissipates: the identity is not 0 = 0
+    assert np.abs(energy - energy[0] - work).max() < 1e-9 * energy[0]
+    assert np.abs(kinetic - kinetic[0] - work).max() > 1e-3 * energy[0]
