@@ -70,7 +70,7 @@ def test_boundary_layer_saturation():
 def test_sign_law_chatters_in_the_torque(paper_scenario):
     """With phi = 0 the sampled sign law switches every period near the sliding surface: over 2 s of
     scenario 1 at 1 kHz the torque's total variation is several times that of the same gains with a
-    boundary layer (measured ratio 975; required > 20), while the peak torque is of the same order."""
+    boundary layer (measured ratio 479; required > 20), while the peak torque is of the same order."""
     metrics = {}
     for phi in (0.0, 0.2):
         scn = paper_scenario(1, {"duration": 2.0, "controller.type": "smc", "controller.performance.rho_inf": 0.2,

@@ -22,8 +22,10 @@ broadcast in the first round with the states):
     q_dot_r,i = (sum_j a_ij q_dot_r,j + a_i0 x0_dot - Lambda e_i) / d_i,
     q_ddot_r,i = (sum_j a_ij q_ddot_r,j + a_i0 x0_ddot - Lambda e_dot_i) / d_i,   d_i = sum_j a_ij + a_i0,
 
-a derivative pair whose fixed point is the published leader-tracking reference below, so the law is the
-published one once the references have settled (a few tens of control periods on the paper's graphs).
+a derivative pair whose fixed point is the published leader-tracking reference below: where the pair has
+settled the law is the published one (a mismatch shrinks by the spectral radius of D^-1 A per period,
+0.88 and 0.89 on the paper's graphs, so the zero pair broadcast before the first period is gone to 1e-3 in
+about 60 periods).
 ``leader_knowledge: all`` is the published law itself, which assumes every follower knows the leader's
 q_d, q_dot_d, q_ddot_d: q_dot_r,i = q_dot_d - Lambda (q_i - q_d,i), q_ddot_r,i = q_ddot_d - Lambda (q_dot_i -
 q_dot_d), with q_d,i = x0 - c_i the agent's place in the formation (eq. 5).
