@@ -1,8 +1,7 @@
-# yaml-language-server: $schema=../../ppc_mj/schemas/scenario.schema.json
-# chung2009 gains tuned on scenarios/scenario1_1khz.yaml by `ppc-mj tune scenarios/scenario1_1khz.yaml --controller chung2009 --samples 20 --seed 0`:
-# random search, seed 0, 20 samples log-uniform over {'lam': (0.1, 10.0), 'k1': (0.5, 50.0), 'k2': (0.05, 20.0), 'Gamma': (0.001, 1.0)}.
+# chung2009 gains tuned on scenarios/scenario1_1khz.yaml by `ppc-mj tune scenarios/scenario1_1khz.yaml --controller chung2009 --samples 24 --seed 0`:
+# random search, seed 0, 24 samples log-uniform over {'lam': (0.1, 10.0), 'k1': (0.5, 50.0), 'k2': (0.05, 20.0), 'Gamma': (0.001, 1.0)}.
 # Objective: least integral of sum_i |u_i|^2 dt with every |e_ij| / rho_ij < 1 (the scenario's PPC envelope).
-# Best: sample 6, max |e|/rho = 0.8193, effort = 0.6884
+# Best: sample 16, max |e|/rho = 0.6779, effort = 0.9941
 name: scenario1_1khz_chung2009
 duration: 60.0
 timestep: 0.001
@@ -32,4 +31,4 @@ controller:
   backend: reference
   performance: {decay: 0.16, rho_inf: 0.2, rho0: auto}
   initial_estimate: {relative_error: 0.5}
-  gains: {lam: 0.114, k1: 0.886, k2: 2.78, Gamma: 0.0874}
+  gains: {lam: 0.644, k1: 1.25, k2: 0.0861, Gamma: 0.0551}

@@ -28,6 +28,6 @@ graph:
 controller:
   type: chung2009
   backend: reference
-  gains: {lam: 0.114, k1: 0.886, k2: 2.78, Gamma: 0.0874}
+  gains: {lam: 0.644, k1: 1.25, k2: 0.0861, Gamma: 0.0551}
   performance: {decay: 0.16, rho_inf: 0.2, rho0: auto}
   initial_estimate: {relative_error: 0.5}
