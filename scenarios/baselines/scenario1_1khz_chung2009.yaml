@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../../ppc_mj/schemas/scenario.schema.json
 # chung2009 gains tuned on scenarios/scenario1_1khz.yaml by `ppc-mj tune scenarios/scenario1_1khz.yaml --controller chung2009 --samples 24 --seed 0`:
 # random search, seed 0, 24 samples log-uniform over {'lam': (0.1, 10.0), 'k1': (0.5, 50.0), 'k2': (0.05, 20.0), 'Gamma': (0.001, 1.0)}.
 # Objective: least integral of sum_i |u_i|^2 dt with every |e_ij| / rho_ij < 1 (the scenario's PPC envelope).
