@@ -2,7 +2,7 @@
 # smc gains tuned on scenarios/scenario1_1khz.yaml by `ppc-mj tune scenarios/scenario1_1khz.yaml --controller smc --samples 20 --seed 0`:
 # random search, seed 0, 20 samples log-uniform over {'lam': (0.1, 10.0), 'k': (0.5, 50.0), 'eta': (0.01, 5.0), 'phi': (0.005, 0.5)}.
 # Objective: least integral of sum_i |u_i|^2 dt with every |e_ij| / rho_ij < 1 (the scenario's PPC envelope).
-# Best: sample 6, max |e|/rho = 0.5852, effort = 0.8074
+# Best: sample 6, max |e|/rho = 0.6627, effort = 0.973
 name: scenario1_1khz_smc
 duration: 60.0
 timestep: 0.001
