@@ -40,10 +40,10 @@ def test_bad_baseline_settings_name_the_key(paper_scenario, key, value, message)
 @pytest.mark.parametrize("controller", ["chung2009", "smc"])
 def test_tuned_baselines_track_on_scenario1_and_degrade_on_scenario2(controller):
     """The shipped tuned baseline of scenario 1 (1 kHz) shrinks the neighbourhood errors over 8 s (max |e|
-    at 8 s below 0.6 of its initial value; measured 0.48 chung2009, 0.41 smc: the tuned gains are the
-    laziest that keep the envelope), and the same gains on scenario 2 (10x faster leader, directed ring)
-    reach a max |e|/rho over those 8 s more than 1.5 times that of scenario 1 (measured 5.9 against 0.62
-    for chung2009, 3.3 against 0.59 for smc, with the default feed-forward)."""
+    at 8 s below 0.6 of its initial value; measured 0.47 for both: the tuned gains are the laziest that
+    keep the envelope), and the same gains on scenario 2 (10x faster leader, directed ring) stay bounded
+    and reach a max |e|/rho over those 8 s more than 1.5 times that of scenario 1 (measured 1.72 against
+    0.68 for chung2009, 3.00 against 0.66 for smc)."""
     runs = {}
     for number in (1, 2):
         scn = _short(BASELINES / f"scenario{number}_1khz_{controller}.yaml", 8.0)
