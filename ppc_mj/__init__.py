@@ -34,6 +34,7 @@ def _numba_cache_folder() -> None:
 _numba_cache_folder()
 
 _API = {"load_scenario": "api", "scenario_from_dict": "api", "simulate": "api", "load_run": "api",
+        "controller_setup": "api",
         "RunResult": "api", "Controller": "controllers.base", "Command": "controllers.base",
         "ControllerSetup": "controllers.base", "Measurement": "controllers.base", "Inbox": "controllers.base",
         "LeaderView": "controllers.base"}

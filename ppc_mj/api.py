@@ -9,18 +9,28 @@ a saved run back. The command line is a thin layer over these.
 Without ``out`` the series are held in memory (about 1.4 kB a logged row for six spacecraft); with
 ``out=DIR`` they stream to DIR/timeseries.h5 as the run goes, memory stays flat whatever the duration,
 ``result.series`` reads each series from that file when asked, and the run folder is written there.
+
+Your own controller as an instance:
+
+    ctrl = MyController(ppc_mj.controller_setup(scn))
+    result = ppc_mj.simulate(scn, controller=ctrl)   # ctrl.reset() first: every run starts afresh
+
+The run folder then records the instance's class and gains; one that cannot be found again by name (a
+class of ``__main__`` or defined in a function) is marked ``reproducible: false`` in metrics.json.
 """
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from .controllers import check_controller
+from .controllers import check_controller, controller_class, controller_setup
 from .controllers.base import Controller
-from .loop.log import Log
-from .loop.runner import BUFFER_ROWS, RunResult, SeriesSink, log_rows, run
+from .loop.log import Log, diagnostic_layout
+from .loop.runner import BUFFER_ROWS, RunResult, SeriesSink, log_rows, run, run_name
 from .maths.feasibility import Feasibility
 from .metrics import evaluate
 from .outputs.files import SERIES_FILE, SeriesFile, load_run, save
@@ -53,7 +63,9 @@ def simulate(scenario: Scenario, controller: Controller | None = None, quiet: bo
     recording) take every block of rows as the run goes; ``buffer_rows`` is the log buffer's size;
     ``feas`` is the scenario's feasibility estimate where the caller already has it."""
     rows = max(1, min(buffer_rows, log_rows(scenario)))
-    store = None if out is None else SeriesFile(Path(out) / SERIES_FILE, scenario, rows)
+    cls = controller_class(scenario.controller) if controller is None else type(controller)
+    layout = diagnostic_layout(cls.diagnostics, f"controller.type '{run_name(scenario, controller)}'")
+    store = None if out is None else SeriesFile(Path(out) / SERIES_FILE, scenario, rows, layout)
     try:
         result = run(scenario, controller, quiet, on_sample, store, sinks, buffer_rows)
     finally:
@@ -63,8 +75,19 @@ def simulate(scenario: Scenario, controller: Controller | None = None, quiet: bo
     result.metrics = evaluate(scenario, result, feas)
     result.extra["feasibility"] = feas
     if out is not None:
-        save(result, scenario, Path(out))
+        save(result, scenario if controller is None else as_run(scenario, controller, result), Path(out))
     return result
 
 
-__all__ = ["RunResult", "load_run", "load_scenario", "scenario_from_dict", "simulate"]
+def as_run(scenario: Scenario, controller: Controller, result: RunResult) -> Scenario:
+    """The scenario as it ran with an instance: controller.type is the instance's class ('module:Class', or
+    'file.py:Class' for one loaded from a file) and its gains are the instance's."""
+    raw = copy.deepcopy(dict(scenario.raw))
+    gains = controller.setup.gains
+    raw["controller"] = {**dict(raw.get("controller") or {}), "type": result.loop["controller"],
+                         "gains": dataclasses.asdict(gains) if dataclasses.is_dataclass(gains) else dict(gains or {})}
+    raw["controller"].pop("backend", None)
+    return dataclasses.replace(scenario, raw=raw)
+
+
+__all__ = ["RunResult", "controller_setup", "load_run", "load_scenario", "scenario_from_dict", "simulate"]

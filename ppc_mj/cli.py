@@ -13,11 +13,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .api import load_scenario, simulate
-from .controllers import controller_class, scenario_schema
+from .controllers import controller_class, leader_sees, scenario_schema
 from .controllers.sections import SCHEMA_FILES
 from .errors import EXIT_BAD_INPUT, EXIT_EARLY, EXIT_INTERRUPTED, EXIT_OK, PPCError
 from .loop.demand import wheel_demand
+from .loop.runner import first_period
 from .outputs import budget, figures, recording
 from .outputs.files import default_output, output_dir, run_lock
 from .scenario.analysis import feasibility
@@ -46,20 +49,29 @@ def load(args: argparse.Namespace):
 
 def cmd_validate(args: argparse.Namespace) -> int:
     scn = load(args)
+    cls = controller_class(scn.controller)
+    first_period(scn)  # the controller built and one period run on the initial state: its errors are bad input
     feas = feasibility(scn)
-    backend = controller_class(scn.controller).backend
     print(f"{args.scenario}: valid ({scn.n} spacecraft, {scn.steps} steps, controller {scn.controller.type}/"
-          f"{backend}, sigma_min(L+A0) = {scn.graph.sigma_min:.4g} "
+          f"{cls.backend}, sigma_min(L+A0) = {scn.graph.sigma_min:.4g} "
           f"(topology-free bound {scn.graph.sigma_min_lower_bound:.3g}))")
+    print(granted(scn, cls))
     if scn.controller.type == "ppc":  # the stiffness estimate is PPC's (its log barrier)
         print(("" if feas.feasible else "warning: ") + feas.message())
     for line in warnings(scn):
         print(line)
-    need = budget.estimate(scn, backend)
+    need = budget.estimate(scn, cls.backend)
     print("\n".join(need.lines()))
     for problem in budget.problems(need, scn, default_output(scn.name)):
         print(f"warning: run would refuse this: the run {problem}")
     return EXIT_OK
+
+
+def granted(scn: Any, cls: Any) -> str:
+    """What the scenario grants its controller: the leader's visibility and the exchange rounds per period."""
+    agents = [int(i) + 1 for i in np.flatnonzero(leader_sees(scn))]
+    return (f"controller knows: the leader at agents {agents} (controller.leader_access: "
+            f"{scn.controller.leader_access}), {cls.rounds} exchange round(s) with its in-neighbours per period")
 
 
 def warnings(scn: Any) -> list[str]:
@@ -113,6 +125,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     scn = load(args)
     out = output_dir(args.out, scn.name, args.force)
     backend = controller_class(scn.controller).backend
+    first_period(scn)  # a controller that fails on the initial state is refused before any file is written
     budget.check(budget.estimate(scn, backend, recording=not args.no_recording), scn, out)
     with run_lock(out):
         return _run(args, scn, out, backend)

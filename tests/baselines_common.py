@@ -60,15 +60,16 @@ def _envelope() -> Envelope:
 
 def _build(cls: type, graph: Graph, gains, th0: np.ndarray, **options):
     """A baseline controller of ``cls`` built from its setup (leader access as the class decides)."""
-    setup = ControllerSetup(N, graph, cls.leader_access(graph, options), DT, gains, options,
+    sees = np.ones(N, dtype=bool) if cls.leader_access(options) == "all" else graph.a0 > 0
+    setup = ControllerSetup(N, graph, sees, DT, gains, options,
                             AttitudeModel(NOMINAL_THETA), th0, _envelope())
     return cls(setup)
 
 
 def _views(ctrl, x, xd, x0, x0d, x0dd) -> tuple[Measurement, LeaderView]:
-    """The measurement and the leader rows of the agents with leader access (others 0)."""
+    """The measurement and the leader rows of the agents with leader access (others NaN, as the loop gives)."""
     sees = np.asarray(ctrl.setup.leader_access, dtype=bool)
-    rows = [np.zeros((N, 3)) + np.where(sees[:, None], v, 0.0) for v in (x0, x0d, x0dd)]
+    rows = [np.zeros((N, 3)) + np.where(sees[:, None], v, np.nan) for v in (x0, x0d, x0dd)]
     return Measurement(x, xd, np.full_like(x, np.nan)), LeaderView(*rows, sees)
 
 

@@ -36,7 +36,7 @@ def compared(tmp_path_factory):
     path = _write(root / "s1.yaml", raw)
     tuned = paper_raw(1, {"integrator": "Euler", "controller.performance.rho_inf": 0.9, "controller.type": "chung2009",
                           "controller.gains": {"lam": 0.9, "k1": 4.0, "k2": 0.5, "Gamma": 0.02},
-                          "controller.leader_knowledge": "all"})
+                          "controller.leader_knowledge": "all", "controller.leader_access": "all"})
     _write(root / "baselines" / "s1_chung2009.yaml", tuned)
     out = root / "out"
     code = main(["compare", str(path), "--controllers", "ppc,chung2009,smc", "--out", str(out), "--quiet",

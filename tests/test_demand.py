@@ -7,7 +7,8 @@ import numpy as np
 from test_hardware_loop import WHEELS, _scenario
 
 from ppc_mj.api import simulate
-from ppc_mj.loop.demand import first_command, wheel_demand
+from ppc_mj.loop.demand import wheel_demand
+from ppc_mj.loop.runner import first_period
 
 
 def test_torque_demand_prediction_is_the_first_command_and_warns_past_max_torque():
@@ -15,7 +16,7 @@ def test_torque_demand_prediction_is_the_first_command_and_warns_past_max_torque
     prediction warns naming spacecraft.actuators.max_torque, with 100 N m wheels it does not."""
     scn = _scenario({"spacecraft.actuators": WHEELS, "duration": 0.02, "controller.backend": "reference"})
     run = simulate(scn)
-    np.testing.assert_allclose(first_command(scn), run.series["u"][0], rtol=0.0, atol=1e-12)
+    np.testing.assert_allclose(first_period(scn), run.series["u"][0], rtol=0.0, atol=1e-12)
     demand = wheel_demand(scn)
     assert demand is not None and any("spacecraft.actuators.max_torque" in w for w in demand.warnings())
     big = _scenario({"spacecraft.actuators": {**WHEELS, "max_torque": 100.0, "max_speed": 1e4}})

@@ -132,8 +132,10 @@ def test_link_loss_reaches_the_controller(paper_scenario):
     full = dense_error(s["q"], s["q"], s["q_leader"], graph)
     cut = dense_error(s["q"], s["q"], s["q_leader"], graph, w)
     inside = (s["t"] >= 0.05) & (s["t"] < 0.12)
-    assert np.allclose(s["e"][inside], cut[inside], rtol=0, atol=1e-12)
-    assert np.allclose(s["e"][~inside], full[~inside], rtol=0, atol=1e-12)
+    # What the controller saw lost the link; the referee's task did not.
+    assert np.allclose(s["reported_e"][inside], cut[inside], rtol=0, atol=1e-12)
+    assert np.allclose(s["reported_e"][~inside], full[~inside], rtol=0, atol=1e-12)
+    assert np.allclose(s["e"], full, rtol=0, atol=1e-12)
     assert np.abs(full[inside][:, :2] - cut[inside][:, :2]).min() > 1e-6  # the two really differ
 
 
@@ -170,8 +172,9 @@ def test_delay_lags_neighbour_states_by_the_stated_time(paper_scenario):
     s = simulate(scn).series
     lag = round(delay / dt)
     late = s["q"][np.maximum(np.arange(len(s["t"])) - lag, 0)]
-    assert np.allclose(s["e"], dense_error(s["q"], late, s["q_leader"], scn.graph), rtol=0, atol=1e-12)
-    assert not np.allclose(s["e"], dense_error(s["q"], s["q"], s["q_leader"], scn.graph), rtol=0, atol=1e-6)
+    assert np.allclose(s["reported_e"], dense_error(s["q"], late, s["q_leader"], scn.graph), rtol=0, atol=1e-12)
+    assert not np.allclose(s["reported_e"], dense_error(s["q"], s["q"], s["q_leader"], scn.graph), rtol=0, atol=1e-6)
+    assert np.allclose(s["e"], dense_error(s["q"], s["q"], s["q_leader"], scn.graph), rtol=0, atol=1e-12)
 
 
 # --- agent failure ---------------------------------------------------------------------------------------

@@ -14,6 +14,7 @@ from ppc_mj.controllers.ppc_fast import FastPPCController
 from ppc_mj.loop.compiled import CompiledPeriod
 from ppc_mj.loop.layout import NONFINITE, OK
 from ppc_mj.loop.log import Log
+from ppc_mj.loop.referee import Referee
 from ppc_mj.maths.leader import Cone
 from ppc_mj.physics.plant import Plant
 from ppc_mj.scenario.faults import Impairments
@@ -28,11 +29,12 @@ def _native(ctrl: FastPPCController, periods: int = 3) -> tuple:
     log = Log.allocate(periods, n)
     imp = Impairments(scenario_from_dict(paper_raw(1)).faults, graph, n, dt, 0)
     assert not imp.active
-    period = CompiledPeriod(ctrl, plant, graph, plant.mrp(), graph.a0 > 0, dt, imp, log, 1)
+    referee = Referee(graph, ctrl.setup.envelope, plant.mrp())
+    period = CompiledPeriod(ctrl, plant, graph, plant.mrp(), graph.a0 > 0, dt, imp, log, 1, referee)
     t = np.arange(periods) * dt
     imp.chunk(t)
     period.load_chunk(0, np.concatenate(Cone().evaluate(t), axis=1))
-    return period, plant, log
+    return period, plant, log, referee
 
 
 def test_native_callback_halts_on_a_non_finite_torque():
@@ -40,7 +42,7 @@ def test_native_callback_halts_on_a_non_finite_torque():
     that instant, leaves the motors unpowered and runs no further period."""
     fast = _pair(GRAPHS[0][1], np.random.default_rng(2))[1]
     fast.theta_hat[2, 0] = np.inf
-    period, plant, log = _native(fast)
+    period, plant, log, _ = _native(fast)
     plant.torque[:] = 7.0
     with period.installed():
         plant.step(3)
@@ -53,7 +55,7 @@ def test_native_callback_allocates_nothing_and_holds_the_torque():
     """Many control periods in the native callback leave Python's traced memory where it was; each period's
     torque is held over its step, logged at its row, and the running maxima follow every period."""
     fast = _pair(GRAPHS[0][1], np.random.default_rng(4), dt=1e-4)[1]
-    period, plant, log = _native(fast, periods=2000)
+    period, plant, log, referee = _native(fast, periods=2000)
     u_max, xi_max = np.zeros(2000), np.zeros(2000)
     with period.installed():
         tracemalloc.start()
@@ -66,6 +68,7 @@ def test_native_callback_allocates_nothing_and_holds_the_torque():
     assert grown < 2048, grown
     assert period.sync()[0] == OK and log.rows == 2000
     np.testing.assert_array_equal(np.abs(log.u).max(axis=(1, 2)), u_max)
-    figures, _ = period.effort()
-    assert (figures["max_abs_u_B"], figures["max_abs_xi"]) == (u_max.max(), xi_max.max())
+    assert period.effort()["max_abs_u_B"] == u_max.max()
+    # The referee judges the same true state the law measures (no noise): the same max |xi| to round-off.
+    assert referee.figures()["max_abs_xi"] == xi_max.max()
     assert np.all(u_max[1:] != u_max[:-1])  # a new torque every period

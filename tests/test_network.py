@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from ppc_mj.controllers.base import Inbox
+from ppc_mj.errors import ControllerError
 from ppc_mj.loop.network import Network
 from ppc_mj.maths.graph import Graph, random_balanced_digraph
 
@@ -36,5 +37,5 @@ def test_link_weights_and_a_changing_broadcast_are_refused():
     w = np.array([0.0, 1.0])
     inbox = net.exchange(0, {"x": np.zeros((2, 3))}, w, Inbox(w))
     assert inbox.weight is w
-    with pytest.raises(ValueError, match="sends the same fields every period"):
+    with pytest.raises(ControllerError, match="sends the same fields, of the same widths, every period"):
         net.exchange(0, {"y": np.zeros((2, 3))}, w, Inbox(w))

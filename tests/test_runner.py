@@ -164,7 +164,9 @@ def test_controller_exception_ends_cleanly(paper_scenario, monkeypatch, tmp_path
     monkeypatch.setattr(PPCController, "command", failing)
     scn = paper_scenario(1, {"duration": 1.0})
     result = simulate(scn)
-    assert result.status == "error" and result.message == "RuntimeError: sensor bus fault"
+    assert result.status == "error"
+    assert "controller.type 'ppc': command at t = 0.200000 s raised RuntimeError: sensor bus fault" in result.message
+    assert f"{__file__}:" in result.message  # the frame in the user's code: here, this test's failing()
     assert result.metrics["end_time"] == pytest.approx(0.2)
     saved = _check_partial(result, scn, tmp_path / "run")
     assert saved["first_violation_time"] is None and saved["envelope_violated"] is False

@@ -65,8 +65,8 @@ def test_drained_blocks_keep_the_attitude_branch_continuous():
     for k in range(rows):
         quat = attitude.axis_angle_to_quat(e, phis[k])[None] * (-1.0 if k % 2 else 1.0)
         for log in (whole, small):
-            write_row_into(log.rows, 0.1 * k, np.zeros(3), quat, np.zeros((n, 3)), np.zeros((n, 18)),
-                           np.zeros((n, 3)), *log.arrays())
+            write_row_into(log.rows, 0.1 * k, np.zeros(3), quat, np.zeros((n, 3)), np.zeros((n, 9)),
+                           np.zeros((n, 18)), np.zeros((n, 3)), *log.arrays())
             log.rows += 1
         if small.rows == small.capacity:
             blocks.append(small.drain(np.zeros((n, 3))))

@@ -12,12 +12,17 @@ import importlib
 import pkgutil
 from typing import Any
 
-from ..errors import ScenarioError
+import numpy as np
+
+from ..errors import ControllerError, ScenarioError
+from ..maths.attitude import Array
 from ..maths.envelope import Envelope
 from ..maths.model import AttitudeModel
+from ..scenario.build import initial_envelope
 from ..scenario.fields import Section
+from ..scenario.schema import LEADER_ACCESS
 from .base import CONTROLLERS, NOMINAL_THETA, Controller, ControllerSetup, default_backend
-from .external import load_external
+from .external import class_reference, load_external
 from .sections import check_section, schema_text, section_model
 
 _SKIP = {"base", "external", "sections"}
@@ -49,11 +54,41 @@ def controller_class(spec: Any) -> type[Controller]:
 
 
 def check_controller(spec: Any) -> tuple[type[Controller], Any, dict[str, Any]]:
-    """Validate a controller section without building anything: (class, gains, options)."""
+    """Validate a controller section without building anything: (class, gains, options). A law that needs
+    more of the leader than the scenario grants is refused, naming the key that grants it."""
     cls = controller_class(spec)
     types = registered()
     backends = tuple(types[spec.type]) if spec.type in types else ()
-    return cls, *check_section(cls, spec, spec.type if backends else None, backends)
+    gains, options = check_section(cls, spec, spec.type if backends else None, backends)
+    needs = required_leader_access(cls, options, spec.type)
+    if needs == "all" and spec.leader_access != "all":
+        chosen = "".join(f", {k}: {v}" for k, v in options.items())
+        raise ScenarioError(f"controller.leader_access: controller.type '{spec.type}'{chosen} assumes that every "
+                            "agent knows the virtual leader, which the scenario does not grant (only the agents "
+                            "with a_i0 > 0 see it); grant it with controller.leader_access: all, or choose a "
+                            "variant that needs only the graph's access")
+    return cls, gains, options
+
+
+def required_leader_access(cls: type[Controller], options: dict[str, Any], name: str) -> str:
+    """What ``cls`` declares it needs of the leader ("graph" or "all"); a declaration of another form is a
+    ControllerError naming controller.type."""
+    try:
+        needs = cls.leader_access(options)
+    except Exception as exc:
+        needs = f"{type(exc).__name__}: {exc}"
+    if needs not in LEADER_ACCESS:
+        raise ControllerError(f"controller.type '{name}': leader_access(options) must return one of "
+                              f"{list(LEADER_ACCESS)} (what the law needs; the scenario grants it with "
+                              f"controller.leader_access), got {needs!r}")
+    return needs
+
+
+def leader_sees(scn: Any) -> Array:
+    """(N,) bool: the agents the scenario grants the leader (a_i0 > 0, or all)."""
+    if scn.controller.leader_access == "all":
+        return np.ones(scn.n, dtype=bool)
+    return scn.graph.a0 > 0
 
 
 def controller_sections() -> list[type[Section]]:
@@ -67,18 +102,30 @@ def scenario_schema(sweep: bool = False) -> str:
     return schema_text(controller_sections(), sweep)
 
 
-def build_controller(scn: Any, envelope: Envelope) -> Controller:
+def controller_setup(scn: Any, envelope: Envelope | None = None) -> ControllerSetup:
+    """What a controller for scenario ``scn`` is built from: its graph, granted leader access, control
+    period, the gains and options of its controller section (checked against the controller.type it
+    names), the spacecraft's structure with a nominal inertia, the initial estimates and the envelope
+    (default: the scenario's initial one). ``MyController(controller_setup(scn))`` is an instance for
+    ``ppc_mj.simulate(scn, controller=...)``."""
+    _, gains, options = check_controller(scn.controller)
+    envelope = initial_envelope(scn) if envelope is None else envelope
+    return ControllerSetup(scn.n, scn.graph, leader_sees(scn), scn.control_period, gains, options,
+                           AttitudeModel(NOMINAL_THETA), scn.controller.theta_hat0, envelope)
+
+
+def build_controller(scn: Any, envelope: Envelope | None = None) -> Controller:
     """The controller a scenario asks for, built from its setup."""
-    cls, gains, options = check_controller(scn.controller)
-    setup = ControllerSetup(scn.n, scn.graph, cls.leader_access(scn.graph, options), scn.control_period, gains,
-                            options, AttitudeModel(NOMINAL_THETA), scn.controller.theta_hat0, envelope)
-    return cls(setup)
+    return controller_class(scn.controller)(controller_setup(scn, envelope))
 
 
-def controller_name(controller: Controller) -> str:
-    """The registered name of a controller instance, else its module:class."""
-    cls = type(controller)
-    return cls.name or f"{cls.__module__}:{cls.__qualname__}"
+def controller_reference(cls: type[Controller]) -> tuple[str, bool]:
+    """How a scenario names ``cls`` (a registered type's name, 'path/file.py:Class' for a class loaded from
+    a file, else 'module:Class') and whether that name finds it again (not for a class of ``__main__`` or
+    one defined inside a function)."""
+    if cls.name and CONTROLLERS.get(cls.name, "controller.type").get(cls.backend) is cls:
+        return cls.name, True
+    return class_reference(cls), cls.__module__ != "__main__" and "<locals>" not in cls.__qualname__
 
 
 def controller_type(name: str, where: str = "controller.type") -> type[Controller]:

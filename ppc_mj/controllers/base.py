@@ -9,11 +9,18 @@ Every period, for all N agents at once (rows are agents, vectorise across them):
    what earlier rounds delivered). The network delivers it, with its delay and link losses, into the
    inbox: one row per graph edge ``k``, sent by ``setup.graph.src[k]`` to ``setup.graph.dst[k]``.
 2. ``command(t, measurement, inbox, leader)`` returns the body torque per agent and, optionally,
-   diagnostics for the log (e, rho, xi, tau, theta_hat).
+   diagnostics for the log: the standard ones (e, rho, xi, tau, theta_hat) and those the class declares
+   in ``diagnostics`` (name -> values per agent). They are what the controller believes: the testbed judges
+   every run on its own yardstick from the true state (``loop.referee``) and logs a reported e, rho, xi
+   beside it as reported_e, reported_rho, reported_xi.
 
-``leader`` holds x0, x0_dot, x0_ddot only in the rows of agents with leader access; the other rows are 0.
+``leader`` holds x0, x0_dot, x0_ddot only in the rows of agents with leader access; the other rows are NaN.
+Access is the scenario's to grant: the agents with a_i0 > 0, or every agent where the scenario says
+``controller.leader_access: all``; a controller whose law needs every agent to know the leader declares it
+(``leader_access``) and is refused where the scenario does not grant it.
 Locality (agent i's command depends only on its own measurement and the inbox rows of edges into i) is
-each controller's contract; ``tests/test_controllers.py`` checks it for every registered controller.
+each controller's contract; ``ppc-mj check-controller`` checks it, and the tests check it for every
+registered controller.
 """
 
 from __future__ import annotations
@@ -67,7 +74,7 @@ class Inbox:
 
 @dataclass(frozen=True)
 class LeaderView:
-    """The virtual leader as the agents with access see it (rows of the others are 0)."""
+    """The virtual leader as the agents with access see it (rows of the others are NaN)."""
 
     x0: Array  # (N, 3) MRP
     x0_dot: Array  # (N, 3)
@@ -77,7 +84,8 @@ class LeaderView:
 
 @dataclass
 class Command:
-    """What a controller returns: body torques and optional diagnostics (names in DIAGNOSTICS)."""
+    """What a controller returns: body torques and optional diagnostics (names in DIAGNOSTICS or in the
+    class's declared ``diagnostics``; any other name is an error)."""
 
     u_B: Array  # (N, 3) [N m]
     diagnostics: Mapping[str, Array] = field(default_factory=dict)
@@ -90,7 +98,7 @@ class ControllerSetup:
 
     n: int
     graph: Graph  # neighbour lists (CSR), formation offsets c_ij and a_i0
-    leader_access: Array  # (N,) bool
+    leader_access: Array  # (N,) bool: the agents the scenario grants the leader
     control_period: float  # [s]
     gains: Any  # the controller type's Gains dataclass
     options: Mapping[str, Any]
@@ -115,6 +123,7 @@ class Controller(ABC):
     backend: ClassVar[str] = "reference"
     preferred: ClassVar[bool] = False  # the type's default backend
     rounds: ClassVar[int] = 1  # exchange rounds per period
+    diagnostics: ClassVar[Mapping[str, int]] = {}  # the controller's own logged series: name -> values per agent
 
     def __init__(self, setup: ControllerSetup) -> None:
         self.setup = setup
@@ -124,9 +133,15 @@ class Controller(ABC):
         return self.setup.options.get(key, self.options[key][0])
 
     @classmethod
-    def leader_access(cls, graph: Graph, options: Mapping[str, Any]) -> Array:
-        """Which agents see the leader: those with a_i0 > 0 (a variant may assume more)."""
-        return graph.a0 > 0
+    def leader_access(cls, options: Mapping[str, Any]) -> str:
+        """What the law needs to know of the leader with these options: ``"graph"`` (the agents with
+        a_i0 > 0 see it) or ``"all"`` (every agent must), which the scenario must grant."""
+        return "graph"
+
+    def reset(self) -> None:
+        """Restore the state the controller was built with (``simulate`` calls it before every run of an
+        instance it is given). Override it where ``__init__`` does more than set up state from ``setup``."""
+        type(self).__init__(self, self.setup)
 
     def broadcast(self, round: int, t: float, meas: Measurement, inbox: Inbox,
                   leader: LeaderView) -> Mapping[str, Array]:

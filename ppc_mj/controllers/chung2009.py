@@ -42,7 +42,6 @@ import numpy as np
 
 from ..maths.attitude import Array
 from ..maths.formation import segment_sum
-from ..maths.graph import Graph
 from .base import GAIN, Command, ControllerSetup, Inbox, LeaderView, Measurement, register
 from .baseline import BaselineController
 
@@ -83,9 +82,9 @@ class Chung2009Controller(BaselineController):
         self._period: dict[str, Any] = {}
 
     @classmethod
-    def leader_access(cls, graph: Graph, options: Mapping[str, Any]) -> Array:
+    def leader_access(cls, options: Mapping[str, Any]) -> str:
         """``leader_knowledge: all`` is the published variant in which every follower knows the leader."""
-        return np.ones(graph.n, dtype=bool) if options.get("leader_knowledge") == "all" else graph.a0 > 0
+        return "all" if options.get("leader_knowledge") == "all" else "graph"
 
     def broadcast(self, round: int, t: float, meas: Measurement, inbox: Inbox,
                   leader: LeaderView) -> Mapping[str, Array]:

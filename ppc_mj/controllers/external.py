@@ -19,6 +19,14 @@ from .base import Controller
 
 ENTRY_POINT_GROUP = "ppc_mj.controllers"
 KEY = "controller.type"
+USER_MODULE_PREFIX = "ppc_mj_user_"  # the module names of controllers loaded from files
+
+
+def class_reference(cls: type) -> str:
+    """'path/file.py:Class' for a class loaded from a file, else 'module:Class'."""
+    if cls.__module__.startswith(USER_MODULE_PREFIX):
+        return f"{inspect.getsourcefile(cls)}:{cls.__qualname__}"
+    return f"{cls.__module__}:{cls.__qualname__}"
 
 
 def load_external(type_name: str) -> type[Controller]:
@@ -47,7 +55,7 @@ def _import(module: str) -> Any:
         if not path.is_file():
             raise ControllerLoadError(f"{KEY}: no file '{module}' (a relative path starts at the scenario file's "
                                       "folder, else the working directory)")
-        name = f"ppc_mj_user_{path.stem}_{hashlib.sha1(str(path).encode()).hexdigest()[:8]}"
+        name = f"{USER_MODULE_PREFIX}{path.stem}_{hashlib.sha1(str(path).encode()).hexdigest()[:8]}"
         if name in sys.modules:
             return sys.modules[name]
         spec = importlib.util.spec_from_file_location(name, path)

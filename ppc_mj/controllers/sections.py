@@ -15,6 +15,7 @@ from ..maths.model import THETA_NAMES
 from ..scenario import schema
 from ..scenario.fields import Choice, Section, params_model, section, to_params, validate
 from .base import Controller
+from .external import class_reference
 
 SCHEMA_DIR = Path(__file__).resolve().parents[1] / "schemas"  # the JSON Schemas the package ships
 SCHEMA_FILES = {False: SCHEMA_DIR / "scenario.schema.json", True: SCHEMA_DIR / "sweep.schema.json"}
@@ -26,7 +27,7 @@ def section_model(cls: type[Controller], name: str | None, backends: tuple[str, 
     named by a file or module reference."""
     key = (cls, name)
     if key not in _SECTIONS:
-        label = name or f"{cls.__module__}:{cls.__qualname__}"
+        label = name or class_reference(cls)
         title = name.title().replace("_", "") if name else cls.__name__
         base = params_model(cls.Gains, per_parameter=THETA_NAMES)
         gains = section(f"{title}Gains", cls.Gains.__doc__, {}, base=base,

@@ -33,7 +33,8 @@ from . import layout as lay
 from . import native
 from .actuators import HardwareBlocks
 from .layout import clock
-from .log import DW, EFFORT, Log
+from .log import EFFORT, Log
+from .referee import TW, Referee
 
 SLOTS = np.zeros(lay.NS, dtype=np.int64)  # this process's address table (one run at a time: mjcb_control is global)
 _KERNELS_LINE = next(line for line in Path(native.__file__).read_text().splitlines() if line.endswith("# KERNELS"))
@@ -108,24 +109,26 @@ class CompiledPeriod:
     """The loop state of the compiled path for one run on ``plant``, and the native callback that runs it."""
 
     def __init__(self, controller: Any, plant: Plant, graph: Any, x_init: Array, sees: Array, dt: float,
-                 imp: Impairments, log: Log, control_per_log: int, hw: HardwareBlocks | None = None) -> None:
-        self.controller, self.plant, self.imp, self.log = controller, plant, imp, log
+                 imp: Impairments, log: Log, control_per_log: int, referee: Referee,
+                 hw: HardwareBlocks | None = None) -> None:
+        self.controller, self.plant, self.imp, self.log, self.referee = controller, plant, imp, log, referee
         hw = HardwareBlocks.of(plant, np.eye(3), None) if hw is None else hw
         self.callback = native_callback(*controller.kernels())
         self.F = controller.F
         n = plant.n
         bw, ne, D = controller.broadcast_width, len(graph.src), imp.delay_controls
+        dw = log.diag.shape[2]
         sizes = {lay.O_X: 3 * n, lay.O_XD: 3 * n, lay.O_W: 3 * n, lay.O_SEND: n * bw, lay.O_HIST: (D + 1) * n * bw,
                  lay.O_INBOX: ne * bw, lay.O_ONES: max(n, ne), lay.O_LX0: 3 * n, lay.O_LX0D: 3 * n, lay.O_SEES: n,
-                 lay.O_U: 3 * n, lay.O_UPREV: 3 * n, lay.O_DIAG: n * DW, lay.O_ACC: lay.NE + 2, lay.O_CLOCK: lay.CLOCK,
+                 lay.O_U: 3 * n, lay.O_UPREV: 3 * n, lay.O_DIAG: n * dw, lay.O_ACC: lay.NE + 1, lay.O_CLOCK: lay.CLOCK,
                  lay.O_SRC: ne, lay.O_ALLOC: hw.alloc.size, lay.O_WLIM: 2, lay.O_BODY: 3 * n,
                  lay.O_SATT: n * hw.wheels, lay.O_SATS: n * hw.wheels, lay.O_ALT: 1, lay.O_J: 9 * n, lay.O_BUS: n,
-                 lay.O_TAUB: 3 * n, lay.O_TAUW: 3 * n, lay.O_SATN: 2}
+                 lay.O_TAUB: 3 * n, lay.O_TAUW: 3 * n, lay.O_SATN: 2, lay.O_TRUTH: n * TW}
         self.fixed = lay.HEADER + sum(sizes.values())
         L = np.zeros(self.fixed)
         h = L.view(np.int64)
-        h[[lay.H_N, lay.H_E, lay.H_BW, lay.H_D, lay.H_IMPAIRED, lay.H_PERLOG]] = (n, ne, bw, D, int(imp.active),
-                                                                                 control_per_log)
+        h[[lay.H_N, lay.H_E, lay.H_BW, lay.H_D, lay.H_IMPAIRED, lay.H_PERLOG, lay.H_DW]] = (
+            n, ne, bw, D, int(imp.active), control_per_log, dw)
         o = lay.HEADER
         for slot, size in sizes.items():
             h[slot], o = o, o + size
@@ -133,7 +136,7 @@ class CompiledPeriod:
         L[h[lay.O_X]:h[lay.O_X] + 3 * n] = np.asarray(x_init, dtype=float).ravel()
         L[h[lay.O_ONES]:h[lay.O_ONES] + max(n, ne)] = 1.0
         L[h[lay.O_SEES]:h[lay.O_SEES] + n] = sees
-        L[h[lay.O_ACC] + lay.NE], L[h[lay.O_ACC] + lay.NE + 1] = dt, -1.0
+        L[h[lay.O_ACC] + lay.NE] = dt
         L[h[lay.O_CLOCK]:h[lay.O_CLOCK] + lay.CLOCK] = clock(dt, plant.model.opt.timestep)
         h[h[lay.O_SRC]:h[lay.O_SRC] + ne] = graph.src
         h[[lay.H_WHEELS, lay.H_PANELS, lay.H_GRAVITY]] = hw.wheels, plant.n_panels, int(hw.gravity)
@@ -169,8 +172,10 @@ class CompiledPeriod:
         d, log = self.plant.data, self.log
         hardware = log.hardware_arrays()
         for name, array in (("qpos", d.qpos), ("qvel", d.qvel), ("ctrl", d.ctrl), ("xfrc_applied", d.xfrc_applied),
-                            *zip(("log_t", "log_x0", "log_quat", "log_omega", "log_diag", "log_u", "log_wheel_speed",
-                                  "log_wheel_torque", "log_panel_deflection"), log.arrays() + hardware, strict=True)):
+                            ("referee", self.referee.R),
+                            *zip(("log_t", "log_x0", "log_quat", "log_omega", "log_truth", "log_diag", "log_u",
+                                  "log_wheel_speed", "log_wheel_torque", "log_panel_deflection"),
+                                 log.arrays() + hardware, strict=True)):
             if not (array.flags.c_contiguous and array.dtype == np.float64):
                 raise TypeError(f"{name}: the native callback needs contiguous float64 arrays")
         n = self.plant.n
@@ -178,7 +183,7 @@ class CompiledPeriod:
                     len(d.qpos) // n, d.qvel.ctypes.data, len(d.qvel) // n, d.ctrl.ctypes.data,
                     self.plant.time_address(), len(log.t), *(a.ctypes.data for a in log.arrays()),
                     len(d.ctrl) // n, d.xfrc_applied.ctypes.data, len(d.xfrc_applied),
-                    *(a.ctypes.data for a in hardware))
+                    *(a.ctypes.data for a in hardware), self.referee.R.ctypes.data, len(self.referee.R))
         try:
             with control_callback(self.callback.ctypes):
                 yield
@@ -200,8 +205,12 @@ class CompiledPeriod:
         o = self.L.view(np.int64)[lay.O_SATN]
         return self.L[o:o + 2].copy()
 
-    def effort(self) -> tuple[dict[str, float], float | None]:
-        """The running figures (EFFORT names) and the first time outside the envelope (None: never)."""
+    def effort(self) -> dict[str, float]:
+        """The running figures of the commanded torque (EFFORT names)."""
         a = self.L.view(np.int64)[lay.O_ACC]
-        first = float(self.L[a + lay.NE + 1])
-        return dict(zip(EFFORT, (float(v) for v in self.L[a:a + lay.NE]), strict=True)), (first if first >= 0 else None)
+        return dict(zip(EFFORT, (float(v) for v in self.L[a:a + lay.NE]), strict=True))
+
+    def commanded(self) -> Array:
+        """The last commanded body torques u_B (N, 3) (a copy)."""
+        o, n = self.L.view(np.int64)[lay.O_U], self.plant.n
+        return self.L[o:o + 3 * n].reshape(n, 3).copy()

@@ -18,23 +18,9 @@ from ..maths.attitude import Array, qdot_to_omega
 from ..maths.model import inertia_from_theta
 from ..physics.hardware import allocation_matrix
 from ..scenario.build import Scenario
-from ..scenario.faults import Impairments
-from .log import Log
-from .runner import PythonPeriod, leader_table, loop_parts
+from .runner import first_period
 
 LEADER_SAMPLES = 2001  # leader instants over the run for the momentum estimate
-
-
-def first_command(scn: Scenario) -> Array:
-    """u_B (N, 3) of the scenario's controller at t = 0 on its initial state (the plant's hardware does
-    not change what the controller measures at t = 0, so a rigid plant stands in)."""
-    plant, envelope, controller, sees = loop_parts(scn, hardware=False)
-    imp = Impairments(scn.faults, scn.graph, scn.n, scn.control_period, scn.seed)
-    imp.chunk(np.zeros(1))
-    path = PythonPeriod(controller, scn, envelope, sees, imp, plant, Log.allocate(1, scn.n))
-    path.load_chunk(0, leader_table(scn, np.zeros(1)))
-    path.step(0, 0.0, False)
-    return path.u_B
 
 
 def wheel_momentum_capacity(scn: Scenario) -> float:
@@ -88,6 +74,6 @@ def wheel_demand(scn: Scenario) -> WheelDemand | None:
     wheels = scn.hardware.wheels
     if wheels is None:
         return None
-    u_B0 = first_command(scn)
+    u_B0 = first_period(scn)  # the plant's hardware does not change what the controller measures at t = 0
     return WheelDemand(u_B0, u_B0 @ allocation_matrix(wheels.axes).T, wheels.max_torque, leader_momentum(scn),
                        wheel_momentum_capacity(scn))

@@ -16,23 +16,26 @@ from .log import EFFORT
 # spacecraft W, panels P, gravity gradient on): the allocation matrix (W, 3), the wheel limits (max torque,
 # max speed), scratch body torques (N, 3) and saturation masks (N, W), the orbit altitude, the inertias
 # (N, 3, 3) and body ids (N, integers) of the gravity gradient, its scratch torques (N, 3) x 2, and the
-# counts of control periods with some wheel clipped / zeroed.
+# counts of control periods with some wheel clipped / zeroed; H_DW is the width of a diagnostics row,
+# O_TRUTH the referee's row (N, TW) for the log.
 (H_N, H_E, H_BW, H_D, H_IMPAIRED, H_COUNT, H_CHUNK0, H_CHUNKLEN, H_PERLOG, H_ROWS, H_HALT, O_X, O_XD,
  O_W, O_SEND, O_HIST, O_INBOX, O_ONES, O_LX0, O_LX0D, O_SEES, O_U, O_UPREV, O_DIAG, O_ACC, O_CLOCK, O_SRC, T_LEAD,
  T_ATT, T_RATE, T_WEIGHT, T_ALIVE, H_WHEELS, H_PANELS, H_GRAVITY, O_ALLOC, O_WLIM, O_BODY, O_SATT, O_SATS, O_ALT,
- O_J, O_BUS, O_TAUB, O_TAUW, O_SATN) = range(46)
-HEADER = 46
-NE = len(EFFORT)  # then the control period and the first time outside the envelope (-1: none)
+ O_J, O_BUS, O_TAUB, O_TAUW, O_SATN, H_DW, O_TRUTH) = range(48)
+HEADER = 48
+NE = len(EFFORT)  # then the control period
 # The clock: dt_c, h, the time of the last callback, the next control instant k, the halt time.
 C_PERIOD, C_STEP, C_PREV, C_NEXT, C_HALT_T = range(5)
 CLOCK = 5
 OK, BREACH, NONFINITE, UNSCHEDULED, RAISED, LOG_FULL = 0, 1, 2, 3, 4, 5  # BREACH as the laws return it
 
 # Addresses (and sizes) of one run's buffers, read by the native callback at every call: S_CW is the ctrl
-# width per agent (3 bus motors or W wheel motors), S_XFRC/S_NBODY mjData.xfrc_applied (nbody, 6).
+# width per agent (3 bus motors or W wheel motors), S_XFRC/S_NBODY mjData.xfrc_applied (nbody, 6), S_R/S_RLEN
+# the referee's buffer.
 (S_L, S_LLEN, S_F, S_FLEN, S_QPOS, S_QW, S_QVEL, S_VW, S_CTRL, S_TIME, S_ROWS, S_LOG_T, S_LOG_X0, S_LOG_QUAT,
- S_LOG_OMEGA, S_LOG_DIAG, S_LOG_U, S_CW, S_XFRC, S_NBODY, S_LOG_WS, S_LOG_WT, S_LOG_PD) = range(23)
-NS = 23
+ S_LOG_OMEGA, S_LOG_TRUTH, S_LOG_DIAG, S_LOG_U, S_CW, S_XFRC, S_NBODY, S_LOG_WS, S_LOG_WT, S_LOG_PD, S_R,
+ S_RLEN) = range(26)
+NS = 26
 
 
 @numba.njit(**JIT)

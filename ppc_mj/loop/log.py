@@ -16,32 +16,61 @@ import numba
 import numpy as np
 
 from ..controllers.base import DIAGNOSTICS
+from ..errors import ControllerError
 from ..maths.attitude import Array, quat_to_mrp
 from ..maths.kernels import JIT
+from .referee import TRUTH, TW
 
-DW = sum(DIAGNOSTICS.values())
-# Running figures at the control rate, in order.
-EFFORT = ("max_abs_u_B", "max_abs_xi", "max_norm_u_B", "control_effort", "torque_total_variation")
-A_MAX_U, A_MAX_XI, A_MAX_NORM, A_EFFORT, A_TV = range(5)
+DW = sum(DIAGNOSTICS.values())  # the standard diagnostics' width; a controller's declared ones follow them
+# Running figures of the commanded torque at the control rate, in order (the envelope's are the referee's).
+EFFORT = ("max_abs_u_B", "max_norm_u_B", "control_effort", "torque_total_variation")
+A_MAX_U, A_MAX_NORM, A_EFFORT, A_TV = range(4)
 HARDWARE_SERIES = ("wheel_speed", "wheel_torque", "panel_deflection")  # logged when the plant has them
+# What a controller reports of the referee's own quantities is logged beside them under these names.
+REPORTED = {name: f"reported_{name}" for name in TRUTH}
+# Series every run has, which a controller's declared diagnostics may not be named.
+RESERVED = {"t", "q", "omega", "u", "q_leader", "theta", "theta_names", "formation", *TRUTH, *REPORTED.values(),
+            *HARDWARE_SERIES}
+
+
+def diagnostic_layout(declared: Mapping[str, int], who: str = "controller") -> dict[str, int]:
+    """The diagnostics a controller's log row holds, with their widths per agent: the standard ones
+    (DIAGNOSTICS), then those the controller declares (its class attribute ``diagnostics``)."""
+    out = dict(DIAGNOSTICS)
+    if not isinstance(declared, Mapping):
+        raise ControllerError(f"{who}: diagnostics must be a mapping of name -> width per agent, e.g. "
+                              f"{{'my_signal': 3}}, not {type(declared).__name__}")
+    for name, width in declared.items():
+        if not (isinstance(name, str) and name.isidentifier()):
+            raise ControllerError(f"{who}: diagnostic name {name!r} is not a Python identifier")
+        if name in out or name in RESERVED:
+            raise ControllerError(f"{who}: diagnostic '{name}' is a name the log already has (standard "
+                                  f"diagnostics {list(DIAGNOSTICS)}, series {sorted(RESERVED)}); rename it")
+        if isinstance(width, bool) or not isinstance(width, int | np.integer) or not 1 <= width <= 1024:
+            raise ControllerError(f"{who}: diagnostic '{name}' has width {width!r}; give a whole number of "
+                                  "values per agent from 1 to 1024")
+        out[name] = int(width)
+    return out
+
+
+_XI = list(DIAGNOSTICS).index("xi")
+REPORTED_XI = slice(sum(list(DIAGNOSTICS.values())[:_XI]), sum(list(DIAGNOSTICS.values())[:_XI + 1]))  # in a diag row
+
+
+def series_name(diagnostic: str) -> str:
+    """The series a diagnostic is logged as: a reported e, rho or xi as reported_*, any other as itself."""
+    return REPORTED.get(diagnostic, diagnostic)
 
 
 @numba.njit(**JIT)
-def accumulate_into(acc: Array, u_B: Array, u_prev: Array, xi: Array, dt: float, first: bool) -> bool:
-    """Update the running figures (EFFORT order) with this period's commanded torque and xi; returns
-    whether every |xi_ij| < 1 (NaN counts as outside)."""
+def accumulate_into(acc: Array, u_B: Array, u_prev: Array, dt: float, first: bool) -> None:
+    """Update the running figures (EFFORT order) with this period's commanded torque."""
     n = u_B.shape[0]
-    big, inside, xi_max = 0.0, True, 0.0
+    big = 0.0
     for i in range(n):
         for c in range(3):
             big = max(big, abs(u_B[i, c]))
-            mag = abs(xi[i, c])
-            if not mag < 1.0:
-                inside = False
-            if mag > xi_max:
-                xi_max = mag
     acc[A_MAX_U] = max(acc[A_MAX_U], big)
-    acc[A_MAX_XI] = max(acc[A_MAX_XI], xi_max)
     for i in range(n):
         u0, u1, u2 = u_B[i, 0], u_B[i, 1], u_B[i, 2]
         norm2 = u0 * u0 + u1 * u1 + u2 * u2
@@ -51,17 +80,19 @@ def accumulate_into(acc: Array, u_B: Array, u_prev: Array, xi: Array, dt: float,
             d0, d1, d2 = u0 - u_prev[i, 0], u1 - u_prev[i, 1], u2 - u_prev[i, 2]
             acc[A_TV] += math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
         u_prev[i, 0], u_prev[i, 1], u_prev[i, 2] = u0, u1, u2
-    return inside
 
 
 @numba.njit(**JIT)
-def write_row_into(row: int, t: float, x0: Array, quat: Array, omega: Array, diag: Array, u_B: Array, log_t: Array,
-                   log_x0: Array, log_quat: Array, log_omega: Array, log_diag: Array, log_u: Array) -> None:
-    """Log row ``row``: time, the leader, the true plant attitude and rates, the diagnostics, u_B."""
+def write_row_into(row: int, t: float, x0: Array, quat: Array, omega: Array, truth: Array, diag: Array, u_B: Array,
+                   log_t: Array, log_x0: Array, log_quat: Array, log_omega: Array, log_truth: Array, log_diag: Array,
+                   log_u: Array) -> None:
+    """Log row ``row``: time, the leader, the true plant attitude and rates, the referee's e, rho, xi, the
+    controller's diagnostics, u_B."""
     log_t[row] = t
     log_x0[row] = x0
     log_quat[row] = quat
     log_omega[row] = omega
+    log_truth[row] = truth
     log_diag[row] = diag
     log_u[row] = u_B
 
@@ -88,30 +119,36 @@ class Log:
     x0: Array
     quat: Array
     omega: Array
-    diag: Array
+    truth: Array  # (rows, N, TW): the referee's e, rho, xi
+    diag: Array  # (rows, N, width of ``diagnostics``): what the controller reported
     u: Array
     wheel_speed: Array  # (rows, N, W): zero-width without wheels
     wheel_torque: Array  # (rows, N, W)
     panel_deflection: Array  # (rows, N, P): zero-width without panels
+    diagnostics: Mapping[str, int] = field(default_factory=lambda: dict(DIAGNOSTICS))  # name -> width, diag order
     rows: int = 0
     start: int = 0
     ref: Array | None = None
 
     @classmethod
-    def allocate(cls, rows: int, n: int, wheels: int = 0, panels: int = 0) -> Log:
-        """Room for ``rows`` samples of ``n`` agents (with ``wheels`` and ``panels`` each), NaN until written."""
+    def allocate(cls, rows: int, n: int, wheels: int = 0, panels: int = 0,
+                 diagnostics: Mapping[str, int] = DIAGNOSTICS) -> Log:
+        """Room for ``rows`` samples of ``n`` agents (with ``wheels`` and ``panels`` each, and the
+        controller's ``diagnostics`` layout), NaN until written."""
         full = lambda *shape: np.full(shape, np.nan)  # noqa: E731
-        return cls(full(rows), full(rows, 3), full(rows, n, 4), full(rows, n, 3), full(rows, n, DW), full(rows, n, 3),
-                   full(rows, n, wheels), full(rows, n, wheels), full(rows, n, panels))
+        dw = sum(diagnostics.values())
+        return cls(full(rows), full(rows, 3), full(rows, n, 4), full(rows, n, 3), full(rows, n, TW), full(rows, n, dw),
+                   full(rows, n, 3), full(rows, n, wheels), full(rows, n, wheels), full(rows, n, panels),
+                   dict(diagnostics))
 
     @staticmethod
-    def row_bytes(n: int, wheels: int = 0, panels: int = 0) -> int:
-        """Bytes of one row of ``n`` agents (with ``wheels`` and ``panels`` each)."""
-        return 8 * (1 + 3 + n * (4 + 3 + DW + 3 + 2 * wheels + panels))
+    def row_bytes(n: int, wheels: int = 0, panels: int = 0, dw: int = DW) -> int:
+        """Bytes of one row of ``n`` agents (with ``wheels`` and ``panels`` each, ``dw`` diagnostics)."""
+        return 8 * (1 + 3 + n * (4 + 3 + TW + dw + 3 + 2 * wheels + panels))
 
     def arrays(self) -> tuple[Array, ...]:
         """The arrays write_row_into fills, in its order."""
-        return self.t, self.x0, self.quat, self.omega, self.diag, self.u
+        return self.t, self.x0, self.quat, self.omega, self.truth, self.diag, self.u
 
     def hardware_arrays(self) -> tuple[Array, ...]:
         """The arrays write_hardware_row_into fills, in its order (zero-width without the hardware)."""
@@ -132,8 +169,12 @@ class Log:
             q[k] = ref = quat_to_mrp(quat[k], reference=ref)
         out = {"omega": self.omega[:r], "u": self.u[:r]}
         c = 0
-        for name, width in DIAGNOSTICS.items():
-            out[name] = self.diag[:r, :, c:c + width]
+        for name, width in TRUTH.items():
+            out[name] = self.truth[:r, :, c:c + width]
+            c += width
+        c = 0
+        for name, width in self.diagnostics.items():
+            out[series_name(name)] = self.diag[:r, :, c:c + width]
             c += width
         out.update(q=q, t=self.t[:r], q_leader=self.x0[:r])
         for name in HARDWARE_SERIES:

@@ -10,6 +10,7 @@ import numba
 import numpy as np
 
 from ..controllers.base import Inbox
+from ..errors import ControllerError
 from ..maths.attitude import Array
 from ..maths.graph import Graph
 from ..maths.kernels import JIT
@@ -29,15 +30,15 @@ def deliver_into(history: Array, count: int, sent: Array, src: Array, inbox: Arr
 class Network:
     """The links of one formation: a ring of past broadcasts per exchange round."""
 
-    def __init__(self, graph: Graph, delay: int = 0) -> None:
-        self.graph, self.delay = graph, delay
+    def __init__(self, graph: Graph, delay: int = 0, name: str = "controller") -> None:
+        self.graph, self.delay, self.name = graph, delay, name
         self.ones = np.ones(len(graph.src))
         self._rings: dict[int, tuple[list[str], list[int], Array, Array]] = {}
         self._count: dict[int, int] = {}
 
     def exchange(self, round: int, sent: Mapping[str, Array], weight: Array | None, inbox: Inbox) -> Inbox:
         """Deliver round ``round``'s broadcasts; returns ``inbox`` with the delivered fields added."""
-        rows = [np.asarray(v, dtype=float).reshape(self.graph.n, -1) for v in sent.values()]
+        rows = [self._rows(round, key, v) for key, v in sent.items()]
         if round not in self._rings:
             widths = [r.shape[1] for r in rows]
             history = np.zeros((self.delay + 1, self.graph.n, sum(widths)))
@@ -45,8 +46,10 @@ class Network:
             self._count[round] = 0
         names, widths, history, received = self._rings[round]
         if list(sent) != names or [r.shape[1] for r in rows] != widths:
-            raise ValueError(f"broadcast round {round}: sent {list(sent)} after {names}; an agent sends the same "
-                             "fields every period")
+            raise ControllerError(f"controller.type '{self.name}': broadcast round {round} sent "
+                                  f"{ {k: list(r.shape) for k, r in zip(sent, rows, strict=True)} } after "
+                                  f"{ {k: [self.graph.n, w] for k, w in zip(names, widths, strict=True)} }; an agent "
+                                  "sends the same fields, of the same widths, every period")
         deliver_into(history, self._count[round], np.concatenate(rows, axis=1), self.graph.src, received)
         self._count[round] += 1
         fields, c = dict(inbox.fields), 0
@@ -54,3 +57,16 @@ class Network:
             fields[name] = received[:, c:c + w].copy()
             c += w
         return Inbox(self.ones if weight is None else weight, fields)
+
+    def _rows(self, round: int, key: str, value: Array) -> Array:
+        """A broadcast value as (N, k) floats: one row per agent, else a ControllerError naming the key."""
+        n = self.graph.n
+        try:
+            a = np.asarray(value, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise ControllerError(f"controller.type '{self.name}': broadcast round {round} key '{key}' is not an "
+                                  f"array of numbers ({exc})") from None
+        if a.ndim not in (1, 2) or a.shape[0] != n or a.size == 0:
+            raise ControllerError(f"controller.type '{self.name}': broadcast round {round} key '{key}' has shape "
+                                  f"{list(a.shape)}, expected [{n}, k] (one row per agent) or [{n}]")
+        return a.reshape(n, -1)

@@ -12,7 +12,9 @@ that goes wrong ends with a status, never an exception.
 
 from __future__ import annotations
 
+import sysconfig
 import time
+import traceback
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,12 +22,11 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from ..controllers import build_controller, controller_name
+from ..controllers import controller_class, controller_reference, controller_setup, leader_sees
 from ..controllers.base import DIAGNOSTICS, Command, Controller, Inbox, LeaderView
-from ..errors import ControllerError, Diverged, EnvelopeBreach
-from ..maths.attitude import Array, omega_to_qdot, quat_to_mrp
+from ..errors import ControllerError, Diverged, EnvelopeBreach, PPCError
+from ..maths.attitude import Array
 from ..maths.envelope import Envelope
-from ..maths.formation import neighbourhood_error
 from ..maths.model import THETA_NAMES, inertia_from_theta
 from ..physics.hardware import MU_EARTH, R_EARTH
 from ..physics.plant import Plant, captured_warnings, control_callback
@@ -34,14 +35,26 @@ from ..scenario.faults import Impairments
 from .actuators import HardwareBlocks, actuate_into, actuate_wheels_into, disturb_into
 from .compiled import CompiledPeriod
 from .layout import BREACH, LOG_FULL, NONFINITE, RAISED, UNSCHEDULED, clock, next_instant
-from .log import DW, EFFORT, Log, MemoryStore, SeriesStore, accumulate_into, write_hardware_row_into, write_row_into
+from .log import (
+    EFFORT,
+    REPORTED_XI,
+    Log,
+    MemoryStore,
+    SeriesStore,
+    accumulate_into,
+    diagnostic_layout,
+    write_hardware_row_into,
+    write_row_into,
+)
 from .network import Network
 from .progress import Progress
+from .referee import TW, Referee, compare_reported, judge, truth_row_into
 from .sensors import Sensors
 
 BUFFER_ROWS = 1024  # log rows held in memory between two drains (10 s of series at 100 Hz)
 ROWS_PER_CHUNK = 1  # a chunk is one log period, and its first control instant the only log instant in it
 FLUSH_PERIOD = 0.5  # [s] of wall time between two drains at most, so files and viewers follow the run
+PACKAGE_DIR = str(Path(__file__).resolve().parents[1])  # frames below it are the testbed's, not the user's
 
 
 class SeriesSink(Protocol):
@@ -58,7 +71,6 @@ class LoopState:
     status: str = "completed"
     message: str = ""
     end_time: float | None = None
-    breach_xi: float = 0.0  # |xi| of the breach that ended the run
 
 
 @dataclass
@@ -80,20 +92,21 @@ def hardware_blocks(plant: Plant, scn: Scenario) -> HardwareBlocks:
 
 
 class PythonPeriod:
-    """One control period in Python around any ``Controller``, with the shared compiled blocks."""
+    """One control period in Python around any ``Controller``, with the shared compiled blocks; ``name``
+    is the controller as the user wrote it (controller.type, or the instance's module:Class)."""
 
-    def __init__(self, controller: Controller, scn: Scenario, envelope: Envelope, sees: Array, imp: Impairments,
-                 plant: Plant, log: Log) -> None:
-        self.c, self.scn, self.imp, self.plant, self.log = controller, scn, imp, plant, log
+    def __init__(self, controller: Controller, scn: Scenario, referee: Referee, sees: Array, imp: Impairments,
+                 plant: Plant, log: Log, name: str) -> None:
+        self.c, self.scn, self.imp, self.plant, self.log, self.name = controller, scn, imp, plant, log, name
         n = scn.n
         self.sensors = Sensors(scn.x_init)
-        self.network = Network(scn.graph, imp.delay_controls)
-        self.sees = sees.astype(float)[:, None]
+        self.network = Network(scn.graph, imp.delay_controls, name)
+        self.referee = referee
+        self.sees = np.asarray(sees, dtype=bool)[:, None]
         self.acc, self.u_prev = np.zeros(len(EFFORT)), np.zeros((n, 3))
-        self.diag = np.full((n, DW), np.nan)
-        self.count, self.first_outside = 0, None
-        self.x_true = np.array(scn.x_init, dtype=float)  # branch reference of the yardstick
-        self.envelope = envelope
+        self.diag = np.full((n, sum(log.diagnostics.values())), np.nan)
+        self.truth = np.zeros((n, TW))
+        self.count = 0
         self.k0, self.lead, self.row = 0, np.zeros((0, 9)), np.zeros(9)
         self.ones = np.ones(n)
         self.hw = hardware_blocks(plant, scn)
@@ -104,20 +117,25 @@ class PythonPeriod:
 
     def step(self, k: int, t: float, log_now: bool) -> None:
         """One period; raises EnvelopeBreach, Diverged or ControllerError for the loop to end the run."""
-        c, imp, plant, hw = self.c, self.imp, self.plant, self.hw
+        c, imp, plant, hw, R = self.c, self.imp, self.plant, self.hw, self.referee.R
         active, j = imp.active, k - self.k0
+        row = self.row = self.lead[j]
+        judge(R, plant.quat, plant.omega, row, t)  # the referee sees the instant before the controller acts
         if hw.gravity:
             disturb_into(plant.quat, hw.J, t, hw.altitude_km, MU_EARTH, R_EARTH, hw.bus_ids, hw.tau_B, hw.tau_W,
                          plant.data.xfrc_applied)
         meas = (self.sensors.read(plant.quat, plant.omega, imp.att_noise[j], imp.rate_noise[j]) if active
                 else self.sensors.read(plant.quat, plant.omega))
-        row = self.row = self.lead[j]
-        leader = LeaderView(row[0:3] * self.sees, row[3:6] * self.sees, row[6:9] * self.sees, self.sees[:, 0] > 0)
+        sees = self.sees
+        leader = LeaderView(np.where(sees, row[0:3], np.nan), np.where(sees, row[3:6], np.nan),
+                            np.where(sees, row[6:9], np.nan), sees[:, 0])
         weight = imp.edge_weight[j] if active else None
         inbox = Inbox(self.network.ones if weight is None else weight)
         for r in range(c.rounds):
-            inbox = self.network.exchange(r, c.broadcast(r, t, meas, inbox, leader), weight, inbox)
-        u_B = self.u_B = self._checked(c.command(t, meas, inbox, leader), t)
+            sent = self._user(f"broadcast (round {r})", t, c.broadcast, r, t, meas, inbox, leader)
+            inbox = self.network.exchange(r, sent, weight, inbox)
+        u_B = self.u_B = self._checked(self._user("command", t, c.command, t, meas, inbox, leader), t)
+        compare_reported(R, self.diag[:, REPORTED_XI])
         alive = imp.alive[j] if active else self.ones
         if hw.wheels:
             ok = actuate_wheels_into(u_B, alive, active, plant.wheel_speed, hw.alloc, hw.max_torque, hw.max_speed,
@@ -126,25 +144,34 @@ class PythonPeriod:
         else:
             ok = actuate_into(u_B, alive, active, plant.torque)
         if not ok:
-            raise Diverged(f"non-finite torque at t = {t:.6f} s")
-        inside = accumulate_into(self.acc, u_B, self.u_prev, self.diag[:, 6:9], self.scn.control_period,
-                                 self.count == 0)
-        if not inside and self.first_outside is None:
-            self.first_outside = t
+            raise Diverged(nonfinite_message(u_B, t, self.name))
+        accumulate_into(self.acc, u_B, self.u_prev, self.scn.control_period, self.count == 0)
         self.count += 1
         if log_now:
             if self.log.rows >= self.log.capacity:
                 raise IndexError(f"log buffer full at t = {t:.6f} s (it is drained before every chunk)")
-            write_row_into(self.log.rows, t, row[0:3], plant.quat, plant.omega, self.diag, u_B, *self.log.arrays())
+            truth_row_into(R, self.truth)
+            write_row_into(self.log.rows, t, row[0:3], plant.quat, plant.omega, self.truth, self.diag, u_B,
+                           *self.log.arrays())
             if self.log.has_hardware:
                 write_hardware_row_into(self.log.rows, plant.wheel_speed, plant.wheel_torque, plant.panel_deflection,
                                         *self.log.hardware_arrays())
             self.log.rows += 1
 
+    def _user(self, phase: str, t: float, fn: Callable[..., Any], *args: Any) -> Any:
+        """``fn(*args)``, a method of the controller; an exception from it becomes a ControllerError naming the
+        controller, the phase, t and the user's file and line (the envelope breach of a law is not one)."""
+        try:
+            return fn(*args)
+        except (PPCError, KeyboardInterrupt):
+            raise
+        except Exception as exc:
+            raise ControllerError(user_error(exc, self.name, phase, t)) from exc
+
     def _checked(self, cmd: Any, t: float) -> Array:
         """The command's body torque as (N, 3) floats and its diagnostics into the log row; a controller that
-        returns anything else ends the run with a message naming controller.type."""
-        n, name = self.scn.n, self.scn.controller.type
+        returns anything else ends the run with a message naming the controller."""
+        n, name, layout = self.scn.n, self.name, self.log.diagnostics
         if not isinstance(cmd, Command):
             raise ControllerError(f"controller.type '{name}': command() returned {type(cmd).__name__}, not a "
                                   "ppc_mj.Command")
@@ -152,38 +179,105 @@ class PythonPeriod:
         if u_B.shape != (n, 3):
             raise ControllerError(f"controller.type '{name}': Command.u_B has shape {list(u_B.shape)}, expected "
                                   f"[{n}, 3] (one body torque per agent)")
+        undeclared = sorted(set(cmd.diagnostics) - set(layout))
+        if undeclared:
+            raise ControllerError(f"controller.type '{name}': Command.diagnostics has {undeclared}, which the "
+                                  f"controller does not declare (standard: {list(DIAGNOSTICS)}); declare its own as "
+                                  f"a class attribute, diagnostics = {{{undeclared[0]!r}: values per agent}}")
         col = 0
-        for key, width in DIAGNOSTICS.items():
+        for key, width in layout.items():
             value = cmd.diagnostics.get(key)
-            self.diag[:, col:col + width] = np.nan if value is None else np.asarray(value).reshape(n, width)
+            if value is None:
+                self.diag[:, col:col + width] = np.nan
+            else:
+                value = np.asarray(value, dtype=float)
+                if value.size != n * width:
+                    raise ControllerError(f"controller.type '{name}': diagnostic '{key}' has shape "
+                                          f"{list(value.shape)}, expected [{n}, {width}] ({width} per agent)")
+                self.diag[:, col:col + width] = value.reshape(n, width)
             col += width
-        if "xi" not in cmd.diagnostics:
-            self._yardstick(t)
         return np.ascontiguousarray(u_B)
 
-    def _yardstick(self, t: float) -> None:
-        """e, rho and xi of a controller that reports none: eq. (3) on the true attitudes and rates."""
-        g, plant = self.scn.graph, self.plant
-        self.x_true = quat_to_mrp(plant.quat, reference=self.x_true)
-        x_dot = omega_to_qdot(self.x_true, plant.omega)
-        e, _ = neighbourhood_error(g, self.x_true, x_dot, self.x_true[g.src], x_dot[g.src], np.ones(len(g.src)),
-                                   self.row[0:3], self.row[3:6])
-        rho = self.envelope.rho(t)
-        self.diag[:, 0:3], self.diag[:, 3:6], self.diag[:, 6:9] = e, rho, e / rho
+
+def user_error(exc: BaseException, name: str, phase: str, t: float | None) -> str:
+    """What a controller's own exception says: the controller as written, the phase, t and the last frame
+    of the traceback in the user's code (outside this package), else the last frame."""
+    when = "" if t is None else f" at t = {t:.6f} s"
+    return (f"controller.type '{name}': {phase}{when} raised {type(exc).__name__}: {exc} "
+            f"({user_frame(exc)})")
+
+
+def user_frame(exc: BaseException) -> str:
+    """``file:line`` of the last traceback frame outside ppc_mj and the installed libraries (a user's own
+    file), else outside ppc_mj, else the last frame."""
+    frames = traceback.extract_tb(exc.__traceback__)
+    libraries = {str(Path(p).resolve()) for p in (sysconfig.get_paths()["stdlib"], sysconfig.get_paths()["purelib"],
+                                                     sysconfig.get_paths()["platlib"])}
+    outside = [f for f in frames if not _under(f.filename, PACKAGE_DIR)]
+    own = [f for f in outside if not any(_under(f.filename, lib) for lib in libraries)]
+    frame = (own or outside or frames or [None])[-1]
+    return "no traceback" if frame is None else f"{frame.filename}:{frame.lineno}"
+
+
+def _under(filename: str, folder: str) -> bool:
+    return str(Path(filename).resolve()).startswith(folder.rstrip("/") + "/")
+
+
+def nonfinite_message(u_B: Array, t: float, name: str) -> str:
+    """Which agent and axis of a commanded torque are not finite."""
+    bad = np.argwhere(~np.isfinite(u_B))
+    i, c = (int(v) for v in bad[0]) if len(bad) else (0, 0)
+    return (f"non-finite torque at t = {t:.6f} s: agent {i + 1} axis {'xyz'[c]} is {u_B[i, c]} "
+            f"(controller.type '{name}')")
 
 
 def loop_parts(scn: Scenario, controller: Controller | None = None,
                hardware: bool = True) -> tuple[Plant, Envelope, Controller, Array]:
     """The plant on the scenario's initial state (``hardware``: with its wheels, panels and torque limit,
-    else the rigid body), the initial envelope, the controller (built unless given) and who sees the leader."""
+    else the rigid body), the initial envelope, the controller (built unless given; a constructor's
+    exception is a ControllerError naming the user's file and line) and who the scenario grants the leader."""
     parts = dict(torque_limit=scn.faults.torque_limit, wheels=scn.hardware.wheels,
                  panels=scn.hardware.panels) if hardware else {}
     plant = Plant.build(scn.n, scn.theta, scn.mass, timestep=scn.timestep, integrator=scn.integrator, **parts)
     plant.set_attitude(scn.x_init, scn.omega_init)
     envelope = initial_envelope(scn)
     if controller is None:
-        controller = build_controller(scn, envelope)
-    return plant, envelope, controller, type(controller).leader_access(scn.graph, scn.controller.options)
+        cls = controller_class(scn.controller)
+        setup = controller_setup(scn, envelope)
+        try:
+            controller = cls(setup)
+        except PPCError:
+            raise
+        except Exception as exc:
+            raise ControllerError(user_error(exc, scn.controller.type, "constructor", None)) from exc
+    return plant, envelope, controller, leader_sees(scn)
+
+
+def first_period(scn: Scenario, controller: Controller | None = None, hardware: bool = False) -> Array:
+    """u_B (N, 3) of one control period at t = 0 on the scenario's initial state, through the Python loop
+    path with a fresh plant (nothing stepped) and the scenario's controller (or a fresh copy of the state
+    of ``controller``: it is reset before and after). Raises what the run would end with (ControllerError
+    naming the user's file and line, EnvelopeBreach, Diverged)."""
+    if controller is not None:
+        controller.reset()
+    plant, _, ctrl, sees = loop_parts(scn, controller, hardware=hardware)
+    imp = Impairments(scn.faults, scn.graph, scn.n, scn.control_period, scn.seed)
+    imp.chunk(np.zeros(1))
+    log = Log.allocate(1, scn.n, plant.n_wheels, plant.n_panels, diagnostic_layout(type(ctrl).diagnostics))
+    path = PythonPeriod(ctrl, scn, Referee(scn.graph, initial_envelope(scn), scn.x_init), sees, imp, plant, log,
+                        run_name(scn, controller))
+    path.load_chunk(0, leader_table(scn, np.zeros(1)))
+    try:
+        path.step(0, 0.0, False)
+    finally:
+        if controller is not None:
+            controller.reset()
+    return path.u_B
+
+
+def run_name(scn: Scenario, controller: Controller | None) -> str:
+    """The controller of a run as the user named it: controller.type, or an instance's reference."""
+    return scn.controller.type if controller is None else controller_reference(type(controller))[0]
 
 
 def leader_table(scn: Scenario, tk: Array) -> Array:
@@ -206,11 +300,19 @@ def run(scn: Scenario, controller: Controller | None = None, quiet: bool = True,
     A store or sink that fails ends the run with status "error", the rows it took before kept."""
     if buffer_rows < ROWS_PER_CHUNK:
         raise ValueError(f"buffer_rows must be at least {ROWS_PER_CHUNK} (one chunk's log rows), not {buffer_rows}")
+    name = run_name(scn, controller)
+    if controller is not None:  # an instance runs from the state it was built with, every time
+        try:
+            controller.reset()
+        except Exception as exc:
+            raise ControllerError(user_error(exc, name, "reset()", None)) from exc
     plant, envelope, controller, sees = loop_parts(scn, controller)
+    layout = diagnostic_layout(type(controller).diagnostics, f"controller.type '{name}'")
     spc, spl = scn.steps_per_control, scn.steps_per_log
     control_per_log = spl // spc
     steps = scn.steps
-    log = Log.allocate(min(log_rows(scn), buffer_rows), scn.n, plant.n_wheels, plant.n_panels)
+    log = Log.allocate(min(log_rows(scn), buffer_rows), scn.n, plant.n_wheels, plant.n_panels, layout)
+    referee = Referee(scn.graph, envelope, scn.x_init)
     follow = store is not None or bool(sinks)  # a file or a viewer follows the run: drain on wall time too
     store = MemoryStore() if store is None else store
     state = LoopState()
@@ -227,9 +329,10 @@ def run(scn: Scenario, controller: Controller | None = None, quiet: bool = True,
             path.step(k, t, k % control_per_log == 0)
         except EnvelopeBreach as exc:
             _halt(state, "breach", str(exc), exc.t)
-            state.breach_xi = abs(exc.xi)
         except Diverged as exc:
             _halt(state, "diverged", str(exc), t)
+        except ControllerError as exc:
+            _halt(state, "error", str(exc), t)
         except KeyboardInterrupt:
             _halt(state, "interrupted", "interrupted by the user (Ctrl-C)", t)
         except Exception as exc:
@@ -239,10 +342,10 @@ def run(scn: Scenario, controller: Controller | None = None, quiet: bool = True,
 
     if hasattr(controller, "kernels"):  # the native callback, no Python per call
         path: Any = CompiledPeriod(controller, plant, scn.graph, scn.x_init, sees, dt_c, imp, log, control_per_log,
-                                   hardware_blocks(plant, scn))
+                                   referee, hardware_blocks(plant, scn))
         installed = path.installed()
     else:
-        path = PythonPeriod(controller, scn, envelope, sees, imp, plant, log)
+        path = PythonPeriod(controller, scn, referee, sees, imp, plant, log, name)
         installed = control_callback(callback)
     progress = Progress(scn.duration, quiet)
     targets: list[Any] = [store, *sinks]
@@ -279,7 +382,7 @@ def run(scn: Scenario, controller: Controller | None = None, quiet: bool = True,
                 plant.step(chunk)
                 done += chunk
                 if isinstance(path, CompiledPeriod):
-                    _native_halt(state, controller, *path.sync())
+                    _native_halt(state, controller, path, name, *path.sync())
                 if mujoco_warnings and not state.halted:
                     _halt(state, "diverged", f"MuJoCo: {mujoco_warnings[0]}", done * scn.timestep)
                 if not state.halted and not np.all(np.isfinite(plant.data.qvel)):
@@ -303,19 +406,19 @@ def run(scn: Scenario, controller: Controller | None = None, quiet: bool = True,
     if state.end_time is None:
         state.end_time = done * scn.timestep
     if isinstance(path, CompiledPeriod):
-        figures, first_outside = path.effort()
-        saturated = path.saturated_periods()
+        figures, saturated = path.effort(), path.saturated_periods()
     else:
-        figures, first_outside = dict(zip(EFFORT, (float(v) for v in path.acc), strict=True)), path.first_outside
-        saturated = path.hw.saturated_periods
-    if state.status == "breach":
-        figures["max_abs_xi"] = max(figures["max_abs_xi"], state.breach_xi)
-        first_outside = state.end_time
+        figures, saturated = dict(zip(EFFORT, (float(v) for v in path.acc), strict=True)), path.hw.saturated_periods
+    judged = referee.figures()
+    figures.update(max_abs_xi=judged["max_abs_xi"], max_xi_disagreement=judged["max_xi_disagreement"])
+    reference, reproducible = controller_reference(type(controller)) if name != scn.controller.type else (name, True)
     # c_i of eq. (5): agent i's target attitude is x0 - c_i.
     series = store.finish({"theta": scn.theta.copy(), "theta_names": np.array(THETA_NAMES),
                            "formation": scn.graph.formation_offsets()})
-    loop = {"figures": figures, "first_outside": first_outside, "steps": done, "wall_time_s": wall,
-            "end_time": state.end_time, "controller": controller_name(controller), "backend": controller.backend,
+    loop = {"figures": figures, "first_outside": judged["first_outside"], "steps": done, "wall_time_s": wall,
+            "end_time": state.end_time, "controller": reference, "reproducible": reproducible,
+            "backend": controller.backend, "leader_access": scn.controller.leader_access,
+            "leader_agents": [int(i) + 1 for i in np.flatnonzero(sees)], "exchange_rounds": int(controller.rounds),
             "faults": imp.report(), "mujoco_warnings": mujoco_warnings[:10]}
     if plant.wheels is not None:  # control periods in which the allocation clipped / zeroed some wheel
         loop["wheel_saturation_s"] = {"torque": float(saturated[0]) * dt_c, "speed": float(saturated[1]) * dt_c}
@@ -323,14 +426,13 @@ def run(scn: Scenario, controller: Controller | None = None, quiet: bool = True,
     return RunResult(state.status, state.message, series, loop)
 
 
-def _native_halt(state: LoopState, controller: Any, code: int, t: float) -> None:
+def _native_halt(state: LoopState, controller: Any, path: CompiledPeriod, name: str, code: int, t: float) -> None:
     """The status of a halt the native callback recorded (code OK: none)."""
     if code == BREACH:
         exc = controller.breach(t)
         _halt(state, "breach", str(exc), exc.t)
-        state.breach_xi = abs(exc.xi)
     elif code == NONFINITE:
-        _halt(state, "diverged", f"non-finite torque at t = {t:.6f} s", t)
+        _halt(state, "diverged", nonfinite_message(path.commanded(), t, name), t)
     elif code == LOG_FULL:
         _halt(state, "error", f"log buffer full at t = {t:.6f} s (it is drained before every chunk)", t)
     elif code == UNSCHEDULED:

@@ -23,15 +23,18 @@ def neighbourhood_error_into(x: Array, x_dot: Array, nb_x: Array, nb_x_dot: Arra
                              offsets: Array, a0: Array, offsets0: Array, x0: Array, x0_dot: Array, e: Array,
                              e_dot: Array) -> None:
     """Eq. (3) e_i = sum_j a_ij (x_i - x_j + c_ij) + a_i0 (x_i - x0 + c_i0) and its rate (offsets are
-    constant), into ``e`` and ``e_dot`` (N, 3); nb_* are the received rows (E, 3), x0 rows (N, 3)."""
+    constant), into ``e`` and ``e_dot`` (N, 3); nb_* are the received rows (E, 3), x0 rows (N, 3), read
+    only where a_i0 > 0."""
     for i in range(x.shape[0]):
         for c in range(3):
             acc = accd = 0.0
             for k in range(ptr[i], ptr[i + 1]):
                 acc += weight[k] * ((x[i, c] - nb_x[k, c]) + offsets[k, c])
                 accd += weight[k] * (x_dot[i, c] - nb_x_dot[k, c])
-            e[i, c] = acc + a0[i] * ((x[i, c] - x0[i, c]) + offsets0[i, c])
-            e_dot[i, c] = accd + a0[i] * (x_dot[i, c] - x0_dot[i, c])
+            if a0[i] != 0.0:  # an agent without the leader has NaN rows for it
+                acc += a0[i] * ((x[i, c] - x0[i, c]) + offsets0[i, c])
+                accd += a0[i] * (x_dot[i, c] - x0_dot[i, c])
+            e[i, c], e_dot[i, c] = acc, accd
 
 
 def neighbourhood_error(graph: Graph, x: Array, x_dot: Array, nb_x: Array, nb_x_dot: Array, weight: Array,

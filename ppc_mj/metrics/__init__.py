@@ -128,7 +128,11 @@ def _last_estimate(r: Run) -> Array | None:
 
 # --- the run and its set-up ---------------------------------------------------------------------------
 for _name, _fn in (("scenario", lambda r: r.scn.name), ("controller", lambda r: r.result.loop["controller"]),
+                   ("reproducible", lambda r: r.result.loop["reproducible"]),
                    ("backend", lambda r: r.result.loop["backend"]), ("n_agents", lambda r: r.scn.n),
+                   ("leader_access", lambda r: r.result.loop["leader_access"]),
+                   ("leader_agents", lambda r: r.result.loop["leader_agents"]),
+                   ("exchange_rounds", lambda r: r.result.loop["exchange_rounds"]),
                    ("duration", lambda r: r.scn.duration), ("steps", lambda r: r.result.loop["steps"]),
                    ("wall_time_s", lambda r: r.result.loop["wall_time_s"])):
     METRICS.add(_name, Metric(_name, "", "run", _name.replace("_", " "), _fn))
@@ -155,20 +159,26 @@ def _end(r: Run) -> float | None:
     return r.result.loop["end_time"]
 
 
-# --- the envelope -------------------------------------------------------------------------------------
-@metric("envelope_violated", "", "control", "some |e_ij| >= rho_ij at a control instant")
+# --- the envelope, judged by the referee on the true state (loop.referee) ----------------------------
+@metric("envelope_violated", "", "control", "some true |e_ij| >= rho_ij at a control instant")
 def _violated(r: Run) -> bool:
-    return bool(r.result.status == "breach" or r.result.loop["first_outside"] is not None)
+    return r.result.loop["first_outside"] is not None
 
 
-@metric("first_violation_time", "s", "control", "first control instant with some |e_ij| >= rho_ij")
+@metric("first_violation_time", "s", "control", "first control instant with some true |e_ij| >= rho_ij")
 def _first(r: Run) -> float | None:
     return r.result.loop["first_outside"]
 
 
-@metric("max_abs_xi", "", "control", "max over the run, agents and axes of |e_ij| / rho_ij")
+@metric("max_abs_xi", "", "control", "max over the run, agents and axes of the true |e_ij| / rho_ij")
 def _max_xi(r: Run) -> float:
     return _fig(r, "max_abs_xi")
+
+
+@metric("max_xi_disagreement", "", "control",
+        "max over the run, agents and axes of |reported xi_ij - true xi_ij| (None: the controller reports no xi)")
+def _disagreement(r: Run) -> float | None:
+    return _fig(r, "max_xi_disagreement")
 
 
 @metric("final_max_abs_error", "", "log", "max_ij |e_ij| at the last logged sample")

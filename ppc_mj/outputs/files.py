@@ -26,6 +26,8 @@ import yaml
 
 from ..controllers.base import DIAGNOSTICS
 from ..errors import PPCError, ResourceError
+from ..loop.log import series_name
+from ..loop.referee import TRUTH
 from ..loop.runner import BUFFER_ROWS, RunResult
 from ..maths.attitude import Array
 from ..maths.model import THETA_NAMES
@@ -70,12 +72,12 @@ CONSTANTS = ("theta", "theta_names", "formation")  # series without a row axis (
 NPZ_MAX_BYTES = 64 * 2**20  # series up to this size are also written as timeseries.npz (60 s at 100 Hz: 8 MB)
 
 
-def _row_shapes(scn: Scenario) -> dict[str, tuple[int, ...]]:
-    """Each per-row series and the shape of one row, in the order of the run's series (the hardware's last,
-    when the scenario has it)."""
+def _row_shapes(scn: Scenario, diagnostics: Mapping[str, int]) -> dict[str, tuple[int, ...]]:
+    """Each per-row series and the shape of one row, in the order of the run's series (the referee's e, rho,
+    xi, then the controller's ``diagnostics`` layout; the hardware's last, when the scenario has it)."""
     n, hw = scn.n, scn.hardware
-    shapes = {"omega": (n, 3), "u": (n, 3), **{k: (n, w) for k, w in DIAGNOSTICS.items()}, "q": (n, 3), "t": (),
-              "q_leader": (3,)}
+    shapes = {"omega": (n, 3), "u": (n, 3), **{k: (n, w) for k, w in TRUTH.items()},
+              **{series_name(k): (n, w) for k, w in diagnostics.items()}, "q": (n, 3), "t": (), "q_leader": (3,)}
     if hw.wheels is not None:
         shapes.update(wheel_speed=(n, len(hw.wheels.axes)), wheel_torque=(n, len(hw.wheels.axes)))
     if hw.panels is not None:
@@ -88,14 +90,15 @@ class SeriesFile:
     (SWMR), so the file holds every row up to the last block whatever stops the process. The run's
     constants (theta, theta_names, formation) are written when the file is opened: SWMR adds no dataset later."""
 
-    def __init__(self, path: Path, scn: Scenario, chunk_rows: int = BUFFER_ROWS) -> None:
+    def __init__(self, path: Path, scn: Scenario, chunk_rows: int = BUFFER_ROWS,
+                 diagnostics: Mapping[str, int] = DIAGNOSTICS) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path, self.rows = path, 0
         try:
             self.file = h5py.File(path, "w", libver="latest", track_order=True)
         except OSError as exc:
             raise PPCError(f"{path}: cannot write the series there ({exc})") from None
-        self.shapes = _row_shapes(scn)
+        self.shapes = _row_shapes(scn, diagnostics)
         for name, shape in self.shapes.items():
             self.file.create_dataset(name, shape=(0, *shape), maxshape=(None, *shape), chunks=(chunk_rows, *shape),
                                      dtype="f8", fillvalue=np.nan)

@@ -30,7 +30,6 @@ from typing import Any
 import numpy as np
 
 from ..errors import PPCError
-from ..loop.log import HARDWARE_SERIES
 from ..maths.attitude import Array, mrp_to_quat, wxyz_to_xyzw
 from ..maths.formation import target_attitude
 from ..maths.model import MODEL_PATH, THETA_NAMES
@@ -188,6 +187,12 @@ def hardware_series(scn: Any) -> list[str]:
         ([] if hw.panels is None else ["panel_deflection"])
 
 
+# Series with views of their own (e and rho are the referee's, from the true state); every other per-agent
+# series (the hardware's, the controller's reported xi, its declared diagnostics) is plotted per agent and
+# component under its name.
+SHOWN = {"q", "omega", "u", "e", "rho", "xi", "theta_hat", "reported_e", "reported_rho", "tau"}
+
+
 class Recorder:
     """Writes one run to a Rerun stream: the static scene and styles once, then rows as columns."""
 
@@ -249,8 +254,8 @@ class Recorder:
     def send_rows(self, t: Array, quat: Array, q_leader: Array, e: Array, rho: Array, u: Array,
                   theta_hat: Array, hardware: dict[str, Array] | None = None) -> None:
         """Rows (one per logged instant t) of the attitudes (N, 4 wxyz), the leader's MRP, e, rho, u (N, 3)
-        and theta_hat (N, 6); ``hardware``: wheel speeds, wheel torques, panel deflections (N, K) by series
-        name, one plot per wheel or panel."""
+        and theta_hat (N, 6); ``hardware``: other per-agent series (N, K) by name (wheel speeds and torques,
+        panel deflections, the reported xi, declared diagnostics), one plot per component."""
         if len(t) == 0:
             return
         for i in range(self.n):
@@ -283,7 +288,7 @@ class Recorder:
         """All rows of a finished run's series (runner.simulate's RunResult.series)."""
         s = series
         self.send_rows(s["t"], mrp_to_quat(s["q"]), s["q_leader"], s["e"], s["rho"], s["u"], s["theta_hat"],
-                       {k: s[k] for k in HARDWARE_SERIES if k in s})
+                       {k: s[k] for k in s if k not in SHOWN and np.ndim(s[k]) == 3})
 
     def send_start(self, feas: Any) -> None:
         """What is known before the first sample: the feasibility prediction, as a text log entry at t = 0."""

@@ -33,6 +33,7 @@ from .fields import (
 )
 
 INTEGRATOR_NAMES = tuple(INTEGRATORS)
+LEADER_ACCESS = ("graph", "all")  # what the scenario grants a controller of the leader; default first
 INERTIA_KEYS = ("xx", "yy", "zz", "xy", "xz", "yz")  # THETA_NAMES order
 # Allowed ranges of the scenario's physical quantities (errors give the key path and the range).
 MAX_SPACECRAFT = 1000  # the loop benchmark goes to 600
@@ -258,6 +259,9 @@ class Controller(Section):
     backend: Annotated[str, *checked(_backend, {"type": "string"})] | None = Field(
         None, description="One of the type's backends (default: its preferred one)")
     gains: Annotated[dict[str, Any], *checked(_gains, {"type": ["object", "null"]})] = {}
+    leader_access: Choice(LEADER_ACCESS) = Field(LEADER_ACCESS[0], description=(
+        "Who knows the virtual leader: 'graph', the agents with a_i0 > 0, or 'all', every agent (granted "
+        "to a controller whose law needs it, and recorded with the results)"))
     performance: Performance = Performance()
     initial_estimate: InitialEstimate = InitialEstimate()
 

@@ -33,7 +33,7 @@ import yaml
 
 from ..api import load_scenario, scenario_from_dict, simulate
 from ..controllers import controller_type, registered
-from ..errors import EXIT_OK, PPCError, ScenarioError
+from ..errors import EXIT_EARLY, EXIT_OK, PPCError, ScenarioError
 from ..metrics import METRICS, TRANSIENT, evaluate, rms_after
 from ..outputs.files import RUNS, atomic_write_bytes, output_dir, run_lock, save, write_json
 from ..provenance import provenance
@@ -49,7 +49,7 @@ COLUMNS = (  # (key, header, format) of the printed comparison table
     ("rms_error_after_transient", "RMS e", ".3g"), ("max_norm_u_B", "max|u|", ".3g"),
     ("control_effort", "int|u|^2dt", ".3g"), ("torque_total_variation", "TV(u)", ".3g"),
 )
-DEFINITIONS = {"envelope_respected": "|e_ij(t)| < rho_ij(t) at every control instant of the whole run",
+DEFINITIONS = {"envelope_respected": "the run completed and the true |e_ij(t)| < rho_ij(t) at every control instant",
                **{k: METRICS.get(k, "metric").definition for k in ("first_violation_time", "max_abs_xi",
                   "settling_time", "rms_error_after_transient", "max_norm_u_B", "control_effort",
                   "torque_total_variation")}}
@@ -125,7 +125,8 @@ def comparison_row(scn: Scenario, result: Any, transient: float = TRANSIENT) -> 
     figures = evaluate(scn, result, result.extra["feasibility"], ["settling_time"])
     return {
         "scenario": scn.name, "controller": scn.controller.type, "status": result.status,
-        "end_time": m["end_time"], "envelope_respected": not m["envelope_violated"],
+        "end_time": m["end_time"],
+        "envelope_respected": result.status == "completed" and not m["envelope_violated"],
         "first_violation_time": m["first_violation_time"], "max_abs_xi": m["max_abs_xi"],
         "settling_time": figures["settling_time"], "rms_error_after_transient": rms_after(result.series, transient),
         **{k: m[k] for k in ("max_norm_u_B", "control_effort", "torque_total_variation")},
@@ -190,6 +191,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
     print(format_table(report["rows"]))
     print(f"RMS e after t >= {args.transient:g} s; TV(u) = total variation of the torque. Results in {out}/ "
           "(comparison.json and one folder per run)")
+    early = [f"{r['scenario']}/{r['controller']}: {r['status']}" for r in report["rows"] if r["status"] != "completed"]
+    if early:
+        print(f"error: {len(early)} run(s) did not complete ({'; '.join(early)}); none of them counts as inside",
+              file=sys.stderr)
+        return EXIT_EARLY
     return EXIT_OK
 
 
