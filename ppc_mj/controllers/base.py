@@ -11,9 +11,11 @@ Every period, for all N agents at once (rows are agents, vectorise across them):
 2. ``command(t, measurement, inbox, leader)`` returns the body torque per agent and, optionally,
    diagnostics for the log (e, rho, xi, tau, theta_hat).
 
-``leader`` holds x0, x0_dot, x0_ddot only in the rows of agents with leader access; the other rows are 0.
+``leader`` holds x0, x0_dot, x0_ddot only in the rows of agents with leader access; the other rows are
+not to be read (``ppc-mj check-controller`` fills them with NaN, so a controller that reads them shows it).
 Locality (agent i's command depends only on its own measurement and the inbox rows of edges into i) is
-each controller's contract; ``tests/test_controllers.py`` checks it for every registered controller.
+each controller's contract; ``ppc-mj check-controller`` (``studies.contract``) checks it, with the shapes,
+finiteness, determinism and ``reset()`` of the output, for any controller a scenario can name.
 """
 
 from __future__ import annotations

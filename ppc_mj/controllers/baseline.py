@@ -43,8 +43,9 @@ class BaselineController(Controller):
         graph, w = self.setup.graph, inbox.weight
         d = segment_sum(w, graph) + graph.a0
         inv = np.divide(1.0, d, out=np.zeros_like(d), where=d > 0)[:, None]
-        rates = segment_sum(w[:, None] * inbox["x_dot"], graph) + graph.a0[:, None] * leader.x0_dot
-        accels = segment_sum(w[:, None] * inbox["qr_ddot"], graph) + graph.a0[:, None] * leader.x0_ddot
+        a0, sees = graph.a0[:, None], graph.a0[:, None] > 0  # rows without leader access are not read
+        rates = segment_sum(w[:, None] * inbox["x_dot"], graph) + np.where(sees, a0 * leader.x0_dot, 0.0)
+        accels = segment_sum(w[:, None] * inbox["qr_ddot"], graph) + np.where(sees, a0 * leader.x0_ddot, 0.0)
         return inv * (rates - lam * e), inv * (accels - lam * e_dot)
 
     @staticmethod

@@ -30,8 +30,10 @@ def neighbourhood_error_into(x: Array, x_dot: Array, nb_x: Array, nb_x_dot: Arra
             for k in range(ptr[i], ptr[i + 1]):
                 acc += weight[k] * ((x[i, c] - nb_x[k, c]) + offsets[k, c])
                 accd += weight[k] * (x_dot[i, c] - nb_x_dot[k, c])
-            e[i, c] = acc + a0[i] * ((x[i, c] - x0[i, c]) + offsets0[i, c])
-            e_dot[i, c] = accd + a0[i] * (x_dot[i, c] - x0_dot[i, c])
+            if a0[i] != 0.0:  # an agent without leader access does not read its (NaN) leader row
+                acc += a0[i] * ((x[i, c] - x0[i, c]) + offsets0[i, c])
+                accd += a0[i] * (x_dot[i, c] - x0_dot[i, c])
+            e[i, c], e_dot[i, c] = acc, accd
 
 
 def neighbourhood_error(graph: Graph, x: Array, x_dot: Array, nb_x: Array, nb_x_dot: Array, weight: Array,
