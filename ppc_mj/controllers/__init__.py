@@ -67,11 +67,16 @@ def scenario_schema(sweep: bool = False) -> str:
     return schema_text(controller_sections(), sweep)
 
 
+def controller_setup(scn: Any, envelope: Envelope) -> tuple[type[Controller], ControllerSetup]:
+    """The class a scenario's controller section names and the setup it is built from (nothing built yet)."""
+    cls, gains, options = check_controller(scn.controller)
+    return cls, ControllerSetup(scn.n, scn.graph, cls.leader_access(scn.graph, options), scn.control_period,
+                                gains, options, AttitudeModel(NOMINAL_THETA), scn.controller.theta_hat0, envelope)
+
+
 def build_controller(scn: Any, envelope: Envelope) -> Controller:
     """The controller a scenario asks for, built from its setup."""
-    cls, gains, options = check_controller(scn.controller)
-    setup = ControllerSetup(scn.n, scn.graph, cls.leader_access(scn.graph, options), scn.control_period, gains,
-                            options, AttitudeModel(NOMINAL_THETA), scn.controller.theta_hat0, envelope)
+    cls, setup = controller_setup(scn, envelope)
     return cls(setup)
 
 

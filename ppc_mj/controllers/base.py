@@ -121,6 +121,11 @@ class Controller(ABC):
     def __init__(self, setup: ControllerSetup) -> None:
         self.setup = setup
 
+    def reset(self) -> None:
+        """Restore the state the controller was built with (a subclass keeping more than its constructor
+        sets up overrides this)."""
+        type(self).__init__(self, self.setup)
+
     def option(self, key: str) -> str:
         """The value of ``controller.<key>``: as written, else the first of its declared values."""
         return self.setup.options.get(key, self.options[key][0])
