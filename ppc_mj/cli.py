@@ -1,8 +1,9 @@
 """Command line: ``ppc-mj run|validate|...`` (also ``python -m ppc_mj``).
 
-Exit codes: 0 the command did its job (a run completed, whatever its metrics), 2 bad input (also a run
-that would not fit in memory or on disk, or an output folder another run is writing into), 3 a run
-ended early (breach, divergence, controller error), 130 interrupted.
+Exit codes: 0 the command did its job (a run completed, whatever its metrics), 1 a check of
+``check-controller`` failed, 2 bad input (also a run that would not fit in memory or on disk, or an output
+folder another run is writing into), 3 a run ended early (breach, divergence, controller error), 130
+interrupted.
 """
 
 from __future__ import annotations
@@ -22,11 +23,11 @@ from .outputs import budget, figures, recording
 from .outputs.files import default_output, output_dir, run_lock
 from .scenario.analysis import feasibility
 from .scenario.faults import Impairments
-from .studies import compare, sweep
+from .studies import compare, contract, sweep
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_EARLY", "EXIT_INTERRUPTED", "EXIT_OK", "build_parser", "main"]
 # Modules that add sub-commands of their own through ``register(subparsers)``.
-COMMAND_MODULES = (sweep, recording, figures, compare)
+COMMAND_MODULES = (sweep, recording, figures, compare, contract)
 
 
 def _scenario_args(p: argparse.ArgumentParser) -> None:

@@ -21,8 +21,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from ..controllers import build_controller, controller_name
-from ..controllers.base import DIAGNOSTICS, Command, Controller, Inbox, LeaderView
-from ..errors import ControllerError, Diverged, EnvelopeBreach
+from ..controllers.base import DIAGNOSTICS, Controller, Inbox, LeaderView
+from ..errors import Diverged, EnvelopeBreach
 from ..maths.attitude import Array, omega_to_qdot, quat_to_mrp
 from ..maths.envelope import Envelope
 from ..maths.formation import neighbourhood_error
@@ -36,6 +36,7 @@ from .compiled import CompiledPeriod
 from .layout import BREACH, LOG_FULL, NONFINITE, RAISED, UNSCHEDULED, clock, next_instant
 from .log import DW, EFFORT, Log, MemoryStore, SeriesStore, accumulate_into, write_hardware_row_into, write_row_into
 from .network import Network
+from .probe import command_torque
 from .progress import Progress
 from .sensors import Sensors
 
@@ -144,14 +145,8 @@ class PythonPeriod:
     def _checked(self, cmd: Any, t: float) -> Array:
         """The command's body torque as (N, 3) floats and its diagnostics into the log row; a controller that
         returns anything else ends the run with a message naming controller.type."""
-        n, name = self.scn.n, self.scn.controller.type
-        if not isinstance(cmd, Command):
-            raise ControllerError(f"controller.type '{name}': command() returned {type(cmd).__name__}, not a "
-                                  "ppc_mj.Command")
-        u_B = np.asarray(cmd.u_B, dtype=float)
-        if u_B.shape != (n, 3):
-            raise ControllerError(f"controller.type '{name}': Command.u_B has shape {list(u_B.shape)}, expected "
-                                  f"[{n}, 3] (one body torque per agent)")
+        n = self.scn.n
+        u_B = command_torque(cmd, n, self.scn.controller.type)
         col = 0
         for key, width in DIAGNOSTICS.items():
             value = cmd.diagnostics.get(key)
@@ -159,7 +154,7 @@ class PythonPeriod:
             col += width
         if "xi" not in cmd.diagnostics:
             self._yardstick(t)
-        return np.ascontiguousarray(u_B)
+        return u_B
 
     def _yardstick(self, t: float) -> None:
         """e, rho and xi of a controller that reports none: eq. (3) on the true attitudes and rates."""

@@ -1,0 +1,137 @@
+"""One control period of a controller on a given state, without the physics: the loop's own sensor and
+network blocks (noiseless, lossless, no delay) and the leader view, with NaN in the rows of agents without
+leader access. ``ppc-mj check-controller`` (``studies.contract``) probes controllers with it.
+
+Whatever the controller raises comes back as a ``ControllerRaised`` naming the phase (constructor,
+broadcast round r, command, reset) and the line of the controller's own code it came from; a command or
+broadcast of the wrong form is a ``ControllerError`` saying what was expected.
+"""
+
+from __future__ import annotations
+
+import inspect
+import sysconfig
+import traceback
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+
+from ..controllers.base import Command, Controller, ControllerSetup, Inbox, LeaderView, Measurement
+from ..errors import ControllerError
+from ..maths.attitude import Array
+from ..scenario.build import Scenario
+from .network import Network
+from .sensors import Sensors
+
+T = TypeVar("T")
+PACKAGE = Path(__file__).resolve().parents[1]
+# Frames in these folders are the libraries a controller calls, not its own code.
+LIBRARIES = tuple(Path(p).resolve() for p in {sysconfig.get_paths()[k] for k in ("stdlib", "purelib", "platlib")})
+
+
+class ControllerRaised(ControllerError):
+    """The controller's own code raised during ``phase``; ``where`` is its file and line."""
+
+    def __init__(self, phase: str, exc: BaseException, where: str) -> None:
+        self.phase, self.exc, self.where = phase, exc, where
+        super().__init__(f"{phase} raised {type(exc).__name__}: {exc} ({where})")
+
+
+@dataclass(frozen=True)
+class Period:
+    """What one probed period gave: the measurement, each round's broadcasts and the command."""
+
+    meas: Measurement
+    broadcasts: list[dict[str, Array]]  # per exchange round: name -> (N, k)
+    command: Command
+    u_B: Array  # (N, 3) floats
+
+
+def user_line(exc: BaseException, cls: type) -> str:
+    """``file:line`` of the frame that raised, as the controller's author knows it: the last frame in the
+    class's own file, else the last outside this package and the installed libraries, else the last."""
+    frames = traceback.extract_tb(exc.__traceback__)
+    if not frames:
+        return "no traceback"
+    try:
+        own = Path(inspect.getsourcefile(cls) or "").resolve()
+    except TypeError:
+        own = None
+
+    def path(f: traceback.FrameSummary) -> Path:
+        return Path(f.filename).resolve()
+
+    mine = [f for f in frames if path(f) == own]
+    outside = [f for f in frames if not path(f).is_relative_to(PACKAGE)
+               and not any(path(f).is_relative_to(lib) for lib in LIBRARIES)]
+    frame = (mine or outside or frames)[-1]
+    return f"{frame.filename}:{frame.lineno}"
+
+
+def guarded(phase: str, cls: type, call: Callable[..., T], *args: Any) -> T:
+    """``call(*args)``; an exception from it becomes a ControllerRaised naming ``phase`` and the line."""
+    try:
+        return call(*args)
+    except Exception as exc:
+        raise ControllerRaised(phase, exc, user_line(exc, cls)) from exc
+
+
+def build(cls: type[Controller], setup: ControllerSetup) -> Controller:
+    """``cls(setup)``, with an exception from the constructor named as such."""
+    return guarded("the constructor", cls, cls, setup)
+
+
+def command_torque(cmd: Any, n: int, name: str) -> Array:
+    """The command's body torque as (N, 3) floats; anything else is a ControllerError naming ``name``
+    (the controller.type)."""
+    if not isinstance(cmd, Command):
+        raise ControllerError(f"controller.type '{name}': command() returned {type(cmd).__name__}, not a "
+                              "ppc_mj.Command")
+    u_B = np.asarray(cmd.u_B, dtype=float)
+    if u_B.shape != (n, 3):
+        raise ControllerError(f"controller.type '{name}': Command.u_B has shape {list(u_B.shape)}, expected "
+                              f"[{n}, 3] (one body torque per agent)")
+    return np.ascontiguousarray(u_B)
+
+
+def broadcast_rows(sent: Any, n: int, round: int) -> dict[str, Array]:
+    """A round's broadcast as float arrays (N, k); anything else is a ControllerError saying so."""
+    if not isinstance(sent, Mapping):
+        raise ControllerError(f"broadcast round {round} returned {type(sent).__name__}, not a mapping of "
+                              "name -> (N, k) array")
+    rows = {}
+    for key, value in sent.items():
+        a = np.asarray(value, dtype=float)
+        if a.ndim != 2 or a.shape[0] != n:
+            raise ControllerError(f"broadcast round {round}: '{key}' has shape {list(a.shape)}, expected [{n}, k] "
+                                  "(one row per agent)")
+        rows[key] = a
+    return rows
+
+
+def leader_view(scn: Scenario, sees: Array, t: float) -> LeaderView:
+    """The leader at ``t`` in the rows of agents that see it, NaN in the others."""
+    mask = np.asarray(sees, dtype=bool)[:, None]
+    x0, x0_dot, x0_ddot = (np.where(mask, v, np.nan) for v in scn.leader.evaluate(t))
+    return LeaderView(x0, x0_dot, x0_ddot, mask[:, 0])
+
+
+def probe_period(controller: Controller, scn: Scenario, quat: Array, omega: Array, t: float = 0.0) -> Period:
+    """One control period of ``controller`` at time ``t`` on attitudes ``quat`` (N, 4, wxyz) and body rates
+    ``omega`` (N, 3): sensors (MRP branch nearest scn.x_init), every exchange round through the network,
+    then the command. The controller's state advances as in the loop; the physics is not stepped."""
+    cls, n = type(controller), scn.n
+    meas = Sensors(scn.x_init).read(np.ascontiguousarray(quat, dtype=float), np.ascontiguousarray(omega, dtype=float))
+    leader = leader_view(scn, controller.setup.leader_access, t)
+    network = Network(scn.graph)
+    inbox = Inbox(network.ones)
+    broadcasts = []
+    for r in range(controller.rounds):
+        sent = guarded(f"broadcast round {r}", cls, controller.broadcast, r, t, meas, inbox, leader)
+        broadcasts.append(broadcast_rows(sent, n, r))
+        inbox = network.exchange(r, broadcasts[-1], None, inbox)
+    cmd = guarded("command", cls, controller.command, t, meas, inbox, leader)
+    return Period(meas, broadcasts, cmd, command_torque(cmd, n, scn.controller.type))
