@@ -1,5 +1,6 @@
-"""The controller interface: locality for every registered controller (and the example template),
-controllers from outside the package, and the errors a broken one gives."""
+"""The controller interface: the contract (locality, shapes, determinism, reset) for every registered
+controller and the example template, controllers from outside the package, and the errors a broken one
+gives."""
 
 from __future__ import annotations
 
@@ -14,9 +15,9 @@ from conftest import paper_raw
 
 import ppc_mj
 from ppc_mj.controllers import build_controller, registered
-from ppc_mj.controllers.base import Inbox, LeaderView, Measurement
 from ppc_mj.errors import ControllerError, ScenarioError
 from ppc_mj.scenario.build import initial_envelope
+from ppc_mj.studies.contract import check_contract
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = f"{ROOT / 'examples' / 'pd_consensus.py'}:PDConsensus"
@@ -27,56 +28,20 @@ VARIANTS = [("chung2009", {"velocity_feedforward": "none"}), ("smc", {"feedforwa
 CASES = [(k, b, {}) for k, b in TYPES] + [(k, None, o) for k, o in VARIANTS]
 
 
-def one_period(ctrl, meas: Measurement, leader: LeaderView, graph) -> np.ndarray:
-    """Every exchange round delivered edge by edge (no delay), then the command."""
-    inbox = Inbox(np.ones(len(graph.src)))
-    for r in range(ctrl.rounds):
-        sent = ctrl.broadcast(r, 0.3, meas, inbox, leader)
-        inbox = Inbox(inbox.weight, {**inbox.fields, **{k: np.asarray(v)[graph.src] for k, v in sent.items()}})
-    return ctrl.command(0.3, meas, inbox, leader).u_B
-
-
-def upstream(graph, i: int, hops: int) -> set[int]:
-    """Agents whose broadcasts can reach agent i within ``hops`` exchange rounds (i included)."""
-    reach = {i}
-    for _ in range(hops):
-        reach |= {int(graph.src[k]) for j in list(reach) for k in range(graph.ptr[j], graph.ptr[j + 1])}
-    return reach
-
-
 @pytest.mark.parametrize(("kind", "backend", "options"), CASES,
                          ids=[f"{k.rpartition(':')[2]}-{b}{''.join(f'-{v}' for v in o.values())}" for k, b, o in CASES])
-def test_non_neighbour_state_leaves_command_bit_identical(kind: str, backend: str | None, options: dict):
-    """Perturbing the measured state of an agent that cannot reach agent i within the controller's
-    exchange rounds leaves u_B,i bit-identical (and perturbing an in-neighbour changes it: the test bites)."""
+def test_every_controller_keeps_the_contract(kind: str, backend: str | None, options: dict):
+    """The checks ``ppc-mj check-controller`` runs pass for every registered controller, its variants and
+    the example template: among them, moving an agent that cannot reach agent i within the controller's
+    exchange rounds leaves u_B,i bit-identical; and moving an in-neighbour changes it (the check bites)."""
     raw = paper_raw(2)  # directed ring: agent i hears agent i-1 only
     raw["controller"] = {"type": kind, **({"backend": backend} if backend else {}), **options,
                          "performance": {"rho0": 3.0, "rho_inf": 0.2}}
-    scn = ppc_mj.scenario_from_dict(raw)
-    rng = np.random.default_rng(4)
-    x = 0.2 * rng.normal(size=(scn.n, 3))
-    x_dot = 0.1 * rng.normal(size=(scn.n, 3))
-    x0 = scn.leader.evaluate(0.3)
-    sees = scn.graph.a0[:, None]
-    leader = LeaderView(x0[0] * sees, x0[1] * sees, x0[2] * sees, scn.graph.a0 > 0)
-
-    def torques(xp: np.ndarray) -> np.ndarray:
-        ctrl = build_controller(scn, initial_envelope(scn))
-        return one_period(ctrl, Measurement(xp, x_dot, np.zeros_like(x)), leader, scn.graph)
-
-    base = torques(x)
-    i = 3
-    ctrl_rounds = build_controller(scn, initial_envelope(scn)).rounds
-    far = [m for m in range(scn.n) if m not in upstream(scn.graph, i, ctrl_rounds)]
-    assert far, "the graph is too small for this controller's exchange rounds"
-    for m in far:
-        xp = x.copy()
-        xp[m] += 0.05
-        assert np.array_equal(torques(xp)[i], base[i]), f"agent {m + 1} reached agent {i + 1}"
-    near = int(scn.graph.src[scn.graph.ptr[i]])
-    xp = x.copy()
-    xp[near] += 0.05
-    assert not np.array_equal(torques(xp)[i], base[i])
+    results = check_contract(ppc_mj.scenario_from_dict(raw))
+    assert [r.line() for r in results if not r.passed] == []
+    locality = next(r for r in results if r.name == "locality").details
+    assert locality["pairs"] > 0
+    assert locality["in_neighbour_felt"] == locality["agents_with_in_neighbours"] == 6
 
 
 def _scenario_file(tmp_path: Path, controller: dict) -> Path:
