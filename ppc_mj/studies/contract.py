@@ -272,7 +272,7 @@ def cmd_check_controller(args: argparse.Namespace) -> int:
         scn = contract_scenario(args.type, load_scenario(args.scenario).raw, args.scenario.resolve().parent)
     cls = controller_class(scn.controller)
     rounds = f"{cls.rounds} exchange round{'s' if cls.rounds != 1 else ''}"
-    print(f"checking {scn.controller.type} (class {cls.__qualname__}, backend {cls.backend}, {rounds}) on {scn.name}")
+    print(f"checking {args.type} (class {cls.__qualname__}, backend {cls.backend}, {rounds}) on {scn.name}")
     print(state_line(scn, args.seed))
     results = check_contract(scn, args.seed)
     for result in results:
