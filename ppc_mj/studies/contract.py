@@ -105,13 +105,16 @@ def reachable(graph: Graph, rounds: int) -> Array:
 
 
 def same_bits(a: Array, b: Array) -> Array:
-    """Per row (agent), whether two float arrays are bit-identical (NaN included)."""
+    """Per row (agent), whether two float arrays are bit-identical (NaN included; no row is if the shapes
+    differ)."""
     a, b = np.ascontiguousarray(a, dtype=float), np.ascontiguousarray(b, dtype=float)
+    if a.shape != b.shape:
+        return np.zeros(len(a), dtype=bool)
     return np.all((a.view(np.int64) == b.view(np.int64)).reshape(len(a), -1), axis=1)
 
 
 def agents(rows: Array) -> str:
-    """Agent numbers (1-based) of the True rows, as a list in words."""
+    """Agent numbers (1-based) of the True rows, comma-separated."""
     return ", ".join(str(i + 1) for i in np.flatnonzero(rows))
 
 
@@ -155,7 +158,7 @@ def _outputs(period: Period) -> list[tuple[str, Array]]:
 def check_shapes(p: Probe) -> Check:
     period, n = p.first, p.scn.n
     sent = "; ".join(f"round {r}: " + (", ".join(f"{k} {tuple(v.shape)}" for k, v in s.items()) or "nothing")
-                     for r, s in enumerate(period.broadcasts))
+                     for r, s in enumerate(period.broadcasts)) or "none"
     diag = period.command.diagnostics
     if not isinstance(diag, Mapping):
         return Check("shapes", False, f"Command.diagnostics is {type(diag).__name__}, not a mapping of name -> array")
@@ -184,9 +187,12 @@ def check_finite(p: Probe) -> Check:
 
 
 def check_determinism(p: Probe) -> Check:
-    differ = [f"{name} of agent(s) {agents(~same_bits(a, b))}"
-              for (name, a), (_, b) in zip(_outputs(p.first), _outputs(p.second), strict=True)
-              if not same_bits(a, b).all()]
+    first, second = dict(_outputs(p.first)), dict(_outputs(p.second))
+    if list(first) != list(second):
+        return Check("determinism", False, f"two fresh instances given the same inputs broadcast different fields: "
+                     f"{list(first)[1:]} and {list(second)[1:]}")
+    differ = [f"{name} of agent(s) {agents(~same_bits(a, second[name]))}" for name, a in first.items()
+              if not same_bits(a, second[name]).all()]
     if differ:
         return Check("determinism", False, "two fresh instances given the same inputs differ: " + "; ".join(differ))
     return Check("determinism", True, "two fresh instances given the same inputs give bit-identical u_B and "
