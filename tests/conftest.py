@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -115,3 +117,20 @@ def baseline_inputs():
     x0 = np.array([0.3, -0.2, 0.5])
     theta_hat0 = PAPER_THETA * (1.0 + rng.uniform(-0.5, 0.5, (6, 6)))
     return x, xd, x0, x0d[0], x0dd[0], theta_hat0
+
+
+# --- the example controller installed as a distribution ------------------------------------------
+@pytest.fixture
+def example_entry_point(tmp_path: Path, monkeypatch) -> str:
+    """examples/pd_consensus.py installed on sys.path as package ``pdpkg``, which registers ``PDConsensus``
+    in the entry-point group ppc_mj.controllers as ``pd``; returns that name."""
+    site = tmp_path / "site"
+    (site / "pdpkg").mkdir(parents=True)
+    example = Path(__file__).resolve().parents[1] / "examples" / "pd_consensus.py"
+    (site / "pdpkg" / "__init__.py").write_text(example.read_text())
+    info = site / "pdpkg-1.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: pdpkg\nVersion: 1.0\n")
+    (info / "entry_points.txt").write_text("[ppc_mj.controllers]\npd = pdpkg:PDConsensus\n")
+    monkeypatch.syspath_prepend(str(site))
+    return "pd"

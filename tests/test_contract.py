@@ -184,16 +184,8 @@ def test_probe_gives_the_loops_first_command():
     assert np.array_equal(period.u_B, result.series["u"][0])
 
 
-def test_module_and_entry_point_names_are_checked(capsys, tmp_path: Path, monkeypatch):
+def test_module_and_entry_point_names_are_checked(capsys, example_entry_point: str):
     """'package.module:Class' and an entry-point name reach the same checks as a file."""
-    site = tmp_path / "site"
-    (site / "pdpkg").mkdir(parents=True)
-    (site / "pdpkg" / "__init__.py").write_text((ROOT / "examples" / "pd_consensus.py").read_text())
-    info = site / "pdpkg-1.0.dist-info"
-    info.mkdir()
-    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: pdpkg\nVersion: 1.0\n")
-    (info / "entry_points.txt").write_text("[ppc_mj.controllers]\npd = pdpkg:PDConsensus\n")
-    monkeypatch.syspath_prepend(str(site))
-    for kind in ("pdpkg:PDConsensus", "pd"):
+    for kind in ("pdpkg:PDConsensus", example_entry_point):
         code, lines, _ = check(capsys, kind)
         assert code == 0 and list(lines) == list(CHECKS), kind

@@ -79,17 +79,9 @@ def test_example_from_a_module(tmp_path: Path, monkeypatch):
     assert ppc_mj.simulate(scn).status == "completed"
 
 
-def test_example_from_an_entry_point(tmp_path: Path, monkeypatch):
+def test_example_from_an_entry_point(tmp_path: Path, example_entry_point: str):
     """A name registered in the entry-point group ppc_mj.controllers by an installed distribution."""
-    site = tmp_path / "site"
-    (site / "pdpkg").mkdir(parents=True)
-    (site / "pdpkg" / "__init__.py").write_text((ROOT / "examples" / "pd_consensus.py").read_text())
-    info = site / "pdpkg-1.0.dist-info"
-    info.mkdir()
-    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: pdpkg\nVersion: 1.0\n")
-    (info / "entry_points.txt").write_text("[ppc_mj.controllers]\npd = pdpkg:PDConsensus\n")
-    monkeypatch.syspath_prepend(str(site))
-    scn = ppc_mj.load_scenario(_scenario_file(tmp_path, {"type": "pd"}))
+    scn = ppc_mj.load_scenario(_scenario_file(tmp_path, {"type": example_entry_point}))
     assert ppc_mj.simulate(scn).status == "completed"
 
 
