@@ -38,7 +38,7 @@ class Network:
 
     def exchange(self, round: int, sent: Mapping[str, Array], weight: Array | None, inbox: Inbox) -> Inbox:
         """Deliver round ``round``'s broadcasts; returns ``inbox`` with the delivered fields added."""
-        rows = [self._rows(round, key, v) for key, v in sent.items()]
+        rows = list(self.rows(round, sent).values())
         if round not in self._rings:
             widths = [r.shape[1] for r in rows]
             history = np.zeros((self.delay + 1, self.graph.n, sum(widths)))
@@ -58,15 +58,20 @@ class Network:
             c += w
         return Inbox(self.ones if weight is None else weight, fields)
 
-    def _rows(self, round: int, key: str, value: Array) -> Array:
-        """A broadcast value as (N, k) floats: one row per agent, else a ControllerError naming the key."""
-        n = self.graph.n
-        try:
-            a = np.asarray(value, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise ControllerError(f"controller.type '{self.name}': broadcast round {round} key '{key}' is not an "
-                                  f"array of numbers ({exc})") from None
-        if a.ndim not in (1, 2) or a.shape[0] != n or a.size == 0:
-            raise ControllerError(f"controller.type '{self.name}': broadcast round {round} key '{key}' has shape "
-                                  f"{list(a.shape)}, expected [{n}, k] (one row per agent) or [{n}]")
-        return a.reshape(n, -1)
+    def rows(self, round: int, sent: Mapping[str, Array]) -> dict[str, Array]:
+        """A round's broadcast as (N, k) floats per key: one row per agent, else a ControllerError naming the
+        key and the shape expected."""
+        n, who = self.graph.n, f"controller.type '{self.name}': broadcast round {round}"
+        if not isinstance(sent, Mapping):
+            raise ControllerError(f"{who} returned {type(sent).__name__}, not a mapping of name -> (N, k) array")
+        out = {}
+        for key, value in sent.items():
+            try:
+                a = np.asarray(value, dtype=float)
+            except (TypeError, ValueError) as exc:
+                raise ControllerError(f"{who} key '{key}' is not an array of numbers ({exc})") from None
+            if a.ndim not in (1, 2) or a.shape[0] != n or a.size == 0:
+                raise ControllerError(f"{who} key '{key}' has shape {list(a.shape)}, expected [{n}, k] (one row "
+                                      f"per agent) or [{n}]")
+            out[key] = a.reshape(n, -1)
+        return out

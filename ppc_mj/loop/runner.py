@@ -12,9 +12,7 @@ that goes wrong ends with a status, never an exception.
 
 from __future__ import annotations
 
-import sysconfig
 import time
-import traceback
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,8 +21,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from ..controllers import controller_class, controller_reference, controller_setup, leader_sees
-from ..controllers.base import DIAGNOSTICS, Command, Controller, Inbox, LeaderView
-from ..errors import ControllerError, Diverged, EnvelopeBreach, PPCError
+from ..controllers.base import DIAGNOSTICS, Controller, Inbox
+from ..errors import ControllerError, Diverged, EnvelopeBreach
 from ..maths.attitude import Array
 from ..maths.envelope import Envelope
 from ..maths.model import THETA_NAMES, inertia_from_theta
@@ -47,6 +45,7 @@ from .log import (
     write_row_into,
 )
 from .network import Network
+from .probe import command_torque, guarded, leader_view
 from .progress import Progress
 from .referee import TW, Referee, compare_reported, judge, truth_row_into
 from .sensors import Sensors
@@ -54,7 +53,6 @@ from .sensors import Sensors
 BUFFER_ROWS = 1024  # log rows held in memory between two drains (10 s of series at 100 Hz)
 ROWS_PER_CHUNK = 1  # a chunk is one log period, and its first control instant the only log instant in it
 FLUSH_PERIOD = 0.5  # [s] of wall time between two drains at most, so files and viewers follow the run
-PACKAGE_DIR = str(Path(__file__).resolve().parents[1])  # frames below it are the testbed's, not the user's
 
 
 class SeriesSink(Protocol):
@@ -102,7 +100,7 @@ class PythonPeriod:
         self.sensors = Sensors(scn.x_init)
         self.network = Network(scn.graph, imp.delay_controls, name)
         self.referee = referee
-        self.sees = np.asarray(sees, dtype=bool)[:, None]
+        self.sees = np.asarray(sees, dtype=bool)
         self.acc, self.u_prev = np.zeros(len(EFFORT)), np.zeros((n, 3))
         self.diag = np.full((n, sum(log.diagnostics.values())), np.nan)
         self.truth = np.zeros((n, TW))
@@ -126,15 +124,14 @@ class PythonPeriod:
                          plant.data.xfrc_applied)
         meas = (self.sensors.read(plant.quat, plant.omega, imp.att_noise[j], imp.rate_noise[j]) if active
                 else self.sensors.read(plant.quat, plant.omega))
-        sees = self.sees
-        leader = LeaderView(np.where(sees, row[0:3], np.nan), np.where(sees, row[3:6], np.nan),
-                            np.where(sees, row[6:9], np.nan), sees[:, 0])
+        leader = leader_view(self.sees, row)
         weight = imp.edge_weight[j] if active else None
         inbox = Inbox(self.network.ones if weight is None else weight)
         for r in range(c.rounds):
-            sent = self._user(f"broadcast (round {r})", t, c.broadcast, r, t, meas, inbox, leader)
+            sent = guarded(f"broadcast round {r}", type(c), c.broadcast, r, t, meas, inbox, leader, name=self.name, t=t)
             inbox = self.network.exchange(r, sent, weight, inbox)
-        u_B = self.u_B = self._checked(self._user("command", t, c.command, t, meas, inbox, leader), t)
+        u_B = self.u_B = self._checked(guarded("command", type(c), c.command, t, meas, inbox, leader, name=self.name,
+                                               t=t), t)
         compare_reported(R, self.diag[:, REPORTED_XI])
         alive = imp.alive[j] if active else self.ones
         if hw.wheels:
@@ -158,27 +155,11 @@ class PythonPeriod:
                                         *self.log.hardware_arrays())
             self.log.rows += 1
 
-    def _user(self, phase: str, t: float, fn: Callable[..., Any], *args: Any) -> Any:
-        """``fn(*args)``, a method of the controller; an exception from it becomes a ControllerError naming the
-        controller, the phase, t and the user's file and line (the envelope breach of a law is not one)."""
-        try:
-            return fn(*args)
-        except (PPCError, KeyboardInterrupt):
-            raise
-        except Exception as exc:
-            raise ControllerError(user_error(exc, self.name, phase, t)) from exc
-
     def _checked(self, cmd: Any, t: float) -> Array:
         """The command's body torque as (N, 3) floats and its diagnostics into the log row; a controller that
         returns anything else ends the run with a message naming the controller."""
         n, name, layout = self.scn.n, self.name, self.log.diagnostics
-        if not isinstance(cmd, Command):
-            raise ControllerError(f"controller.type '{name}': command() returned {type(cmd).__name__}, not a "
-                                  "ppc_mj.Command")
-        u_B = np.asarray(cmd.u_B, dtype=float)
-        if u_B.shape != (n, 3):
-            raise ControllerError(f"controller.type '{name}': Command.u_B has shape {list(u_B.shape)}, expected "
-                                  f"[{n}, 3] (one body torque per agent)")
+        u_B = command_torque(cmd, n, name)
         undeclared = sorted(set(cmd.diagnostics) - set(layout))
         if undeclared:
             raise ControllerError(f"controller.type '{name}': Command.diagnostics has {undeclared}, which the "
@@ -196,31 +177,7 @@ class PythonPeriod:
                                           f"{list(value.shape)}, expected [{n}, {width}] ({width} per agent)")
                 self.diag[:, col:col + width] = value.reshape(n, width)
             col += width
-        return np.ascontiguousarray(u_B)
-
-
-def user_error(exc: BaseException, name: str, phase: str, t: float | None) -> str:
-    """What a controller's own exception says: the controller as written, the phase, t and the last frame
-    of the traceback in the user's code (outside this package), else the last frame."""
-    when = "" if t is None else f" at t = {t:.6f} s"
-    return (f"controller.type '{name}': {phase}{when} raised {type(exc).__name__}: {exc} "
-            f"({user_frame(exc)})")
-
-
-def user_frame(exc: BaseException) -> str:
-    """``file:line`` of the last traceback frame outside ppc_mj and the installed libraries (a user's own
-    file), else outside ppc_mj, else the last frame."""
-    frames = traceback.extract_tb(exc.__traceback__)
-    libraries = {str(Path(p).resolve()) for p in (sysconfig.get_paths()["stdlib"], sysconfig.get_paths()["purelib"],
-                                                     sysconfig.get_paths()["platlib"])}
-    outside = [f for f in frames if not _under(f.filename, PACKAGE_DIR)]
-    own = [f for f in outside if not any(_under(f.filename, lib) for lib in libraries)]
-    frame = (own or outside or frames or [None])[-1]
-    return "no traceback" if frame is None else f"{frame.filename}:{frame.lineno}"
-
-
-def _under(filename: str, folder: str) -> bool:
-    return str(Path(filename).resolve()).startswith(folder.rstrip("/") + "/")
+        return u_B
 
 
 def nonfinite_message(u_B: Array, t: float, name: str) -> str:
@@ -244,12 +201,7 @@ def loop_parts(scn: Scenario, controller: Controller | None = None,
     if controller is None:
         cls = controller_class(scn.controller)
         setup = controller_setup(scn, envelope)
-        try:
-            controller = cls(setup)
-        except PPCError:
-            raise
-        except Exception as exc:
-            raise ControllerError(user_error(exc, scn.controller.type, "constructor", None)) from exc
+        controller = guarded("the constructor", cls, cls, setup, name=scn.controller.type)
     return plant, envelope, controller, leader_sees(scn)
 
 
@@ -302,10 +254,7 @@ def run(scn: Scenario, controller: Controller | None = None, quiet: bool = True,
         raise ValueError(f"buffer_rows must be at least {ROWS_PER_CHUNK} (one chunk's log rows), not {buffer_rows}")
     name = run_name(scn, controller)
     if controller is not None:  # an instance runs from the state it was built with, every time
-        try:
-            controller.reset()
-        except Exception as exc:
-            raise ControllerError(user_error(exc, name, "reset()", None)) from exc
+        guarded("reset()", type(controller), controller.reset, name=name)
     plant, envelope, controller, sees = loop_parts(scn, controller)
     layout = diagnostic_layout(type(controller).diagnostics, f"controller.type '{name}'")
     spc, spl = scn.steps_per_control, scn.steps_per_log
