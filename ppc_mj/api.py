@@ -6,7 +6,7 @@ a saved run back. The command line is a thin layer over these.
     result = ppc_mj.simulate(scn)
     print(result.status, result.metrics["max_abs_xi"])
 
-Without ``out`` the series are held in memory (about 1.4 kB a logged row for six spacecraft); with
+Without ``out`` the series are held in memory (about 1.8 kB a logged row for six spacecraft); with
 ``out=DIR`` they stream to DIR/timeseries.h5 as the run goes, memory stays flat whatever the duration,
 ``result.series`` reads each series from that file when asked, and the run folder is written there.
 

@@ -144,7 +144,8 @@ def _rtf(r: Run) -> float | None:
     return r.result.loop["steps"] * r.scn.timestep / wall if wall > 0 else None
 
 
-@metric("status", "", "run", "completed, breach, diverged, error or interrupted")
+@metric("status", "", "run", "completed, breach (the controller's own barrier became undefined: PPC), diverged, "
+        "error or interrupted")
 def _status(r: Run) -> str:
     return r.result.status
 
