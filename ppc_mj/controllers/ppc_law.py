@@ -14,6 +14,7 @@ import numba
 import numpy as np
 
 from ..maths.attitude import Array
+from ..maths.envelope import envelope_rho
 from ..maths.kernels import JIT, Z_entries, Z_inv_entries
 
 
@@ -31,6 +32,7 @@ def reference_velocity(e: Array, e_dot: Array, rho: Array, rho_dot: Array, kp: f
 
 
 _reference_velocity = numba.njit(inline="always", **JIT)(reference_velocity)  # the same function, for scalars
+_envelope_rho = numba.njit(inline="always", **JIT)(envelope_rho)
 
 
 @numba.njit(**JIT)
@@ -43,7 +45,7 @@ def envelope_velocity_into(e: Array, e_dot: Array, span: Array, rho_inf: float, 
     best, worst, nan_seen = -1.0, 0, False
     for i in range(e.shape[0]):
         for c in range(3):
-            r = span[i, c] * f + rho_inf
+            r = _envelope_rho(span[i, c], rho_inf, f)
             r_dot = -decay * span[i, c] * f
             x, v_d[i, c], v_d_dot[i, c] = _reference_velocity(e[i, c], e_dot[i, c], r, r_dot, kp)
             rho[i, c], xi[i, c] = r, x

@@ -124,7 +124,6 @@ def period(F: Array, L: Array, R: Array, quat: Array, omega: Array, speed: Array
     n, ne, bw = h[H_N], h[H_E], h[H_BW]
     impaired = h[H_IMPAIRED] != 0
     lead = h[T_LEAD] + 9 * j
-    judge(R, quat, omega, L[lead:lead + 9], t)  # the referee sees the instant before the controller acts
     if h[H_GRAVITY] != 0:
         disturb_into(quat, L[h[O_J]:h[O_J] + 9 * n].reshape((n, 3, 3)), t, L[h[O_ALT]], MU_EARTH, R_EARTH,
                      h[h[O_BUS]:h[O_BUS] + n], region(L, h[O_TAUB], n, 3), region(L, h[O_TAUW], n, 3), xfrc)
@@ -134,6 +133,7 @@ def period(F: Array, L: Array, R: Array, quat: Array, omega: Array, speed: Array
                    x_dot, omega_B)
     else:
         sense_into(quat, omega, x, x, False, x, x_dot, omega_B)
+    judge(R, quat, omega, x, x_dot, L[lead:lead + 9], t)  # the referee sees the instant before the controller acts
     send, inbox = region(L, h[O_SEND], n, bw), region(L, h[O_INBOX], ne, bw)
     broadcast(F, x, x_dot, send)
     c = h[H_COUNT]

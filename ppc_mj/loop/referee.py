@@ -27,9 +27,9 @@ from ..maths.kernels import JIT, region
 from .sensors import sense_into
 
 # Integer header of R: sizes and the offsets of its regions.
-(H_N, H_E, O_SRC, O_PTR, O_OFFSETS, O_A0, O_OFFSETS0, O_SPAN, O_ENV, O_X, O_XD, O_W, O_NBX, O_NBXD, O_X0, O_X0D,
- O_ONES, O_E, O_EDOT, O_RHO, O_XI, O_FIG) = range(22)
-HEADER = 22
+(H_N, H_E, H_SENSE, O_SRC, O_PTR, O_OFFSETS, O_A0, O_OFFSETS0, O_SPAN, O_ENV, O_X, O_XD, O_W, O_NBX, O_NBXD, O_X0,
+ O_X0D, O_ONES, O_E, O_EDOT, O_RHO, O_XI, O_FIG) = range(23)
+HEADER = 23
 E_RHO_INF, E_DECAY = range(2)  # the envelope's scalars
 # The referee's running figures: max |xi|, the first instant outside (-1: none), the largest
 # |reported xi - true xi| (-1: the controller reported no xi).
@@ -43,14 +43,16 @@ _envelope_rho = numba.njit(inline="always", **JIT)(envelope_rho)  # the same fun
 class Referee:
     """The yardstick of one run: the graph, the envelope and the truth's MRP branch, in the buffer ``R``."""
 
-    def __init__(self, graph: Graph, envelope: Envelope, x_init: Array) -> None:
+    def __init__(self, graph: Graph, envelope: Envelope, x_init: Array, sense: bool = True) -> None:
+        """``sense``: the referee reads the true attitudes itself; without it (no impairment between the truth
+        and the sensors) it takes the sensors' reading, which is then the truth bit for bit."""
         n, ne = graph.n, len(graph.src)
         sizes = {O_SRC: ne, O_PTR: n + 1, O_OFFSETS: 3 * ne, O_A0: n, O_OFFSETS0: 3 * n, O_SPAN: 3 * n, O_ENV: 2,
                  O_X: 3 * n, O_XD: 3 * n, O_W: 3 * n, O_NBX: 3 * ne, O_NBXD: 3 * ne, O_X0: 3 * n, O_X0D: 3 * n,
                  O_ONES: ne, O_E: 3 * n, O_EDOT: 3 * n, O_RHO: 3 * n, O_XI: 3 * n, O_FIG: len(FIGURES)}
         R = self.R = np.zeros(HEADER + sum(sizes.values()))
         h = R.view(np.int64)
-        h[H_N], h[H_E] = n, ne
+        h[H_N], h[H_E], h[H_SENSE] = n, ne, int(sense)
         o = HEADER
         for slot, size in sizes.items():
             h[slot], o = o, o + size
@@ -78,15 +80,19 @@ class Referee:
 
 
 @numba.njit(**JIT)
-def judge(R: Array, quat: Array, omega: Array, lead: Array, t: float) -> None:
+def judge(R: Array, quat: Array, omega: Array, x_sensed: Array, x_dot_sensed: Array, lead: Array, t: float) -> None:
     """Eq. (3) e_i on the true attitudes (quat (N, 4) wxyz, as an MRP on the continuous branch) and rates
     (omega (N, 3)) with the scenario's graph and the true leader (lead: x0, x0_dot, ...), rho(t) of the
     scenario's envelope and xi = e / rho; updates the running max |xi| and the first instant outside
-    (some |xi_ij| >= 1, NaN included)."""
+    (some |xi_ij| >= 1, NaN included). A referee built without ``sense`` takes the MRP and its rate from
+    the sensors' noiseless reading of this instant (x_sensed, x_dot_sensed) instead of reading them again."""
     h = R.view(np.int64)
     n, ne = h[H_N], h[H_E]
-    x, x_dot, w = region(R, h[O_X], n, 3), region(R, h[O_XD], n, 3), region(R, h[O_W], n, 3)
-    sense_into(quat, omega, x, x, False, x, x_dot, w)  # the sensor block without its noise: the truth
+    if h[H_SENSE] != 0:
+        x, x_dot, w = region(R, h[O_X], n, 3), region(R, h[O_XD], n, 3), region(R, h[O_W], n, 3)
+        sense_into(quat, omega, x, x, False, x, x_dot, w)  # the sensor block without its noise: the truth
+    else:
+        x, x_dot = x_sensed, x_dot_sensed
     src = h[h[O_SRC]:h[O_SRC] + ne]
     nb_x, nb_x_dot = region(R, h[O_NBX], ne, 3), region(R, h[O_NBXD], ne, 3)
     x0, x0_dot = region(R, h[O_X0], n, 3), region(R, h[O_X0D], n, 3)
@@ -102,10 +108,11 @@ def judge(R: Array, quat: Array, omega: Array, lead: Array, t: float) -> None:
                              x0, x0_dot, e, e_dot)
     span, rho, xi = region(R, h[O_SPAN], n, 3), region(R, h[O_RHO], n, 3), region(R, h[O_XI], n, 3)
     env, fig = h[O_ENV], h[O_FIG]
+    rho_inf, f = R[env + E_RHO_INF], math.exp(-R[env + E_DECAY] * t)
     inside, top = True, 0.0
     for i in range(n):
         for c in range(3):
-            r = _envelope_rho(span[i, c], R[env + E_RHO_INF], R[env + E_DECAY], t)
+            r = _envelope_rho(span[i, c], rho_inf, f)
             rho[i, c], xi[i, c] = r, e[i, c] / r
             mag = abs(xi[i, c])
             if not mag < 1.0:

@@ -118,12 +118,13 @@ class PythonPeriod:
         c, imp, plant, hw, R = self.c, self.imp, self.plant, self.hw, self.referee.R
         active, j = imp.active, k - self.k0
         row = self.row = self.lead[j]
-        judge(R, plant.quat, plant.omega, row, t)  # the referee sees the instant before the controller acts
         if hw.gravity:
             disturb_into(plant.quat, hw.J, t, hw.altitude_km, MU_EARTH, R_EARTH, hw.bus_ids, hw.tau_B, hw.tau_W,
                          plant.data.xfrc_applied)
         meas = (self.sensors.read(plant.quat, plant.omega, imp.att_noise[j], imp.rate_noise[j]) if active
                 else self.sensors.read(plant.quat, plant.omega))
+        # The referee sees the instant before the controller acts.
+        judge(R, plant.quat, plant.omega, self.sensors.x, self.sensors.x_dot, row, t)
         leader = leader_view(self.sees, row)
         weight = imp.edge_weight[j] if active else None
         inbox = Inbox(self.network.ones if weight is None else weight)
@@ -216,8 +217,8 @@ def first_period(scn: Scenario, controller: Controller | None = None, hardware: 
     imp = Impairments(scn.faults, scn.graph, scn.n, scn.control_period, scn.seed)
     imp.chunk(np.zeros(1))
     log = Log.allocate(1, scn.n, plant.n_wheels, plant.n_panels, diagnostic_layout(type(ctrl).diagnostics))
-    path = PythonPeriod(ctrl, scn, Referee(scn.graph, initial_envelope(scn), scn.x_init), sees, imp, plant, log,
-                        run_name(scn, controller))
+    referee = Referee(scn.graph, initial_envelope(scn), scn.x_init, imp.measured)
+    path = PythonPeriod(ctrl, scn, referee, sees, imp, plant, log, run_name(scn, controller))
     path.load_chunk(0, leader_table(scn, np.zeros(1)))
     try:
         path.step(0, 0.0, False)
@@ -261,12 +262,12 @@ def run(scn: Scenario, controller: Controller | None = None, quiet: bool = True,
     control_per_log = spl // spc
     steps = scn.steps
     log = Log.allocate(min(log_rows(scn), buffer_rows), scn.n, plant.n_wheels, plant.n_panels, layout)
-    referee = Referee(scn.graph, envelope, scn.x_init)
     follow = store is not None or bool(sinks)  # a file or a viewer follows the run: drain on wall time too
     store = MemoryStore() if store is None else store
     state = LoopState()
     dt_c = scn.control_period
     imp = Impairments(scn.faults, scn.graph, scn.n, dt_c, scn.seed)
+    referee = Referee(scn.graph, envelope, scn.x_init, sense=imp.measured)
     schedule = clock(dt_c, scn.timestep)
 
     def callback(_m: Any, d: Any) -> None:

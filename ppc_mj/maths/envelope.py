@@ -14,9 +14,10 @@ DEFAULT_RHO0_FACTOR = 2.0  # rho_ij(0) = max(factor |e_ij(0)|, floor) unless giv
 DEFAULT_RHO0_FLOOR = 1.0
 
 
-def envelope_rho(span: ArrayLike, rho_inf: float, decay: float, t: ArrayLike) -> Array:
-    """rho(t) = span exp(-l t) + rho_inf with span = rho(0) - rho_inf (Section 3); NumPy and compiled alike."""
-    return span * np.exp(-decay * t) + rho_inf
+def envelope_rho(span: ArrayLike, rho_inf: float, f: ArrayLike) -> Array:
+    """rho(t) = span exp(-l t) + rho_inf (Section 3) from span = rho(0) - rho_inf and f = exp(-l t), which
+    a caller evaluating many envelopes at one t computes once; NumPy and compiled alike."""
+    return span * f + rho_inf
 
 
 @dataclass(frozen=True)
@@ -29,8 +30,8 @@ class Envelope:
 
     def rho(self, t: ArrayLike) -> Array:
         """rho(t), shape t.shape + (N, 3)."""
-        return envelope_rho(self.rho0 - self.rho_inf, self.rho_inf, self.decay,
-                            np.asarray(t, dtype=float)[..., None, None])
+        return envelope_rho(self.rho0 - self.rho_inf, self.rho_inf,
+                            np.exp(-self.decay * np.asarray(t, dtype=float))[..., None, None])
 
     def rho_dot(self, t: ArrayLike) -> Array:
         """d rho / dt, shape t.shape + (N, 3)."""

@@ -49,6 +49,7 @@ class Fault:
     key: ClassVar[str]
     section: ClassVar[Any]  # the type of ``faults.<key>`` in the scenario schema
     default: ClassVar[Any] = None  # its value where absent
+    measured: ClassVar[bool] = False  # whether it acts between the true state and what the sensors deliver
 
     @classmethod
     def build(cls, value: Any, ctx: FaultContext, path: str) -> Fault:
@@ -159,6 +160,7 @@ class SensorNoise(Fault):
     key: ClassVar[str] = "sensor_noise"
     section: ClassVar[Any] = Noise
     default: ClassVar[Any] = Noise()
+    measured: ClassVar[bool] = True
     attitude: float
     rate: float
 
@@ -332,6 +334,8 @@ class Impairments:
         for fault in faults.items.values():
             fault.static(self)
         self.active = any(f.active for f in faults.items.values())
+        # With none, the sensors deliver the true state bit for bit and the referee reuses their reading.
+        self.measured = any(f.measured and f.active for f in faults.items.values())
         self._tables(0)
 
     def _tables(self, count: int) -> None:
