@@ -388,8 +388,8 @@ def _native_halt(state: LoopState, controller: Any, path: CompiledPeriod, name: 
     elif code == UNSCHEDULED:
         _halt(state, "error", f"control instant t = {t:.6f} s fell outside the chunk it was scheduled in", t)
     elif code == RAISED:
-        _halt(state, "error", f"the compiled control period raised an exception at t = {t:.6f} s (numba "
-              "printed it above); run the controller's Python path to see it in full", t)
+        _halt(state, "error", f"controller.type '{name}': the compiled control period raised an exception at "
+              f"t = {t:.6f} s (numba printed it above); run the controller's Python path to see it in full", t)
 
 
 def _halt(state: LoopState, status: str, message: str, t: float) -> None:
