@@ -137,9 +137,10 @@ def loop_runner(scn: Scenario) -> Callable[[], tuple[float, float]]:
             if not marks:
                 marks.append(time.thread_time())
             step(plant, nstep)
+            marks.append(time.thread_time())
 
         with mock.patch.object(Plant, "step", timed_step):
-            result = api.simulate(scn, on_sample=lambda log, rows: marks.append(time.thread_time()))
+            result = api.simulate(scn)
         if result.status != "completed":
             raise SystemExit(f"{scn.name} {scn.controller.backend}: {result.status} ({result.message})")
         steps = result.metrics["steps"]

@@ -39,7 +39,7 @@ def test_injected_mj_forward_leaves_the_closed_loop_unchanged(monkeypatch, backe
     monkeypatch.setattr(Plant, "step", interrupted)
     injected = simulate(scenario_from_dict(raw))
     assert clean.status == injected.status == "completed"
-    assert len(extra) == 6 and extra[0] == pytest.approx(0.005)
+    assert len(extra) >= 2 and extra[0] == pytest.approx(0.005)  # chunks of one, then more, log periods
     for name in ("q", "omega", "u", "xi", "theta_hat"):
         np.testing.assert_array_equal(injected.series[name], clean.series[name], err_msg=name)
 

@@ -243,8 +243,8 @@ def test_1khz_with_paper_rho_inf_is_predicted_infeasible_and_breaches_near_the_p
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
 def test_mujoco_instability_ends_the_run_as_diverged_with_its_text(paper_scenario, monkeypatch, capfd):
     """A controller that commands an absurd (finite) torque after 0.2 s: MuJoCo flags the control as
-    unstable; the run ends "diverged" at that chunk with MuJoCo's own message, which is captured (not
-    printed, no MUJOCO_LOG.TXT) and kept in metrics.json."""
+    unstable; the run ends "diverged" at that instant with MuJoCo's own message, which is captured (not
+    printed, no MUJOCO_LOG.TXT) and kept in metrics.json, and no row is logged after it."""
     original = PPCController.command
 
     def absurd(self, t, *args, **kwargs):
@@ -257,7 +257,8 @@ def test_mujoco_instability_ends_the_run_as_diverged_with_its_text(paper_scenari
     result = simulate(scn)
     assert result.status == "diverged"
     assert result.message.startswith("MuJoCo: ") and "CTRL" in result.message
-    assert 0.2 < result.metrics["end_time"] <= 0.22
+    assert 0.2 < result.metrics["end_time"] <= 0.202
+    assert result.series["t"][-1] <= result.metrics["end_time"]
     assert result.metrics["mujoco_warnings"] and "unstable" in result.metrics["mujoco_warnings"][0]
     assert np.all(np.isfinite(result.series["q"]))
     assert "WARNING" not in capfd.readouterr().err

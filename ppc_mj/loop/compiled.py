@@ -196,6 +196,13 @@ class CompiledPeriod:
         self.log.rows = int(h[lay.H_ROWS])
         return int(h[lay.H_HALT]), float(self.L[h[lay.O_CLOCK] + lay.C_HALT_T])
 
+    def halt(self, code: int, t: float) -> None:
+        """Stop the callback from the next call on, recording ``code`` at time t (unless it halted before)."""
+        h = self.L.view(np.int64)
+        if h[lay.H_HALT] == lay.OK:
+            h[lay.H_HALT] = code
+            self.L[h[lay.O_CLOCK] + lay.C_HALT_T] = t
+
     def drained(self) -> None:
         """The log buffer was drained: the callback writes its next row at row 0 again."""
         self.L.view(np.int64)[lay.H_ROWS] = self.log.rows

@@ -27,7 +27,8 @@ NE = len(EFFORT)  # then the control period
 # The clock: dt_c, h, the time of the last callback, the next control instant k, the halt time.
 C_PERIOD, C_STEP, C_PREV, C_NEXT, C_HALT_T = range(5)
 CLOCK = 5
-OK, BREACH, NONFINITE, UNSCHEDULED, RAISED, LOG_FULL = 0, 1, 2, 3, 4, 5  # BREACH as the laws return it
+# BREACH as the laws return it; WARNED: MuJoCo warned (the runner's warning handler halts the callback).
+OK, BREACH, NONFINITE, UNSCHEDULED, RAISED, LOG_FULL, WARNED = 0, 1, 2, 3, 4, 5, 6
 
 # Addresses (and sizes) of one run's buffers, read by the native callback at every call: S_CW is the ctrl
 # width per agent (3 bus motors or W wheel motors), S_XFRC/S_NBODY mjData.xfrc_applied (nbody, 6), S_R/S_RLEN

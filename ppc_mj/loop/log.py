@@ -17,7 +17,7 @@ import numpy as np
 
 from ..controllers.base import DIAGNOSTICS
 from ..errors import ControllerError
-from ..maths.attitude import Array, quat_to_mrp
+from ..maths.attitude import Array, mrp_series
 from ..maths.kernels import JIT
 from .referee import TRUTH, TW
 
@@ -162,11 +162,7 @@ class Log:
     def trimmed(self, x_init: Array) -> dict[str, Array]:
         """The filled rows by series name, with the true attitude as a continuous MRP series."""
         r = self.rows
-        quat = self.quat[:r]
-        q = np.empty(quat.shape[:-1] + (3,))
-        ref = x_init
-        for k in range(r):
-            q[k] = ref = quat_to_mrp(quat[k], reference=ref)
+        q = mrp_series(self.quat[:r], x_init)
         out = {"omega": self.omega[:r], "u": self.u[:r]}
         c = 0
         for name, width in TRUTH.items():

@@ -3,10 +3,11 @@
 Per control period the blocks run in order: sensors -> (broadcast -> network) per exchange round ->
 controller -> actuators -> effort figures (and the log row at log instants). A controller that offers
 compiled kernels runs inside one compiled period (``loop.compiled``); any other runs through the
-Python path below; both call the same block functions. MuJoCo is stepped in chunks of one log period
-(at most one log row each); after a chunk the log buffer is drained into the run's store and sinks when
-it cannot take another chunk's row (or, when a file or viewer follows the run, FLUSH_PERIOD of wall time
-has passed), so memory does not grow with the duration. The drains count in the loop's wall time. A run
+Python path below; both call the same block functions. MuJoCo is stepped in chunks of whole log periods
+(both paths write the log rows at the log instants inside a chunk), as many as the log buffer has room for
+and about CHUNK_WALL of wall time takes; after a chunk the log buffer is drained into the run's store and
+sinks when it cannot take another row (or, when a file or viewer follows the run, FLUSH_PERIOD of wall
+time has passed), so memory does not grow with the duration. The drains count in the loop's wall time. A run
 that goes wrong ends with a status, never an exception.
 """
 
@@ -32,7 +33,16 @@ from ..scenario.build import Scenario, initial_envelope
 from ..scenario.faults import Impairments
 from .actuators import HardwareBlocks, actuate_into, actuate_wheels_into, disturb_into
 from .compiled import CompiledPeriod
-from .layout import BREACH, LOG_FULL, NONFINITE, RAISED, UNSCHEDULED, clock, next_instant
+from .layout import (
+    BREACH,
+    LOG_FULL,
+    NONFINITE,
+    RAISED,
+    UNSCHEDULED,
+    WARNED,
+    clock,
+    next_instant,
+)
 from .log import (
     EFFORT,
     REPORTED_XI,
@@ -51,7 +61,8 @@ from .referee import TW, Referee, compare_reported, judge, truth_row_into
 from .sensors import Sensors
 
 BUFFER_ROWS = 1024  # log rows held in memory between two drains (10 s of series at 100 Hz)
-ROWS_PER_CHUNK = 1  # a chunk is one log period, and its first control instant the only log instant in it
+ROWS_PER_CHUNK = 1  # the fewest log rows a chunk holds (whole log periods: each starts at a log instant)
+CHUNK_WALL = 0.05  # [s] of wall time a chunk aims at, so progress, Ctrl-C and followers' flushes stay prompt
 FLUSH_PERIOD = 0.5  # [s] of wall time between two drains at most, so files and viewers follow the run
 
 
@@ -249,7 +260,8 @@ def run(scn: Scenario, controller: Controller | None = None, quiet: bool = True,
         flush_period: float = FLUSH_PERIOD) -> RunResult:
     """Run a scenario's closed loop with its controller (or the instance given); never raises for a run
     that goes wrong (the status says so). The series go, block by block, to ``store`` (default: memory)
-    and to each of ``sinks``; ``on_sample(log, rows)`` sees the buffer after every chunk, before a drain.
+    and to each of ``sinks``; ``on_sample(log, rows)`` sees the buffer after every log period (chunks are then
+one log period each), before a drain.
     A store or sink that fails ends the run with status "error", the rows it took before kept."""
     if buffer_rows < ROWS_PER_CHUNK:
         raise ValueError(f"buffer_rows must be at least {ROWS_PER_CHUNK} (one chunk's log rows), not {buffer_rows}")
@@ -266,7 +278,7 @@ def run(scn: Scenario, controller: Controller | None = None, quiet: bool = True,
     store = MemoryStore() if store is None else store
     state = LoopState()
     dt_c = scn.control_period
-    imp = Impairments(scn.faults, scn.graph, scn.n, dt_c, scn.seed)
+    imp = Impairments(scn.faults, scn.graph, scn.n, dt_c, scn.seed, block=control_per_log)
     referee = Referee(scn.graph, envelope, scn.x_init, sense=imp.measured)
     schedule = clock(dt_c, scn.timestep)
 
@@ -320,11 +332,23 @@ def run(scn: Scenario, controller: Controller | None = None, quiet: bool = True,
             path.drained()
 
     wall0 = last_drain = time.perf_counter()
-    done = 0
-    with installed, captured_warnings() as mujoco_warnings:
+    done, rows = 0, ROWS_PER_CHUNK
+    def warned(text: str) -> None:
+        """MuJoCo warns from inside mj_step (a bad control, an acceleration it then resets the state for):
+        the run ends at that instant, before the callback logs another row."""
+        _halt(state, "diverged", f"MuJoCo: {text}", float(plant.data.time))
+        if isinstance(path, CompiledPeriod):
+            path.halt(WARNED, float(plant.data.time))
+
+    with installed, captured_warnings(warned) as mujoco_warnings:
         try:
             while done < steps and not state.halted:
-                chunk = min(spl, steps - done)
+                # Whole log periods, as many as the buffer has room for and CHUNK_WALL allows (one when
+                # on_sample inspects every row): Python runs once a chunk, not once a log period.
+                rows = ROWS_PER_CHUNK if on_sample is not None else max(ROWS_PER_CHUNK, min(rows,
+                                                                                        log.capacity - log.rows))
+                chunk = min(rows * spl, steps - done)
+                chunk_start = time.perf_counter()
                 k0 = done // spc
                 tk = (k0 + np.arange((chunk + spc - 1) // spc)) * dt_c
                 imp.chunk(tk)  # before load_chunk: the compiled path copies these tables
@@ -333,13 +357,12 @@ def run(scn: Scenario, controller: Controller | None = None, quiet: bool = True,
                 done += chunk
                 if isinstance(path, CompiledPeriod):
                     _native_halt(state, controller, path, name, *path.sync())
-                if mujoco_warnings and not state.halted:
-                    _halt(state, "diverged", f"MuJoCo: {mujoco_warnings[0]}", done * scn.timestep)
                 if not state.halted and not np.all(np.isfinite(plant.data.qvel)):
                     _halt(state, "diverged", "non-finite state", done * scn.timestep)
                 if on_sample is not None:
                     on_sample(log, log.rows)
                 now = time.perf_counter()
+                rows = max(ROWS_PER_CHUNK, min(2 * rows, int(rows * CHUNK_WALL / max(now - chunk_start, 1e-9))))
                 full = log.rows + ROWS_PER_CHUNK > log.capacity
                 if full or (follow and log.rows and now - last_drain >= flush_period):
                     drain()

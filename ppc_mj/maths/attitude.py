@@ -17,6 +17,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .kernels import nearer_branch_into
+
 Array = NDArray[np.float64]
 
 
@@ -97,6 +99,21 @@ def quat_to_mrp(quat_wxyz: ArrayLike, reference: ArrayLike | None = None) -> Arr
     ref = np.asarray(reference, dtype=float)
     closer = ~identity & (_dot(other - ref, other - ref) < _dot(q - ref, q - ref))
     return np.where(closer[..., None], other, q)
+
+
+def mrp_series(quat_wxyz: ArrayLike, reference: ArrayLike) -> Array:
+    """``quat_to_mrp`` along a sequence of rows (R, ..., 4): each row's branch nearest the row before, the
+    first nearest ``reference``; the branches of every row at once, the choice row by row compiled."""
+    quat = np.asarray(quat_wxyz, dtype=float)
+    q = quat_to_mrp(quat)
+    identity = _dot(q, q) == 0.0
+    other = shadow(np.where(identity[..., None], 1.0, q))
+    shape = q.shape
+    flat = (shape[0], int(np.prod(shape[1:-1], dtype=int)), 3)
+    out = np.empty(flat)
+    nearer_branch_into(q.reshape(flat), other.reshape(flat), identity.reshape(flat[:2]),
+                       np.asarray(reference, dtype=float).reshape(flat[1], 3), out)
+    return out.reshape(shape)
 
 
 def mrp_to_quat(q: ArrayLike) -> Array:

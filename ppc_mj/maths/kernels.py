@@ -75,3 +75,22 @@ def region(buf: Any, o: int, rows: int, cols: int) -> Any:
     a slice and reshape costs ~40 ns a view, and a control period takes some thirty; the bounds are those
     of the caller's layout."""
     return numba.carray(pointer(buf.ctypes.data + 8 * o), (rows, cols), np.float64)
+
+
+@numba.njit(**JIT)
+def nearer_branch_into(q: np.ndarray, other: np.ndarray, identity: np.ndarray, reference: np.ndarray,
+                       out: np.ndarray) -> None:
+    """Row by row along a sequence (R, N, 3): of each MRP q and its shadow ``other``, the one nearer the
+    row before (the first row: nearer ``reference``), never the identity's shadow; as
+    ``attitude.quat_to_mrp`` chooses for one row."""
+    for k in range(q.shape[0]):
+        for i in range(q.shape[1]):
+            if k == 0:
+                r0, r1, r2 = reference[i, 0], reference[i, 1], reference[i, 2]
+            else:
+                r0, r1, r2 = out[k - 1, i, 0], out[k - 1, i, 1], out[k - 1, i, 2]
+            a0, a1, a2 = other[k, i, 0] - r0, other[k, i, 1] - r1, other[k, i, 2] - r2
+            b0, b1, b2 = q[k, i, 0] - r0, q[k, i, 1] - r1, q[k, i, 2] - r2
+            closer = not identity[k, i] and a0 * a0 + a1 * a1 + a2 * a2 < b0 * b0 + b1 * b1 + b2 * b2
+            src = other if closer else q
+            out[k, i, 0], out[k, i, 1], out[k, i, 2] = src[k, i, 0], src[k, i, 1], src[k, i, 2]

@@ -298,12 +298,19 @@ def _time_offset(data: mujoco.MjData) -> int:
 
 
 @contextlib.contextmanager
-def captured_warnings() -> Iterator[list[str]]:
+def captured_warnings(then: Callable[[str], None] | None = None) -> Iterator[list[str]]:
     """Collect MuJoCo's warning texts instead of letting it print them (and write MUJOCO_LOG.TXT), so a
-    run can report them in its status; the previous handler is restored however the block ends."""
+    run can report them in its status, and call ``then(text)`` as each arrives (inside mj_step); the
+    previous handler is restored however the block ends."""
     previous = mujoco.get_mju_user_warning()
     messages: list[str] = []
-    mujoco.set_mju_user_warning(messages.append)
+
+    def handler(text: str) -> None:
+        messages.append(text)
+        if then is not None:
+            then(text)
+
+    mujoco.set_mju_user_warning(handler)
     try:
         yield messages
     finally:

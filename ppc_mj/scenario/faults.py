@@ -173,11 +173,15 @@ class SensorNoise(Fault):
         return bool(self.attitude or self.rate)
 
     def chunk(self, imp: Impairments, t: Array) -> None:
-        size = (len(t), imp.n, 3)
-        if self.attitude:
-            imp.att_noise = imp.rng.normal(scale=self.attitude, size=size)
-        if self.rate:
-            imp.rate_noise = imp.rng.normal(scale=self.rate, size=size)
+        # Drawn block by block (imp.block instants: a log period in a run), attitude then rate, so that the
+        # noise of a run does not depend on how many log periods its chunks hold.
+        step = imp.block or len(t)
+        for a in range(0, len(t), step):
+            size = (min(step, len(t) - a), imp.n, 3)
+            if self.attitude:
+                imp.att_noise[a:a + size[0]] = imp.rng.normal(scale=self.attitude, size=size)
+            if self.rate:
+                imp.rate_noise[a:a + size[0]] = imp.rng.normal(scale=self.rate, size=size)
 
     def report(self, imp: Impairments) -> dict[str, Any]:
         return {"sensor_noise": {"attitude": self.attitude, "rate": self.rate}}
@@ -324,8 +328,11 @@ class Impairments:
     """Per-control-instant tables of a chunk, filled by the faults: attitude and rate noise (C, N, 3),
     edge weights (C, E), live actuators (C, N); and the run's link delay in control periods."""
 
-    def __init__(self, faults: Faults, graph: Graph, n: int, control_period: float, seed: int) -> None:
-        self.faults, self.graph, self.n, self.dt = faults, graph, n, control_period
+    def __init__(self, faults: Faults, graph: Graph, n: int, control_period: float, seed: int,
+                 block: int | None = None) -> None:
+        """``block``: control instants per draw of the random faults (a run's log period), so that the draws
+        do not depend on the chunks' lengths; None: one draw per chunk."""
+        self.faults, self.graph, self.n, self.dt, self.block = faults, graph, n, control_period, block
         # A stream of its own, so switching noise on does not change the initial conditions.
         self.rng = np.random.default_rng([seed, 0x5E45])
         self.edges = FaultContext(n, graph, control_period).edge_index()
