@@ -26,7 +26,10 @@ the feasibility estimate (scenario.analysis.feasibility, dense eigenvalues of N 
 computed once for N = 6 and reused, and each size's compiled MuJoCo model is built once and given a
 fresh MjData per run (building the N = 600 model takes ~10 s).
 
-Run: python benchmarks/bench_loop.py [--rounds R] [--sizes 6 60 600] [--json PATH] [--faithful]
+``--scenario2`` runs scenarios/scenario2_1khz.yaml as shipped (60 s, RK4 1 ms, control at 1 kHz) and
+compares the run's own loop wall time with its bare RK4 steps.
+
+Run: python benchmarks/bench_loop.py [--rounds R] [--sizes 6 60 600] [--json PATH] [--faithful] [--scenario2]
 """
 
 from __future__ import annotations
@@ -68,6 +71,8 @@ from ppc_mj.scenario.build import Scenario, initial_envelope
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO1 = ROOT / "scenarios" / "scenario1.yaml"
+SCENARIO2 = ROOT / "scenarios" / "scenario2_1khz.yaml"
+SCENARIO2_TARGET = 1.3  # a whole 1 kHz run of scenario 2 against its bare RK4 steps
 SETUPS = {"Euler 5us": {"timestep": 5e-6, "integrator": "Euler", "control_rate": 2e5},
           "RK4 1ms": {"timestep": 1e-3, "integrator": "RK4", "control_rate": 1e3}}
 BACKENDS = ("fast", "reference")
@@ -244,15 +249,17 @@ def recording_case(n: int) -> dict[str, Any] | None:
     return {"n": n, "fixed_s": cost[100] - 100 * per_row, "per_row_s": per_row}
 
 
-def faithful_case(bare_run: Callable[[], tuple[float, float]]) -> dict[str, Any]:
-    """scenarios/scenario1.yaml as shipped, end to end (load, simulate, save), then its recording; against
-    the bare steps of the same plant measured right before and after it (min of 3 each)."""
+def faithful_case(bare_run: Callable[[], tuple[float, float]], path: Path = SCENARIO1) -> dict[str, Any]:
+    """A shipped scenario (scenarios/scenario1.yaml by default) end to end (load, simulate, save), then its
+    recording; against the bare steps of the same plant measured right before and after it (min of 3
+    each). ``loop_ratio_to_bare`` is the runner's own wall time of its stepping loop (what ``ppc-mj run``
+    reports as wall) over the bare steps' wall time."""
     from ppc_mj.outputs.files import save
 
     bare = [bare_run() for _ in range(3)]
     with tempfile.TemporaryDirectory() as tmp:
         c0, t0 = time.process_time(), time.perf_counter()
-        scn = load_scenario(SCENARIO1)
+        scn = load_scenario(path)
         result = api.simulate(scn)
         save(result, scn, Path(tmp))
         cpu, wall = time.process_time() - c0, time.perf_counter() - t0
@@ -269,7 +276,8 @@ def faithful_case(bare_run: Callable[[], tuple[float, float]]) -> dict[str, Any]
     return {"status": m["status"], "steps": m["steps"], "max_abs_xi": m["max_abs_xi"], "end_to_end_s": wall,
             "end_to_end_cpu_s": cpu, "loop_s": m["wall_time_s"], "bare_steps_s": bare_wall,
             "bare_steps_cpu_s": bare_cpu,
-            "ratio_to_bare": cpu / bare_cpu, "wall_ratio_to_bare": wall / bare_wall, "recording_s": rec,
+            "ratio_to_bare": cpu / bare_cpu, "wall_ratio_to_bare": wall / bare_wall,
+            "loop_ratio_to_bare": m["wall_time_s"] / bare_wall, "recording_s": rec,
             "recording_ratio": None if rec is None else (wall + rec) / wall}
 
 
@@ -280,6 +288,8 @@ def main() -> None:
     ap.add_argument("--json", type=Path, help="write the figures to this file")
     ap.add_argument("--faithful", action="store_true", help="also run scenario1.yaml as shipped (~2 min)")
     ap.add_argument("--no-scipy", action="store_true", help="leave out the SciPy integrations")
+    ap.add_argument("--scenario2", action="store_true",
+                    help="also run scenario2_1khz.yaml as shipped (60 s, RK4 1 ms, fast backend, ~5 s)")
     args = ap.parse_args()
     machine = (f"{machine_line()}, numba {numba.__version__}, scipy {scipy.__version__}, "
                f"cpu '{_cpu_model()}', load average {os.getloadavg()[0]:.2f}")
@@ -364,6 +374,15 @@ def main() -> None:
         if f["recording_s"] is not None:
             print(f"  recording {f['recording_s']:.2f} s more -> recording on / off {f['recording_ratio']:.3f}x")
 
+    if args.scenario2:
+        bare_run = bare_runner(scenario(6, "RK4 1ms", steps=20000))
+        f = faithful_case(bare_run, SCENARIO2)
+        report["scenario2"] = f
+        print(f"\nscenario2_1khz.yaml as shipped (60 s, RK4 1 ms, control 1 kHz, fast backend): {f['status']}, "
+              f"loop {f['loop_s']:.2f} s wall (the run's own wall time) against {f['bare_steps_s']:.2f} s of its bare "
+              f"MuJoCo steps -> {f['loop_ratio_to_bare']:.2f}x; end to end {f['end_to_end_s']:.2f} s "
+              f"({f['wall_ratio_to_bare']:.2f}x)", flush=True)
+
     print("\ntargets (ratios in this run):")
     report["targets"] = []
     if "faithful" in report:
@@ -372,6 +391,12 @@ def main() -> None:
                                   "ratio": ratio, "met": ratio <= FAITHFUL_TARGET})
         print(f"  {'faithful scenario 1 end to end':<30} {ratio:6.2f}x CPU  (<= {FAITHFUL_TARGET}x: "
               f"{'met' if ratio <= FAITHFUL_TARGET else 'MISSED'})")
+    if "scenario2" in report:
+        ratio = report["scenario2"]["loop_ratio_to_bare"]
+        report["targets"].append({"case": "scenario2_1khz run's loop", "limit": SCENARIO2_TARGET, "ratio": ratio,
+                                  "met": ratio <= SCENARIO2_TARGET})
+        print(f"  {'scenario2_1khz run (wall)':<30} {ratio:6.2f}x wall (<= {SCENARIO2_TARGET}x: "
+              f"{'met' if ratio <= SCENARIO2_TARGET else 'MISSED'})")
     for backend, n, limit in TARGETS:
         for setup in SETUPS:
             name = f"N={n} {backend} {setup}"
