@@ -121,8 +121,8 @@ def _reference_record(ctrl, scn) -> dict[str, np.ndarray]:
     return {k: np.array(v) for k, v in rec.items()}
 
 
-@pytest.mark.parametrize(("controller", "options"), [("chung2009", {}), ("smc", {}),
-                                                     ("chung2009", {"leader_knowledge": "all"})])
+@pytest.mark.parametrize(("controller", "options"), [
+    ("chung2009", {}), ("smc", {}), ("chung2009", {"leader_knowledge": "all", "leader_access": "all"})])
 def test_the_reference_acceleration_is_the_derivative_of_the_reference_rate(controller, options):
     """Along 1.5 s of the closed loop on scenario 2 (the shipped scenario-1 gains), the logged q_ddot_r is the
     derivative of the logged q_dot_r: the trapezoidal rule (q_dot_r(t_k) - q_dot_r(t_k-1)) / dt = (q_ddot_r(t_k) +
@@ -133,8 +133,7 @@ def test_the_reference_acceleration_is_the_derivative_of_the_reference_rate(cont
     1.8e-7 against an estimate of 1.8e-7 for both distributed baselines. The earlier construction (rate from
     the neighbours' measured x_dot_j) fails the same test by six orders of magnitude (measured 0.4)."""
     scn = _short(BASELINES / f"scenario2_1khz_{controller}.yaml", 1.5)
-    for key, value in options.items():
-        scn = build(scn.raw, [f"controller.{key}={value}"])
+    scn = build(scn.raw, [f"controller.{key}={value}" for key, value in options.items()])
     rec = _reference_record(build_controller(scn, initial_envelope(scn)), scn)
     t, dt = rec["t"], scn.control_period
     later = t[1:] >= 0.5
@@ -156,7 +155,8 @@ def test_the_distributed_reference_settles_on_the_leader_tracking_one(baseline_i
     the published leader-tracking reference (x0_dot - Lambda (x_i - x0 + c_i), x0_ddot - Lambda (x_dot_i -
     x0_dot)) in a formation with offsets, although only the agents with a_i0 > 0 see the leader. 400 periods:
     the mismatch shrinks by the spectral radius of D^-1 A (0.88, 0.89 on these graphs) per period; tolerance
-    1e-12. The pair does not read the leader rows of the agents without access (NaN in them changes nothing)."""
+    1e-12. The pair does not read the leader rows of the agents without access (NaN, as the loop gives them:
+    0 in their place changes nothing)."""
     x, xd, x0, x0d, x0dd, th0 = baseline_inputs
     c = np.random.default_rng(3).normal(scale=0.1, size=(N, 3))
     graph = Graph.from_neighbors(PAPER_GRAPHS[number], N, formation_edge_offsets(c, PAPER_GRAPHS[number]))
@@ -170,9 +170,9 @@ def test_the_distributed_reference_settles_on_the_leader_tracking_one(baseline_i
     np.testing.assert_allclose(d["qr_ddot"], x0dd - 0.7 * (xd - x0d), rtol=0, atol=1e-12)
     inbox = Inbox(net.ones, {k: np.asarray(v)[graph.src] for k, v in ctrl.broadcast_reference(meas).items()})
     hidden = ~leader.sees[:, None]
-    unknown = LeaderView(*(np.where(hidden, np.nan, v) for v in (leader.x0, leader.x0_dot, leader.x0_ddot)),
-                         leader.sees)
+    assert np.isnan(leader.x0_dot[hidden[:, 0]]).all()  # the rows of the agents without the leader
+    zeros = LeaderView(*(np.where(hidden, 0.0, v) for v in (leader.x0, leader.x0_dot, leader.x0_ddot)), leader.sees)
     args = (d["e"], np.ones((N, 3)), 0.7)
-    for with_nan, with_zero in zip(ctrl.received_reference(inbox, unknown, *args),
-                                   ctrl.received_reference(inbox, leader, *args), strict=True):
+    for with_nan, with_zero in zip(ctrl.received_reference(inbox, leader, *args),
+                                   ctrl.received_reference(inbox, zeros, *args), strict=True):
         np.testing.assert_array_equal(with_nan, with_zero)

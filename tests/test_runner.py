@@ -164,7 +164,9 @@ def test_controller_exception_ends_cleanly(paper_scenario, monkeypatch, tmp_path
     monkeypatch.setattr(PPCController, "command", failing)
     scn = paper_scenario(1, {"duration": 1.0})
     result = simulate(scn)
-    assert result.status == "error" and result.message == "RuntimeError: sensor bus fault"
+    assert result.status == "error"
+    assert "controller.type 'ppc': command at t = 0.200000 s raised RuntimeError: sensor bus fault" in result.message
+    assert f"{__file__}:" in result.message  # the frame in the user's code: here, this test's failing()
     assert result.metrics["end_time"] == pytest.approx(0.2)
     saved = _check_partial(result, scn, tmp_path / "run")
     assert saved["first_violation_time"] is None and saved["envelope_violated"] is False
@@ -241,8 +243,8 @@ def test_1khz_with_paper_rho_inf_is_predicted_infeasible_and_breaches_near_the_p
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
 def test_mujoco_instability_ends_the_run_as_diverged_with_its_text(paper_scenario, monkeypatch, capfd):
     """A controller that commands an absurd (finite) torque after 0.2 s: MuJoCo flags the control as
-    unstable; the run ends "diverged" at that chunk with MuJoCo's own message, which is captured (not
-    printed, no MUJOCO_LOG.TXT) and kept in metrics.json."""
+    unstable; the run ends "diverged" at that instant with MuJoCo's own message, which is captured (not
+    printed, no MUJOCO_LOG.TXT) and kept in metrics.json, and no row is logged after it."""
     original = PPCController.command
 
     def absurd(self, t, *args, **kwargs):
@@ -255,7 +257,8 @@ def test_mujoco_instability_ends_the_run_as_diverged_with_its_text(paper_scenari
     result = simulate(scn)
     assert result.status == "diverged"
     assert result.message.startswith("MuJoCo: ") and "CTRL" in result.message
-    assert 0.2 < result.metrics["end_time"] <= 0.22
+    assert 0.2 < result.metrics["end_time"] <= 0.202
+    assert result.series["t"][-1] <= result.metrics["end_time"]
     assert result.metrics["mujoco_warnings"] and "unstable" in result.metrics["mujoco_warnings"][0]
     assert np.all(np.isfinite(result.series["q"]))
     assert "WARNING" not in capfd.readouterr().err

@@ -59,7 +59,7 @@ class BaselineController(Controller):
         d = segment_sum(w, graph) + graph.a0
         inv = np.divide(1.0, d, out=np.zeros_like(d), where=d > 0)[:, None]
         a0 = graph.a0[:, None]
-        sees = a0 > 0  # the other agents' leader rows are not data (0, or NaN)
+        sees = a0 > 0  # the other agents' leader rows are NaN
         rates = segment_sum(w[:, None] * inbox["qr_dot"], graph) + np.where(sees, a0 * leader.x0_dot, 0.0)
         accels = segment_sum(w[:, None] * inbox["qr_ddot"], graph) + np.where(sees, a0 * leader.x0_ddot, 0.0)
         return inv * (rates - lam * e), inv * (accels - lam * e_dot)
