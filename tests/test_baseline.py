@@ -1,5 +1,6 @@
-"""What the baselines share (controllers/baseline.py): their settings checked with key paths, and short
-closed-loop runs of the shipped tuned baselines on both scenarios."""
+"""What the baselines share (controllers/baseline.py): their settings checked with key paths, short
+closed-loop runs of the shipped tuned baselines on both scenarios, and their reference pair: a derivative
+pair along the closed loop, settling on the leader-tracking reference."""
 
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
 """chung2009 (adaptive synchronisation, controllers/chung2009.py): its law against an independent NumPy
-evaluation on fixed inputs, and its second exchange round on the same links and delay."""
+evaluation on fixed inputs, its second exchange round on the same links and delay, and its energy identity
+in continuous time."""
 
 from __future__ import annotations
 
