@@ -10,8 +10,10 @@ swmr=True)``), and ``h5py.File(path)["q"][:]`` reads a finished run's series in 
 
 from __future__ import annotations
 
+import ctypes
 import json
 import os
+import re
 import tempfile
 import time
 import zipfile
@@ -85,6 +87,12 @@ def _row_shapes(scn: Scenario, diagnostics: Mapping[str, int]) -> dict[str, tupl
     return shapes
 
 
+def _checksum(data: Array) -> dict[str, Any]:
+    """Fletcher32 on every dataset that can have it (a chunked one: not a scalar or an empty array): changed
+    bytes read back as an error, not as other data."""
+    return {"fletcher32": True} if data.ndim and data.size else {}
+
+
 class SeriesFile:
     """A run's series streamed to an HDF5 file: every block appended to resizable datasets and flushed
     (SWMR), so the file holds every row up to the last block whatever stops the process. The run's
@@ -101,12 +109,15 @@ class SeriesFile:
         self.shapes = _row_shapes(scn, diagnostics)
         for name, shape in self.shapes.items():
             self.file.create_dataset(name, shape=(0, *shape), maxshape=(None, *shape), chunks=(chunk_rows, *shape),
-                                     dtype="f8", fillvalue=np.nan)
-        self.file.create_dataset("theta", data=np.asarray(scn.theta, dtype=float))
-        self.file.create_dataset("theta_names", data=np.array(THETA_NAMES, dtype="S"))
-        self.file.create_dataset("formation", data=scn.graph.formation_offsets())
+                                     dtype="f8", fillvalue=np.nan, fletcher32=True)
+        self._constant("theta", data=np.asarray(scn.theta, dtype=float))
+        self._constant("theta_names", data=np.array(THETA_NAMES, dtype="S"))
+        self._constant("formation", data=scn.graph.formation_offsets())
         self.file.swmr_mode = True
         self.file.flush()
+
+    def _constant(self, name: str, data: Array) -> None:
+        self.file.create_dataset(name, data=data, **_checksum(np.asarray(data)))
 
     def append(self, block: dict[str, Array]) -> None:
         """Append a block of rows to every dataset, then flush them to the file."""
@@ -131,12 +142,60 @@ class SeriesFile:
             self.file.close()
 
 
+def _read_attempts(fapl: Any, attempts: int) -> bool:
+    """Set HDF5's metadata read attempts of ``fapl`` (SWMR readers retry a failed checksum 100 times, sleeping
+    between tries: on a truncated or damaged file that is hours). h5py does not wrap the call; it is made
+    on the HDF5 library h5py loaded. False if that library is not found."""
+    try:
+        with open("/proc/self/maps") as fh:
+            lib = next(line.split()[-1] for line in fh if "/libhdf5" in line and "hl" not in line.rsplit("/", 1)[-1])
+        return ctypes.CDLL(lib).H5Pset_metadata_read_attempts(ctypes.c_int64(fapl.id), ctypes.c_uint(attempts)) >= 0
+    except (OSError, StopIteration, AttributeError):
+        return False
+
+
+def _damaged(path: Path, what: str) -> PPCError:
+    return PPCError(f"{path}: {what}; the file is damaged (cut short by a copy or a full disk, or its bytes "
+                    "changed): run the scenario again, or restore the file from a copy")
+
+
 def _open(path: Path) -> h5py.File:
-    """A series file for reading; one whose writer was killed still holds the SWMR flag, read that way."""
+    """A series file for reading, or a PPCError naming it and what is wrong, within seconds whatever its
+    bytes. One whose writer was killed still holds the SWMR flag and is read that way, with HDF5's
+    metadata retries (meant for a live writer's half-written blocks) only while a live run holds the
+    folder's lock."""
     try:
         return h5py.File(path, "r")
-    except OSError:
-        return h5py.File(path, "r", swmr=True)
+    except FileNotFoundError:
+        raise PPCError(f"{path}: no such file; give a folder written by `ppc-mj run ... --out DIR`") from None
+    except OSError as exc:
+        text = str(exc)
+        if "truncated file" in text:
+            m = re.search(r"eof = (\d+).*stored_eof = (\d+)", text)
+            size = f" ({m.group(1)} bytes of the {m.group(2)} it declares)" if m else ""
+            raise _damaged(path, f"truncated{size}") from None
+        if "already open for write" not in text and "consistency flag" not in text:
+            raise _damaged(path, f"not a readable HDF5 file ({text})") from None
+    fapl = h5py.h5p.create(h5py.h5p.FILE_ACCESS)
+    fapl.set_libver_bounds(h5py.h5f.LIBVER_LATEST, h5py.h5f.LIBVER_LATEST)
+    if lock_holder(path.parent / LOCK_FILE) is None and not _read_attempts(fapl, 1):
+        raise _damaged(path, "its writer stopped without closing it and this HDF5 cannot read it without "
+                       "retrying for ever")
+    try:
+        return h5py.File(h5py.h5f.open(os.fsencode(path), h5py.h5f.ACC_RDONLY | h5py.h5f.ACC_SWMR_READ, fapl=fapl))
+    except OSError as exc:
+        raise _damaged(path, f"not a readable HDF5 file ({exc})") from None
+
+
+@contextmanager
+def _reading(path: Path, key: str | None = None) -> Iterator[h5py.File]:
+    """The open series file; a failed read (a checksum, a chunk past the end) is a PPCError naming the file."""
+    try:
+        with _open(path) as f:
+            yield f
+    except OSError as exc:
+        where = f"series {key!r}: " if key else ""
+        raise _damaged(path, f"{where}cannot be read ({exc})") from None
 
 
 def _value(ds: h5py.Dataset, sel: slice | tuple = ()) -> Array:
@@ -150,7 +209,7 @@ class StoredSeries(Mapping[str, Array]):
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
-        with _open(self.path) as f:
+        with _reading(self.path) as f:
             self.names = list(f)
             self.length = min((len(f[k]) for k in f if f[k].ndim and k not in CONSTANTS), default=0)
             self.nbytes = sum(f[k].dtype.itemsize * f[k].size for k in f)
@@ -158,12 +217,12 @@ class StoredSeries(Mapping[str, Array]):
     def __getitem__(self, key: str) -> Array:
         if key not in self.names:
             raise KeyError(key)
-        with _open(self.path) as f:
+        with _reading(self.path, key) as f:
             return _value(f[key], () if key in CONSTANTS else slice(0, self.length))
 
     def rows(self, key: str, a: int, b: int) -> Array:
         """Rows a:b of series ``key``."""
-        with _open(self.path) as f:
+        with _reading(self.path, key) as f:
             return f[key][a:min(b, self.length)]
 
     def __iter__(self) -> Iterator[str]:
@@ -186,7 +245,8 @@ def write_series(path: Path, series: Mapping[str, Array]) -> None:
             for name, value in series.items():
                 if not name.startswith("_"):
                     value = np.asarray(value)
-                    f.create_dataset(name, data=value.astype("S") if value.dtype.kind == "U" else value)
+                    data = value.astype("S") if value.dtype.kind == "U" else value
+                    f.create_dataset(name, data=data, **_checksum(data))
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
@@ -301,20 +361,38 @@ def run_lock(out_dir: Path) -> Iterator[Path]:
 
 def load_run(run_dir: str | Path) -> dict[str, Any]:
     """A saved run: its series (the arrays of timeseries.h5, or of timeseries.npz in a folder without one),
-    ``metrics`` and the resolved ``scenario``."""
+    ``metrics`` and the resolved ``scenario``; a missing or damaged file is a PPCError naming it."""
     run_dir = Path(run_dir)
     try:
         if (run_dir / SERIES_FILE).is_file():
             stored = StoredSeries(run_dir / SERIES_FILE)
             out: dict[str, Any] = {k: stored[k] for k in stored}
         else:
-            with np.load(run_dir / NPZ_FILE) as npz:
-                out = {k: npz[k] for k in npz.files}
-        out["metrics"] = json.loads((run_dir / "metrics.json").read_text())
-        out["scenario"] = yaml.safe_load((run_dir / "scenario.yaml").read_text())
+            out = _read_npz(run_dir / NPZ_FILE)
+        out["metrics"] = _read_mapping(run_dir / "metrics.json", json.loads, (ValueError,))
+        out["scenario"] = _read_mapping(run_dir / "scenario.yaml", yaml.safe_load, (yaml.YAMLError, ValueError))
     except OSError as exc:
         raise PPCError(f"{run_dir}: not a run folder ({exc.strerror}: {exc.filename})") from None
     return out
+
+
+def _read_npz(path: Path) -> dict[str, Array]:
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            return {k: npz[k] for k in npz.files}
+    except (ValueError, zipfile.BadZipFile, EOFError) as exc:
+        raise _damaged(path, f"not a readable npz file ({exc})") from None
+
+
+def _read_mapping(path: Path, parse: Callable[[str], Any], errors: tuple[type[Exception], ...]) -> dict:
+    """A JSON or YAML file of a run folder that must hold a mapping."""
+    try:
+        data = parse(path.read_bytes().decode())
+    except errors as exc:  # UnicodeDecodeError is a ValueError
+        raise _damaged(path, f"cannot be parsed ({type(exc).__name__}: {str(exc).splitlines()[0][:200]})") from None
+    if not isinstance(data, dict):
+        raise _damaged(path, f"expected a mapping of keys, got {type(data).__name__}")
+    return data
 
 
 def _plain(o: Any) -> Any:
