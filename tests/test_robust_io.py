@@ -137,3 +137,89 @@ def test_metrics_json_is_parsed_as_json(tmp_path: Path, scn):
     _run_folder(tmp_path, scn)
     (tmp_path / "metrics.json").write_text(json.dumps({"status": "breach", "max_abs_xi": 1.5}))
     assert load_run(tmp_path)["metrics"]["max_abs_xi"] == 1.5
+
+
+# --- the bytes of the files the package reads ---------------------------------------------------------------
+SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "scenario1.yaml"
+
+
+def _bomb(levels: int = 9) -> str:
+    text = 'a: &a ["x", "x", "x", "x", "x", "x", "x", "x", "x"]\n'
+    for i in range(1, levels + 1):
+        text += f"a{i}: &a{i} [{', '.join([f'*a{i - 1}' if i > 1 else '*a'] * 9)}]\n"
+    return text + f"name: *a{levels}\n"
+
+
+@pytest.mark.parametrize("data, words", [
+    (b"name: x\nduration: " + b"[" * 1000 + b"]" * 1000 + b"\n", ("line 2", "nested more than 64 levels")),
+    (b"name: caf\xe9\n", ("byte offset 9", "0xe9 is not UTF-8")),
+    ("name: x\n".encode("utf-16"), ("UTF-16", "save it as UTF-8")),
+    (b"\x7fELF\x02\x01\x01\x00\x00\x00", ("byte offset 7", "binary file")),
+    (b"name: x\nduration: " + b"9" * 5000 + b"\n", ("line 2, column 11", "5000 digits is out of range")),
+    (_bomb().encode(), ("aliases", "expand into more than")),
+    (SCENARIO.read_bytes() + b"\ncontroller:\n  type: smc\n", ("key 'controller' is given twice", "at line")),
+])
+def test_bytes_that_are_not_a_scenario_are_refused_naming_the_file(tmp_path: Path, data, words):
+    from ppc_mj.errors import ScenarioError
+    from ppc_mj.scenario.build import load_scenario
+
+    path = tmp_path / "s.yaml"
+    path.write_bytes(data)
+    start = time.monotonic()
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert time.monotonic() - start < 5.0
+    assert str(info.value).startswith(f"{path}: ")
+    for word in words:
+        assert word in str(info.value)
+    assert len(str(info.value)) < 400  # nothing of the file expands into the message
+
+
+def test_duplicate_keys_name_both_lines(tmp_path: Path):
+    from ppc_mj.scenario.fields import parse_yaml
+
+    with pytest.raises(PPCError, match=r"f: key 'b' is given twice: at line 2, column 3 and at line 4, column 3"):
+        parse_yaml("a:\n  b: 1\n  c: 2\n  b: 3\n", "f")
+    assert parse_yaml("a: {b: 1}\nc: {b: 1}\n", "f") == {"a": {"b": 1}, "c": {"b": 1}}  # same key, two mappings
+
+
+def test_a_fifo_a_device_a_folder_and_a_huge_file_are_refused_without_reading(tmp_path: Path):
+    import os
+
+    from ppc_mj.errors import ScenarioError
+    from ppc_mj.scenario.build import load_scenario
+    from ppc_mj.scenario.fields import MAX_FILE_BYTES
+
+    fifo = tmp_path / "fifo.yaml"
+    os.mkfifo(fifo)  # opening it for reading would block until a writer came
+    huge = tmp_path / "huge.yaml"
+    with open(huge, "wb") as fh:
+        fh.truncate(MAX_FILE_BYTES + 1)
+    for path, word in ((fifo, "is a FIFO"), (Path("/dev/zero"), "is a device"), (tmp_path, "is a folder"),
+                       (huge, f"at most {MAX_FILE_BYTES} bytes"), (tmp_path / "none.yaml", "No such file")):
+        start = time.monotonic()
+        with pytest.raises(ScenarioError, match=word):
+            load_scenario(path)
+        assert time.monotonic() - start < 5.0
+
+
+def test_long_values_are_shortened_in_messages(tmp_path: Path):
+    from ppc_mj.errors import ScenarioError
+    from ppc_mj.scenario.build import scenario_from_dict
+
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(paper_raw(1, {"duration": ["x" * 100_000] * 1000}))
+    assert "duration" in str(info.value) and len(str(info.value)) < 1000
+
+
+def test_sweep_files_take_the_same_reading_path(tmp_path: Path):
+    from ppc_mj.errors import ScenarioError
+    from ppc_mj.studies.sweep import load_sweep
+
+    path = tmp_path / "sweep.yaml"
+    path.write_bytes(b"scenario: s.yaml\nsamples: 2\nsamples: 3\n")
+    with pytest.raises(ScenarioError, match=r"sweep.yaml: key 'samples' is given twice: at line 2.* line 3"):
+        load_sweep(path)
+    path.write_bytes(b"scenario: s.yaml\n" + _bomb().encode())
+    with pytest.raises(ScenarioError, match="aliases"):
+        load_sweep(path)

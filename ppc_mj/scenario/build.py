@@ -25,7 +25,7 @@ from ..maths.leader import MRP, Leader
 from ..maths.model import check_inertia
 from . import schema
 from .faults import FaultContext, Faults
-from .fields import kind_of, matrix, numbers, parse_yaml, set_path, to_params, validate
+from .fields import kind_of, matrix, numbers, parse_yaml, read_text, set_path, to_params, validate
 from .hardware import Hardware, build_hardware, check_hardware
 
 
@@ -103,11 +103,7 @@ class Scenario:
 def load_scenario(path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
     """Read and validate a scenario file, applying ``key.path=value`` overrides first."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read the scenario file ({exc.strerror})") from None
-    raw = parse_yaml(text, str(path))
+    raw = parse_yaml(read_text(path), str(path))
     if not isinstance(raw, dict):
         raise ScenarioError(f"{path}: expected a mapping of keys at the top level, got {kind_of(raw)}")
     for assignment in overrides:

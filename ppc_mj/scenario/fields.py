@@ -10,10 +10,14 @@ from __future__ import annotations
 
 import difflib
 import math
+import os
+import reprlib
+import stat
 import types
 import typing
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import MISSING, fields, is_dataclass
+from pathlib import Path
 from typing import Annotated, Any, ClassVar, TypeVar
 
 import numpy as np
@@ -87,7 +91,7 @@ def number(v: Any, path: str = "", *, positive: bool = False, min_: float | None
         tip = ""
         if isinstance(v, str) and is_float(v):  # YAML 1.1 reads 1e-3 (no dot) as text
             tip = f"; write it with a decimal point, e.g. {float(v):.1e}"
-        fail(path, f"expected a number, got {kind_of(v)} {v!r}{tip}")
+        fail(path, f"expected a number, got {kind_of(v)} {short(v)}{tip}")
     v = float(v)
     if not math.isfinite(v):
         fail(path, f"must be a finite number, got {v}")
@@ -100,7 +104,7 @@ def number(v: Any, path: str = "", *, positive: bool = False, min_: float | None
 def integer(v: Any, path: str = "", *, min_: int | None = None, max_: int | None = None) -> int:
     """A whole number within [min_, max_] (None: unbounded)."""
     if isinstance(v, bool) or not isinstance(v, int):
-        fail(path, f"expected a whole number, got {kind_of(v)} {v!r}")
+        fail(path, f"expected a whole number, got {kind_of(v)} {short(v)}")
     return _within(v, path, min_, max_, str)
 
 
@@ -122,7 +126,7 @@ def choice(v: Any, options: Sequence[str], path: str = "") -> str:
 
 def flag(v: Any, path: str = "") -> bool:
     if not isinstance(v, bool):
-        fail(path, f"expected true or false, got {kind_of(v)} {v!r}")
+        fail(path, f"expected true or false, got {kind_of(v)} {short(v)}")
     return v
 
 
@@ -144,7 +148,7 @@ def matrix(v: Any, path: str, shape: tuple[int, ...]) -> Array:
     try:
         a = np.array(v, dtype=float)
     except (TypeError, ValueError):
-        fail(path, f"expected numbers of shape {list(shape)}, got {v!r}")
+        fail(path, f"expected numbers of shape {list(shape)}, got {short(v)}")
     if a.shape != shape:
         if len(shape) == 2:
             what = f"{a.shape[0]} rows" if a.ndim >= 1 and a.shape[0] != shape[0] else f"shape {list(a.shape)}"
@@ -197,7 +201,7 @@ Flag = Annotated[bool, *checked(flag, {"type": "boolean"})]
 def _vector(length: int | None, meta: Mapping[str, Any]) -> tuple[Callable[[Any], Any], dict[str, Any]]:
     def check(v: Any) -> tuple[float, ...]:
         if length is None and (not isinstance(v, list | tuple) or not v):
-            fail("", f"expected a non-empty list of numbers, got {kind_of(v)} {v!r}")
+            fail("", f"expected a non-empty list of numbers, got {kind_of(v)} {short(v)}")
         a = matrix(v, "", (len(v) if length is None else length,))
         return tuple(float(x) for x in numbers(a, "", meta))
 
@@ -391,19 +395,138 @@ def _problem(root: str, error: Mapping[str, Any]) -> str:
     if kind == "union_tag_not_found":
         return f"{join(path, 'type')}: required key is missing"
     if kind in ("tuple_type", "list_type", "too_short"):
-        return f"{path}: expected a non-empty list, got {kind_of(given)} {given!r}"
+        return f"{path}: expected a non-empty list, got {kind_of(given)} {short(given)}"
     return f"{path}: {error['msg']}"
 
 
 # --- YAML and --set ---------------------------------------------------------------------------------------
-def parse_yaml(text: str, source: str) -> Any:
+MAX_FILE_BYTES = 4 * 2**20  # a scenario, a sweep or a baseline is a few kB; the cap is read before parsing
+MAX_DEPTH = 64  # mappings and lists nested deeper than this are refused before they are built
+MAX_VALUES = 1_000_000  # values a file holds once its aliases are expanded (an alias bomb holds 10**9)
+MAX_INT_DIGITS = 400  # a longer integer is out of every range, and Python refuses to convert 4300 digits
+_CYAML = hasattr(yaml, "CSafeLoader")  # the C parser: a 4 MB file in under a second, not minutes
+_Loader: Any = yaml.CSafeLoader if _CYAML else yaml.SafeLoader
+_short = reprlib.Repr()
+_short.maxstring = _short.maxother = 80
+_short.maxlist = _short.maxdict = 6
+_short.maxlevel = 3
+
+
+def short(value: Any) -> str:
+    """``repr(value)`` cut to a line: a value in a message never expands (an alias bomb, a 1 MB name)."""
+    return _short.repr(value)
+
+
+def read_text(path: str | Path, what: str = "scenario file") -> str:
+    """The text of a file the package reads (a scenario, a sweep, a baseline), or a ScenarioError naming the
+    file: one that is not a regular file (a FIFO, a device, a folder) is refused without being opened,
+    one larger than MAX_FILE_BYTES before it is read, bytes that are not UTF-8 text with their offset."""
+    path = Path(path)
     try:
-        data = yaml.safe_load(text)
+        st = os.stat(path)
+        if not stat.S_ISREG(st.st_mode):
+            kind = ("a folder" if stat.S_ISDIR(st.st_mode) else "a FIFO" if stat.S_ISFIFO(st.st_mode)
+                    else "a device" if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode) else "not a regular file")
+            raise ScenarioError(f"{path}: is {kind}, not a {what}; give the path of a YAML file")
+        if st.st_size > MAX_FILE_BYTES:
+            raise ScenarioError(f"{path}: {st.st_size} bytes; a {what} is at most {MAX_FILE_BYTES} bytes "
+                                "(is this the right file?)")
+        with open(path, "rb") as fh:
+            data = fh.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read the {what} ({exc.strerror})") from None
+    if len(data) > MAX_FILE_BYTES:
+        raise ScenarioError(f"{path}: more than {MAX_FILE_BYTES} bytes; a {what} is at most that")
+    return decode(data, str(path), what)
+
+
+def decode(data: bytes, source: str, what: str = "scenario file") -> str:
+    """UTF-8 text (a byte-order mark allowed), or a ScenarioError with the offset of the first bad byte."""
+    if data[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        raise ScenarioError(f"{source}: the file is UTF-16 text; save it as UTF-8")
+    nul = data.find(b"\x00")
+    if nul >= 0:
+        raise ScenarioError(f"{source}: byte offset {nul}: a NUL byte; this is a binary file, not a {what}")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{source}: byte offset {exc.start}: byte 0x{data[exc.start]:02x} is not UTF-8 text; "
+                            f"a {what} is UTF-8") from None
+
+
+def _where(node: yaml.Node) -> str:
+    return f"line {node.start_mark.line + 1}, column {node.start_mark.column + 1}"
+
+
+class _Strict(_Loader):  # type: ignore[misc, valid-type]
+    """The safe YAML loader refusing a key given twice and integers longer than MAX_INT_DIGITS."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+        seen: dict[Any, yaml.Node] = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            try:
+                first = seen.setdefault(key, key_node)
+            except TypeError:
+                continue  # an unhashable key: the constructor reports it
+            if first is not key_node:
+                raise ScenarioError(f"key {short(key)} is given twice: at {_where(first)} and at {_where(key_node)}; "
+                                    "keep one")
+        return super().construct_mapping(node, deep=deep)
+
+    def construct_yaml_int(self, node: yaml.ScalarNode) -> int:
+        digits = sum(c.isdigit() for c in node.value)
+        if digits > MAX_INT_DIGITS:
+            raise ScenarioError(f"{_where(node)}: an integer of {digits} digits is out of range (every number "
+                                f"of a scenario has at most {MAX_INT_DIGITS} digits)")
+        return super().construct_yaml_int(node)
+
+
+_Strict.add_constructor("tag:yaml.org,2002:int", _Strict.construct_yaml_int)
+
+
+def _check_shape(text: str) -> None:
+    """Refuse nesting deeper than MAX_DEPTH and aliases that expand into more than MAX_VALUES values, from
+    the parser's events (before any object is built, so neither recursion nor memory can run away)."""
+    depth, stack, anchors, total = 0, [], {}, 0  # stack: (anchor, values so far) of each open collection
+    for event in yaml.parse(text, Loader=_Loader):
+        if isinstance(event, yaml.CollectionStartEvent):
+            depth += 1
+            if depth > MAX_DEPTH:
+                raise ScenarioError(f"line {event.start_mark.line + 1}: nested more than {MAX_DEPTH} levels deep; "
+                                    "a scenario is a few levels of mappings and lists")
+            stack.append((event.anchor, total))
+            total += 1
+        elif isinstance(event, yaml.CollectionEndEvent):
+            depth -= 1
+            anchor, start = stack.pop()
+            if anchor is not None:
+                anchors[anchor] = total - start
+        elif isinstance(event, yaml.ScalarEvent | yaml.AliasEvent):
+            size = anchors.get(event.anchor, 1) if isinstance(event, yaml.AliasEvent) else 1
+            if isinstance(event, yaml.ScalarEvent) and event.anchor is not None:
+                anchors[event.anchor] = 1
+            total += size
+            if total > MAX_VALUES:
+                raise ScenarioError(f"line {event.start_mark.line + 1}: the aliases (*name) expand into more than "
+                                    f"{MAX_VALUES} values; write the values out or use fewer aliases")
+
+
+def parse_yaml(text: str, source: str) -> Any:
+    if len(text) > MAX_FILE_BYTES:
+        raise ScenarioError(f"{source}: more than {MAX_FILE_BYTES} characters; a scenario is at most that")
+    try:
+        _check_shape(text)
+        data = yaml.load(text, Loader=_Strict)  # a SafeLoader's subclass
+    except ScenarioError as exc:
+        raise ScenarioError(f"{source}: {exc}") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         problem = getattr(exc, "problem", None) or str(exc)
-        raise ScenarioError(f"{source}: YAML syntax error{where}: {problem}") from None
+        raise ScenarioError(f"{source}: YAML syntax error{where}: {short(problem)[1:-1]}") from None
+    except RecursionError:
+        raise ScenarioError(f"{source}: nested too deep; a scenario is a few levels of mappings and lists") from None
     if data is None:
         raise ScenarioError(f"{source}: the file is empty; a scenario needs at least name, duration, "
                             "spacecraft, leader, graph and controller")

@@ -35,7 +35,7 @@ from ..metrics import evaluate
 from ..outputs.files import RUNS, atomic_write_bytes, run_lock, write_json
 from ..provenance import provenance
 from ..scenario import schema
-from ..scenario.fields import parse_yaml, set_path, validate
+from ..scenario.fields import parse_yaml, read_text, set_path, validate
 from .sweep_backends import run_local, run_ray
 
 DISTRIBUTIONS = ("uniform", "loguniform", "normal", "choice", "int")
@@ -248,11 +248,7 @@ class Sweep:
 def load_sweep(path: Path, overrides: Sequence[str] = ()) -> Sweep:
     """A sweep YAML file (``scenario:`` a path relative to it or an inline mapping, ``set``, ``samples``,
     ``seed``, ``vary``, ``variants``), validated against the sweep schema."""
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read the sweep file ({exc.strerror})") from None
-    data = parse_yaml(text, str(path))
+    data = parse_yaml(read_text(path, "sweep file"), str(path))
     if not isinstance(data, dict) or "scenario" not in data:
         raise ScenarioError(f"{path}: a sweep file is a mapping with 'scenario' (a path or a mapping), 'samples', "
                             "'seed', 'vary' and optional 'set' and 'variants'")
@@ -614,8 +610,8 @@ def plot_sweep(out: str | Path) -> list[Path]:
 # --- command line ---------------------------------------------------------------------------------
 def _is_sweep_file(path: Path) -> bool:
     try:
-        data = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError):
+        data = parse_yaml(read_text(path), str(path))
+    except ScenarioError:
         return False  # load_scenario reports the problem
     return isinstance(data, dict) and "scenario" in data
 
