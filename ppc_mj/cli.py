@@ -9,7 +9,10 @@ interrupted.
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -19,7 +22,7 @@ import numpy as np
 from .api import load_scenario, simulate
 from .controllers import controller_class, leader_sees, scenario_schema
 from .controllers.sections import SCHEMA_FILES
-from .errors import EXIT_BAD_INPUT, EXIT_EARLY, EXIT_INTERRUPTED, EXIT_OK, PPCError
+from .errors import EXIT_BAD_INPUT, EXIT_EARLY, EXIT_INTERRUPTED, EXIT_OK, PPCError, Terminated
 from .loop.demand import wheel_demand
 from .loop.runner import first_period
 from .outputs import budget, figures, recording
@@ -192,19 +195,86 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _Dropping:
+    """A standard stream whose reader has gone (``ppc-mj run ... | head -3``): what is written after is
+    dropped, the descriptor is pointed at /dev/null (so neither the interpreter's last flush nor a
+    library writing to the descriptor fails), and the command goes on writing its files."""
+
+    def __init__(self, stream: Any) -> None:
+        self._stream, self.closed_by_reader = stream, False
+
+    def _guard(self, call: Any, *args: Any) -> Any:
+        if self.closed_by_reader:
+            return None
+        try:
+            return call(*args)
+        except (BrokenPipeError, ConnectionResetError, ValueError):  # ValueError: the stream itself was closed
+            self.closed_by_reader = True
+            try:
+                devnull = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(devnull, self._stream.fileno())
+                os.close(devnull)
+            except (OSError, ValueError):
+                pass
+            return None
+
+    def write(self, text: str) -> int:
+        self._guard(self._stream.write, text)
+        return len(text)
+
+    def flush(self) -> None:
+        self._guard(self._stream.flush)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stream, name)
+
+
+HANDLED_SIGNALS = ("SIGTERM", "SIGHUP")
+
+
+def _install_signal_handlers(received: list[int]) -> dict[int, Any]:
+    """SIGTERM and SIGHUP raise Terminated (a KeyboardInterrupt) in the main thread, once: a run ends as on
+    Ctrl-C and saves what it simulated; a second signal while it saves is not let to cut the files short.
+    ``received`` collects the signals; returns the handlers replaced."""
+
+    def handler(signum: int, frame: Any) -> None:
+        received.append(signum)
+        if len(received) == 1:
+            raise Terminated(signum, signal.Signals(signum).name)
+
+    previous = {}
+    for name in HANDLED_SIGNALS:
+        if hasattr(signal, name):
+            num = getattr(signal, name)
+            previous[num] = signal.signal(num, handler)
+    return previous
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``ppc-mj``."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    received: list[int] = []
+    previous = _install_signal_handlers(received) if threading.current_thread() is threading.main_thread() else {}
+    streams = sys.stdout, sys.stderr
+    sys.stdout, sys.stderr = _Dropping(sys.stdout), _Dropping(sys.stderr)
     try:
-        return args.func(args)
+        code = args.func(args)
+        return 128 + received[0] if received else code  # a run or a sweep that ended on a signal saved its files
     except PPCError as exc:
         for line in str(exc).splitlines():  # a scenario's problems, one per line
             print(f"error: {line}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except Terminated as exc:
+        print(str(exc), file=sys.stderr)
+        return 128 + exc.signum
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    finally:
+        sys.stdout, sys.stderr = streams
+        for num, old in previous.items():
+            signal.signal(num, old)
 
 
 if __name__ == "__main__":

@@ -45,6 +45,20 @@ class ControllerLoadError(ControllerError, ScenarioError):
     """controller.type names no loadable controller: bad input, found when the scenario is loaded."""
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP (``kill``, ``timeout``, a scheduler, a closed terminal) received by the command line:
+    a run ends as on Ctrl-C (status interrupted, what it simulated saved), and the command exits 128+signal."""
+
+    def __init__(self, signum: int, name: str) -> None:
+        self.signum = signum
+        super().__init__(f"interrupted by {name}")
+
+
+def interrupt_message(exc: BaseException) -> str:
+    """What ended an interrupted run: the signal, or the user's Ctrl-C."""
+    return str(exc) if isinstance(exc, Terminated) else "interrupted by the user (Ctrl-C)"
+
+
 # Exit codes of the command line (and of the studies that end like a run).
 EXIT_OK, EXIT_BAD_INPUT, EXIT_EARLY, EXIT_INTERRUPTED = 0, 2, 3, 130
 EXIT_CHECK_FAILED = 1  # a check of ``ppc-mj check-controller`` failed

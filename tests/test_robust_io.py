@@ -223,3 +223,86 @@ def test_sweep_files_take_the_same_reading_path(tmp_path: Path):
     path.write_bytes(b"scenario: s.yaml\n" + _bomb().encode())
     with pytest.raises(ScenarioError, match="aliases"):
         load_sweep(path)
+
+
+# --- signals and pipes ---------------------------------------------------------------------------------------
+def _scenario_file(tmp_path: Path, duration: float) -> Path:
+    import yaml
+
+    path = tmp_path / "long.yaml"
+    path.write_text(yaml.safe_dump(paper_raw(1, {"duration": duration, "name": "long"})))
+    return path
+
+
+def _cli(*args: str, **kw) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "ppc_mj", *args], cwd=Path(__file__).resolve().parents[1], **kw)
+
+
+def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 60.0) -> None:
+    start = time.monotonic()
+    while not path.exists():
+        assert proc.poll() is None, "the run ended before writing"
+        assert time.monotonic() - start < timeout
+        time.sleep(0.1)
+
+
+@pytest.mark.parametrize("signame", ["SIGTERM", "SIGHUP"])
+def test_a_signal_ends_a_run_like_ctrl_c_saving_its_results(tmp_path: Path, signame):
+    import signal
+
+    out = tmp_path / "run"
+    proc = _cli("run", str(_scenario_file(tmp_path, 1000.0)), "--out", str(out), "--no-recording", "--quiet",
+                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _wait_for(out / SERIES_FILE, proc)
+    time.sleep(0.5)
+    proc.send_signal(getattr(signal, signame))
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + getattr(signal, signame), stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "interrupted" and metrics["message"] == f"interrupted by {signame}"
+    assert 0 < metrics["end_time"] < 1000.0
+    assert not (out / ".ppc-mj.lock").exists()
+    assert len(load_run(out)["t"]) > 0
+    assert f"status: interrupted (interrupted by {signame})" in stdout
+
+
+def test_a_closed_pipe_does_not_stop_a_run(tmp_path: Path):
+    out = tmp_path / "run"
+    proc = _cli("run", str(_scenario_file(tmp_path, 0.5)), "--out", str(out), "--no-recording",
+                stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    proc.stdout.readline()  # the first line, then the reader goes (``| head -1``)
+    proc.stdout.close()
+    assert proc.wait(timeout=120) == 0
+    assert json.loads((out / "metrics.json").read_text())["status"] == "completed"
+    assert len(load_run(out)["t"]) == 50
+
+
+def test_a_worker_exits_when_its_driver_is_gone(tmp_path: Path):
+    code = textwrap.dedent("""
+        import multiprocessing, os, sys, time
+        from ppc_mj.studies.sweep_backends import watch_driver
+
+        def child(w):
+            watch_driver(every=0.1)
+            os.write(w, b"%d\\n" % os.getpid())
+            time.sleep(60)
+
+        if __name__ == "__main__":
+            r, w = os.pipe()
+            p = multiprocessing.get_context("fork").Process(target=child, args=(w,))
+            p.start()
+            sys.stdout.write(os.read(r, 64).decode())
+            sys.stdout.flush()
+            os._exit(0)  # the driver goes without stopping its worker
+    """)
+    script = tmp_path / "driver.py"
+    script.write_text(code)
+    import os
+
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}  # this checkout's package
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60, env=env)
+    pid = int(out.stdout)
+    start = time.monotonic()
+    while Path(f"/proc/{pid}").exists() and Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z":
+        assert time.monotonic() - start < 5.0, "the worker outlived its driver"
+        time.sleep(0.1)

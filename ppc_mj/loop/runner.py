@@ -22,7 +22,7 @@ import numpy as np
 
 from ..controllers import controller_class, controller_reference, controller_setup, leader_sees
 from ..controllers.base import DIAGNOSTICS, Controller, Inbox
-from ..errors import ControllerError, Diverged, EnvelopeBreach
+from ..errors import ControllerError, Diverged, EnvelopeBreach, interrupt_message
 from ..maths.attitude import Array
 from ..maths.envelope import Envelope
 from ..maths.model import THETA_NAMES, inertia_from_theta
@@ -283,8 +283,8 @@ def run(scn: Scenario, controller: Controller | None = None, quiet: bool = True,
             _halt(state, "diverged", str(exc), t)
         except ControllerError as exc:
             _halt(state, "error", str(exc), t)
-        except KeyboardInterrupt:
-            _halt(state, "interrupted", "interrupted by the user (Ctrl-C)", t)
+        except KeyboardInterrupt as exc:
+            _halt(state, "interrupted", interrupt_message(exc), t)
         except Exception as exc:
             _halt(state, "error", f"{type(exc).__name__}: {exc}", t)
         if state.halted:
@@ -309,8 +309,8 @@ def run(scn: Scenario, controller: Controller | None = None, quiet: bool = True,
                 try:
                     target.append(block)
                     break
-                except KeyboardInterrupt:
-                    _halt(state, "interrupted", "interrupted by the user (Ctrl-C)", t_end)
+                except KeyboardInterrupt as exc:
+                    _halt(state, "interrupted", interrupt_message(exc), t_end)
                 except Exception as exc:  # a full disk, a lost file: end the run, keep what was written
                     targets.remove(target)
                     _halt(state, "error", f"{type(target).__name__}: writing the series failed "
@@ -345,8 +345,8 @@ def run(scn: Scenario, controller: Controller | None = None, quiet: bool = True,
                     drain()
                     last_drain = now
                 progress(done * scn.timestep)
-        except KeyboardInterrupt:
-            _halt(state, "interrupted", "interrupted by the user (Ctrl-C)", done * scn.timestep)
+        except KeyboardInterrupt as exc:
+            _halt(state, "interrupted", interrupt_message(exc), done * scn.timestep)
         finally:
             if isinstance(path, CompiledPeriod):
                 path.sync()

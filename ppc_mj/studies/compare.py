@@ -39,6 +39,7 @@ from ..outputs.files import RUNS, atomic_write_bytes, output_dir, run_lock, save
 from ..provenance import provenance
 from ..scenario.build import Scenario
 from ..scenario.fields import set_path
+from .sweep_backends import watch_driver
 
 SAMPLING_KEYS = ("timestep", "integrator", "control_rate")  # a controller's hardware, from its own file
 TASK_KEYS = ("performance", "initial_estimate")  # the yardstick and the initial estimates stay the scenario's
@@ -268,7 +269,8 @@ def tune(path: Path, controller: str, samples: int, seed: int, overrides: Sequen
         for job in jobs:
             record(*_evaluate(job))
     else:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
+                                 initializer=watch_driver) as pool:
             futures = [pool.submit(_evaluate, job) for job in jobs]
             try:
                 for fut in as_completed(futures):

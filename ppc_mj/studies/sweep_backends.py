@@ -25,6 +25,24 @@ def _init_worker() -> None:
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    watch_driver()
+
+
+def watch_driver(every: float = 1.0) -> None:
+    """A worker exits once its driver is gone (killed with SIGKILL, or ended before it could stop the
+    pool): otherwise it stays, idle and holding its memory. A daemon thread checks the parent pid."""
+    import threading
+    import time
+
+    parent = os.getppid()
+
+    def watch() -> None:
+        while True:
+            time.sleep(every)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="watch-driver", daemon=True).start()
 
 
 def run_local(fn: Fn, tasks: Sequence[Task], workers: int, on_result: OnResult) -> None:
