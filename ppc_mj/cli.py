@@ -26,7 +26,7 @@ from .errors import EXIT_BAD_INPUT, EXIT_EARLY, EXIT_INTERRUPTED, EXIT_OK, PPCEr
 from .loop.demand import wheel_demand
 from .loop.runner import first_period
 from .outputs import budget, figures, recording
-from .outputs.files import default_output, output_dir, run_lock
+from .outputs.files import clear_outputs, default_output, output_dir, run_lock
 from .scenario.analysis import feasibility
 from .scenario.faults import Impairments
 from .studies import compare, contract, sweep
@@ -127,11 +127,12 @@ def hardware_lines(m: dict) -> list[str]:
 
 def cmd_run(args: argparse.Namespace) -> int:
     scn = load(args)
-    out = output_dir(args.out, scn.name, args.force)
+    out = output_dir(args.out, scn.name, args.force, inputs=(args.scenario,))
     backend = controller_class(scn.controller).backend
     first_period(scn)  # a controller that fails on the initial state is refused before any file is written
     budget.check(budget.estimate(scn, backend, recording=not args.no_recording), scn, out)
     with run_lock(out):
+        clear_outputs(out, (recording.RECORDING_FILE, figures.FIGURES_DIR))  # --force: no stale file beside the new
         return _run(args, scn, out, backend)
 
 

@@ -306,3 +306,95 @@ def test_a_worker_exits_when_its_driver_is_gone(tmp_path: Path):
     while Path(f"/proc/{pid}").exists() and Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z":
         assert time.monotonic() - start < 5.0, "the worker outlived its driver"
         time.sleep(0.1)
+
+
+# --- where outputs go ----------------------------------------------------------------------------------------
+@pytest.mark.parametrize("make, words", [
+    (lambda d: (d / "f").write_text("x") and d / "f", ("--out:", "is a file, not a folder")),
+    (lambda d: Path("/dev/null"), ("--out: /dev/null", "device or special file")),
+    (lambda d: (d / "link").symlink_to(d / "gone") or d / "link", ("--out:", "does not exist", "remove the link")),
+    (lambda d: d / ("a" * 300), ("--out:", "has 300 bytes", "at most")),
+    (lambda d: (d / "f").write_text("x") and d / "f" / "sub", ("--out:", "is a file, so")),
+])
+def test_an_output_folder_that_cannot_be_one_is_refused_naming_out(tmp_path: Path, make, words):
+    from ppc_mj.outputs.files import output_dir
+
+    path = make(tmp_path)
+    with pytest.raises(PPCError) as info:
+        output_dir(path, "x", force=True)
+    for word in words:
+        assert word in str(info.value)
+
+
+def test_the_scenario_file_itself_is_not_an_output_folder(tmp_path: Path):
+    from ppc_mj.outputs.files import output_dir
+
+    scenario = _scenario_file(tmp_path, 1.0)
+    with pytest.raises(PPCError, match=r"--out: .* is the input file"):
+        output_dir(scenario, "x", force=True, inputs=(scenario,))
+
+
+def test_a_read_only_folder_is_refused(tmp_path: Path, monkeypatch):
+    import os
+
+    from ppc_mj.outputs import files
+
+    (tmp_path / "ro").mkdir(mode=0o555)
+    if os.geteuid() == 0:  # root may write anywhere; the check is os.access, asked as an ordinary user would be
+        real = os.access
+        monkeypatch.setattr(files.os, "access", lambda p, mode: real(p, mode) and Path(p) != tmp_path / "ro")
+    with pytest.raises(PPCError, match=r"--out: .*ro is not writable"):
+        files.output_dir(tmp_path / "ro" / "run", "x", force=False)
+    files.output_dir(tmp_path / "rw" / "run", "x", force=False)  # a folder still to make under a writable one
+
+
+def test_force_removes_stale_outputs_and_never_writes_through_a_planted_symlink(tmp_path: Path):
+    from ppc_mj.cli import main
+
+    out, outside = tmp_path / "run", tmp_path / "outside.txt"
+    outside.write_text("precious")
+    out.mkdir()
+    (out / "figures").mkdir()
+    (out / "figures" / "errors.png").write_bytes(b"old")
+    (out / "metrics.json").write_text('{"status": "completed"}')
+    for name in ("timeseries.h5", "recording.rrd", "scenario.yaml"):
+        (out / name).symlink_to(outside)
+    scenario = _scenario_file(tmp_path, 0.05)
+    assert main(["run", str(scenario), "--out", str(out), "--quiet", "--no-recording"]) == 2  # not without --force
+    assert main(["run", str(scenario), "--out", str(out), "--quiet", "--no-recording", "--force"]) == 0
+    assert outside.read_text() == "precious"
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "scenario.yaml", "timeseries.h5",
+                                                    "timeseries.npz"]  # no stale recording or figures
+    assert not any(p.is_symlink() for p in out.iterdir())
+    assert len(load_run(out)["t"]) == 5
+
+
+def test_a_series_file_replaces_a_symlink_rather_than_writing_through_it(tmp_path: Path, scn):
+    outside = tmp_path / "outside"
+    outside.write_bytes(b"precious")
+    (tmp_path / "run").mkdir()
+    link = tmp_path / "run" / SERIES_FILE
+    link.symlink_to(outside)
+    _series_file(link, scn)
+    assert outside.read_bytes() == b"precious" and not link.is_symlink()
+
+
+def test_tune_refuses_to_overwrite_its_table_or_file_before_searching(tmp_path: Path, capsys):
+    from ppc_mj.cli import main
+
+    scenario, table, out = _scenario_file(tmp_path, 0.05), tmp_path / "table.csv", tmp_path / "tuned.yaml"
+    table.write_text("keep")
+    def tune(table: Path, *more: str) -> int:
+        return main(["tune", str(scenario), "--controller", "chung2009", "--samples", "1000", "--workers", "1",
+                     "--out", str(out), "--table", str(table), "--quiet", *more])
+
+    start = time.monotonic()
+    assert tune(table) == 2
+    assert time.monotonic() - start < 5.0  # refused before the search, not after 1000 samples
+    err = capsys.readouterr().err
+    assert f"--table: {table} exists; pass --force" in err and table.read_text() == "keep" and not out.exists()
+    assert tune(tmp_path, "--force") == 2
+    assert f"--table: {tmp_path} is a folder" in capsys.readouterr().err
+    out.write_text("mine")
+    assert tune(tmp_path / "new.csv") == 2
+    assert f"--out: {out} exists" in capsys.readouterr().err and out.read_text() == "mine"

@@ -14,6 +14,7 @@ import ctypes
 import json
 import os
 import re
+import shutil
 import tempfile
 import time
 import zipfile
@@ -102,6 +103,8 @@ class SeriesFile:
                  diagnostics: Mapping[str, int] = DIAGNOSTICS) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path, self.rows = path, 0
+        if path.is_symlink():
+            path.unlink()  # a link planted in the folder: the series go into the folder, not where it points
         try:
             self.file = h5py.File(path, "w", libver="latest", track_order=True)
         except OSError as exc:
@@ -292,15 +295,92 @@ def default_output(name: str) -> Path:
     return RUNS / name
 
 
-def output_dir(out: Path | None, name: str, force: bool) -> Path:
-    """The run folder (``--out`` as given, else runs/<name>); one that another run is writing into is
-    refused, an existing non-empty one is never overwritten silently."""
+def output_dir(out: Path | None, name: str, force: bool, inputs: tuple[Path, ...] = ()) -> Path:
+    """The run folder (``--out`` as given, else runs/<name>), checked before any work (``check_folder``); one
+    that another run is writing into is refused, an existing non-empty one is never overwritten silently."""
     path = out if out is not None else default_output(name)
+    check_folder(path, inputs)
     refuse_if_locked(path)
     if path.exists() and any(p.name != LOCK_FILE for p in path.iterdir()) and not force:
         raise PPCError(f"--out: {path} already holds results; pass --force to overwrite them or choose "
                        "another --out")
     return path
+
+
+def _exists(path: Path) -> bool:
+    try:
+        return path.exists()
+    except OSError:  # a name too long, a loop of links: nothing usable there
+        return False
+
+
+def _name_max(path: Path) -> tuple[int, int]:
+    """The longest file name and path the file system under ``path`` takes."""
+    base = next((p for p in path.parents if _exists(p)), Path("."))
+    try:
+        return os.pathconf(base, "PC_NAME_MAX"), os.pathconf(base, "PC_PATH_MAX")
+    except (OSError, ValueError):
+        return 255, 4096
+
+
+def check_folder(path: Path, inputs: tuple[Path, ...] = (), option: str = "--out") -> None:
+    """A PPCError naming ``option`` unless ``path`` can be the output folder: a folder or nothing yet (not a
+    file, a device, a dangling symlink or one of the command's ``inputs``), with names the file system
+    takes, under a folder this process may write into."""
+    name_max, path_max = _name_max(path)
+    long = next((part for part in path.parts if len(os.fsencode(part)) > name_max), None)
+    if long is not None:
+        raise PPCError(f"{option}: the name {long[:40]!r}... has {len(os.fsencode(long))} bytes; the file system "
+                       f"takes at most {name_max}: choose a shorter --out (or scenario name)")
+    if len(os.fsencode(path.absolute())) >= path_max:
+        raise PPCError(f"{option}: {str(path)[:60]!r}... is longer than the {path_max} bytes a path may have")
+    if path.is_symlink() and not path.exists():
+        raise PPCError(f"{option}: {path} is a symlink to {os.readlink(path)}, which does not exist; remove the "
+                       "link or choose another --out")
+    for given in inputs:
+        if path.exists() and given.exists() and os.path.samefile(path, given):
+            raise PPCError(f"{option}: {path} is the input file {given}; choose a folder for the results")
+    if path.exists() and not path.is_dir():
+        kind = "a file" if path.is_file() else "a device or special file"
+        raise PPCError(f"{option}: {path} is {kind}, not a folder; choose a folder for the results")
+    parent = next((p for p in (path, *path.parents) if p.exists()), Path("."))
+    if not parent.is_dir():
+        raise PPCError(f"{option}: {parent} is a file, so {path} cannot be a folder; choose another --out")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise PPCError(f"{option}: {parent} is not writable by this user; choose another --out")
+
+
+def check_file(path: Path, force: bool, option: str) -> None:
+    """A PPCError naming ``option`` unless a result file can be written at ``path``: not an existing file
+    without ``force``, not a folder, in a writable folder; checked before the work that makes it."""
+    if path.is_dir():
+        raise PPCError(f"{option}: {path} is a folder; give the path of a file")
+    if (path.exists() or path.is_symlink()) and not force:
+        raise PPCError(f"{option}: {path} exists; pass --force to overwrite it or choose another {option}")
+    check_folder(path.parent, option=option)
+
+
+RUN_OUTPUTS = ("metrics.json", SERIES_FILE, NPZ_FILE, "scenario.yaml")  # what a run writes in its folder
+
+
+def clear_outputs(out_dir: Path, extra: tuple[str, ...] = ()) -> list[str]:
+    """Remove what a previous run wrote in ``out_dir`` (RUN_OUTPUTS and ``extra``, e.g. the recording and
+    the figures folder; symlinks in their place are removed, never followed), so a forced run leaves
+    no stale file beside its own. Returns the names removed."""
+    removed = []
+    for name in (*RUN_OUTPUTS, *extra):
+        path = out_dir / name
+        try:
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path)
+            elif path.is_symlink() or path.exists():
+                path.unlink()
+            else:
+                continue
+        except OSError as exc:
+            raise PPCError(f"--out: cannot remove the previous {path} ({exc.strerror}); remove it by hand") from None
+        removed.append(name)
+    return removed
 
 
 def lock_holder(lock: Path) -> int | None:

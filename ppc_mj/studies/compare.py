@@ -35,7 +35,7 @@ from ..api import load_scenario, scenario_from_dict, simulate
 from ..controllers import controller_type, registered
 from ..errors import EXIT_EARLY, EXIT_OK, PPCError, ScenarioError
 from ..metrics import METRICS, TRANSIENT, evaluate, rms_after
-from ..outputs.files import RUNS, atomic_write_bytes, output_dir, run_lock, save, write_json
+from ..outputs.files import RUNS, atomic_write_bytes, check_file, output_dir, run_lock, save, write_json
 from ..provenance import provenance
 from ..scenario.build import Scenario
 from ..scenario.fields import set_path
@@ -185,7 +185,7 @@ def compare(paths: Sequence[Path], controllers: Sequence[str], out: Path, overri
 
 def cmd_compare(args: argparse.Namespace) -> int:
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
-    out = output_dir(args.out, "compare", args.force)
+    out = output_dir(args.out, "compare", args.force, inputs=tuple(args.scenarios))
     overrides = list(args.overrides) + ([f"duration={args.duration!r}"] if args.duration is not None else [])
     with run_lock(out):  # a second compare into the same folder is refused while this one writes
         report = compare(args.scenarios, controllers, out, overrides, args.baselines, args.transient, args.quiet)
@@ -330,9 +330,11 @@ def tuned_scenario_text(raw: Mapping[str, Any], controller: str, best: Mapping[s
 
 def cmd_tune(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else baseline_file(args.scenario, args.controller)
-    if out.exists() and not args.force:
-        raise PPCError(f"--out: {out} exists; pass --force to overwrite it or choose another --out")
     table = args.table if args.table is not None else RUNS / f"tune_{out.stem}.csv"
+    check_file(out, args.force, "--out")  # both refused before the search, not after it
+    check_file(table, args.force, "--table")
+    if out.resolve() == table.resolve():
+        raise PPCError(f"--table: {table} is also the --out file; give them different paths")
     overrides = list(args.overrides) + ([f"duration={args.duration!r}"] if args.duration is not None else [])
     workers = args.workers if args.workers is not None else min(2, os.cpu_count() or 1)
     raw, rows = tune(args.scenario, args.controller, args.samples, args.seed, overrides, workers, table,
