@@ -193,7 +193,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_schema)
     for module in COMMAND_MODULES:
         module.register(sub)
+    sub.choices["plot"].set_defaults(func=cmd_plot)
     return parser
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    """``ppc-mj plot DIR``: a sweep folder's figures (one with sweep.json), else a run folder's."""
+    if (args.dir / "sweep.json").is_file():
+        for path in sweep.plot_sweep(args.dir):
+            print(path)
+        return EXIT_OK
+    return figures.cmd_plot(args)
 
 
 class _Dropping:

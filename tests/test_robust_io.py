@@ -398,3 +398,15 @@ def test_tune_refuses_to_overwrite_its_table_or_file_before_searching(tmp_path: 
     out.write_text("mine")
     assert tune(tmp_path / "new.csv") == 2
     assert f"--out: {out} exists" in capsys.readouterr().err and out.read_text() == "mine"
+
+
+def test_plot_of_a_sweep_folder_draws_the_sweeps_figures(tmp_path: Path, monkeypatch, capsys):
+    from ppc_mj.cli import main
+    from ppc_mj.studies import sweep
+
+    (tmp_path / "sweep.json").write_text("{}")
+    drawn = []
+    monkeypatch.setattr(sweep, "plot_sweep", lambda out: drawn.append(Path(out)) or [Path(out) / "figures" / "a.png"])
+    assert main(["plot", str(tmp_path)]) == 0
+    assert drawn == [tmp_path] and "a.png" in capsys.readouterr().out
+    assert main(["plot", str(tmp_path / "none")]) == 2  # not a sweep: a run folder, here missing

@@ -188,13 +188,9 @@ def plot_run(run_dir: Path, out_dir: Path | None = None) -> list[Path]:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    """Figures of a run folder, or of a sweep folder (one with sweep.json) through ppc_mj.sweep."""
-    if (args.dir / "sweep.json").exists():
-        from .sweep import plot_sweep
-
-        paths = plot_sweep(args.dir)
-    else:
-        paths = plot_run(args.dir, args.out)
+    """Figures of a run folder (the command line sends a sweep folder, one with sweep.json, to the sweep's
+    figures: outputs do not import the studies)."""
+    paths = plot_run(args.dir, args.out)
     for path in paths:
         print(path)
     return 0
