@@ -410,3 +410,24 @@ def test_plot_of_a_sweep_folder_draws_the_sweeps_figures(tmp_path: Path, monkeyp
     assert main(["plot", str(tmp_path)]) == 0
     assert drawn == [tmp_path] and "a.png" in capsys.readouterr().out
     assert main(["plot", str(tmp_path / "none")]) == 2  # not a sweep: a run folder, here missing
+
+
+def test_junk_in_place_of_a_series_file_is_refused_naming_it(tmp_path: Path, scn):
+    _run_folder(tmp_path, scn)
+    (tmp_path / SERIES_FILE).write_bytes(b"\x89HDF\r\n\x1a\n" + bytes(range(256)) * 8)
+    _refused(lambda: load_run(tmp_path), str(tmp_path / SERIES_FILE), "not a readable HDF5 file")
+
+
+def test_a_sweep_does_not_write_into_a_folder_of_other_files(tmp_path: Path, capsys):
+    from ppc_mj.cli import main
+
+    scenario = _scenario_file(tmp_path, 0.05)
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "summary.json").write_text("a user's file")
+    assert main(["sweep", str(scenario), "--samples", "1", "--out", str(out), "--quiet"]) == 2
+    assert "not a sweep's folder" in capsys.readouterr().err
+    assert (out / "summary.json").read_text() == "a user's file" and sorted(p.name for p in out.iterdir()) == [
+        "summary.json"]
+    assert main(["sweep", str(scenario), "--samples", "1", "--out", str(out / "summary.json"), "--quiet"]) == 2
+    assert "is a file, not a folder" in capsys.readouterr().err

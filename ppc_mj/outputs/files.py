@@ -449,8 +449,8 @@ def load_run(run_dir: str | Path) -> dict[str, Any]:
             out: dict[str, Any] = {k: stored[k] for k in stored}
         else:
             out = _read_npz(run_dir / NPZ_FILE)
-        out["metrics"] = _read_mapping(run_dir / "metrics.json", json.loads, (ValueError,))
-        out["scenario"] = _read_mapping(run_dir / "scenario.yaml", yaml.safe_load, (yaml.YAMLError, ValueError))
+        out["metrics"] = read_json(run_dir / "metrics.json")
+        out["scenario"] = read_mapping(run_dir / "scenario.yaml", yaml.safe_load, (yaml.YAMLError, ValueError))
     except OSError as exc:
         raise PPCError(f"{run_dir}: not a run folder ({exc.strerror}: {exc.filename})") from None
     return out
@@ -464,7 +464,13 @@ def _read_npz(path: Path) -> dict[str, Array]:
         raise _damaged(path, f"not a readable npz file ({exc})") from None
 
 
-def _read_mapping(path: Path, parse: Callable[[str], Any], errors: tuple[type[Exception], ...]) -> dict:
+def read_json(path: Path) -> dict:
+    """A JSON file the package wrote (metrics.json, sweep.json, result.json, summary.json), or a PPCError
+    naming it when it is damaged."""
+    return read_mapping(path, json.loads, (ValueError,))
+
+
+def read_mapping(path: Path, parse: Callable[[str], Any], errors: tuple[type[Exception], ...]) -> dict:
     """A JSON or YAML file of a run folder that must hold a mapping."""
     try:
         data = parse(path.read_bytes().decode())

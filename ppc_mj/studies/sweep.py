@@ -32,7 +32,7 @@ from ..errors import EXIT_EARLY, EXIT_INTERRUPTED, EXIT_OK, GraphError, PPCError
 from ..maths.formation import formation_edge_offsets
 from ..maths.graph import Graph, random_balanced_digraph
 from ..metrics import evaluate
-from ..outputs.files import RUNS, atomic_write_bytes, run_lock, write_json
+from ..outputs.files import LOCK_FILE, RUNS, atomic_write_bytes, check_folder, read_json, run_lock, write_json
 from ..provenance import provenance
 from ..scenario import schema
 from ..scenario.fields import parse_yaml, read_text, set_path, validate
@@ -349,8 +349,12 @@ def run_sweep(sweep: Sweep, out: Path, backend: str = "local", workers: int = 2,
     definition = json.loads(json.dumps(sweep.definition()))  # as it reads back from sweep.json
     previous = out / "sweep.json"
     record = {**definition, "provenance": provenance()}
+    check_folder(out)
+    if not previous.exists() and out.is_dir() and any(p.name != LOCK_FILE for p in out.iterdir()):
+        raise PPCError(f"--out: {out} holds files but no sweep.json, so it is not a sweep's folder; a sweep "
+                       "writes only into a new folder or its own (to resume): choose another --out")
     if previous.exists():
-        old = json.loads(previous.read_text())
+        old = read_json(previous)
         if _definition_part(old) != _definition_part(definition):
             raise PPCError(f"--out: {out} holds a different sweep; choose another --out (the same command, or "
                            "more --samples, resumes it)")
@@ -421,7 +425,7 @@ def collect(out: Path, runs: Iterable[Run]) -> list[dict[str, Any]]:
     for run in runs:
         path = out / "samples" / run.run_id / "result.json"
         if path.exists():
-            rows.append(json.loads(path.read_text()))
+            rows.append(read_json(path))
     return rows
 
 
@@ -554,7 +558,7 @@ def plot_sweep(out: str | Path) -> list[Path]:
     out = Path(out)
     table = read_results(out)
     variants = list(dict.fromkeys(table["variant"]))
-    summary = json.loads((out / "summary.json").read_text())
+    summary = read_json(out / "summary.json")
     title = "; ".join(f"{v or 'all'}: {s['envelope_respected']}/{s['simulated']} kept the envelope"
                       for v, s in summary["variants"].items())
     fig, axes = plt.subplots(3, 3, figsize=(15, 10), constrained_layout=True)
@@ -648,6 +652,7 @@ def _variant_name(controller: str) -> str:
 def cmd_sweep(args: argparse.Namespace) -> int:
     sweep = sweep_from_args(args)
     out = args.out or RUNS / "sweeps" / (args.spec.stem if _is_sweep_file(args.spec) else sweep.base["name"])
+    check_folder(out)  # before the lock makes the folder
     try:
         with run_lock(out):  # a second sweep into the same folder is refused while this one runs
             report = run_sweep(sweep, out, args.backend, args.workers, args.address, args.quiet)
