@@ -40,7 +40,9 @@ def _pyproject_version() -> str | None:
 
 def _git(*args: str) -> str | None:
     try:
-        done = subprocess.run(["git", *args], cwd=PACKAGE_ROOT, capture_output=True, text=True,
+        # --no-optional-locks: `git status` would refresh the index under .git/index.lock, a write into the
+        # checkout (and a failure of another git there) every time a run records where it came from
+        done = subprocess.run(["git", "--no-optional-locks", *args], cwd=PACKAGE_ROOT, capture_output=True, text=True,
                               timeout=GIT_TIMEOUT, check=False)
     except (OSError, subprocess.SubprocessError):
         return None

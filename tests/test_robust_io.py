@@ -431,3 +431,17 @@ def test_a_sweep_does_not_write_into_a_folder_of_other_files(tmp_path: Path, cap
         "summary.json"]
     assert main(["sweep", str(scenario), "--samples", "1", "--out", str(out / "summary.json"), "--quiet"]) == 2
     assert "is a file, not a folder" in capsys.readouterr().err
+
+
+def test_provenance_reads_git_without_taking_its_lock(monkeypatch):
+    from ppc_mj import provenance as prov
+
+    calls = []
+    real = subprocess.run
+    monkeypatch.setattr(prov.subprocess, "run", lambda cmd, **kw: calls.append(cmd) or real(cmd, **kw))
+    prov.git_state.cache_clear()
+    try:
+        prov.git_state()
+    finally:
+        prov.git_state.cache_clear()
+    assert calls and all(cmd[:2] == ["git", "--no-optional-locks"] for cmd in calls)
