@@ -445,3 +445,23 @@ def test_provenance_reads_git_without_taking_its_lock(monkeypatch):
     finally:
         prov.git_state.cache_clear()
     assert calls and all(cmd[:2] == ["git", "--no-optional-locks"] for cmd in calls)
+
+
+def test_sigterm_stops_a_comparison_keeping_the_runs_done(tmp_path: Path):
+    import signal
+
+    out = tmp_path / "cmp"
+    proc = _cli("compare", str(_scenario_file(tmp_path, 1000.0)), "--controllers", "ppc,smc", "--out", str(out),
+                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = proc.stderr.readline()
+    while "/ ppc:" not in line:  # the first run is starting
+        assert line, "compare ended before its first run"
+        line = proc.stderr.readline()
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + signal.SIGTERM, stderr
+    report = json.loads((out / "comparison.json").read_text())
+    assert report["interrupted"] is True and [r["controller"] for r in report["rows"]] == ["ppc"]
+    assert report["rows"][0]["status"] == "interrupted"
+    assert not (out / "long" / "smc").exists() and not (out / ".ppc-mj.lock").exists()

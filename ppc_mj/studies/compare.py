@@ -33,7 +33,7 @@ import yaml
 
 from ..api import load_scenario, scenario_from_dict, simulate
 from ..controllers import controller_type, registered
-from ..errors import EXIT_EARLY, EXIT_OK, PPCError, ScenarioError
+from ..errors import EXIT_EARLY, EXIT_INTERRUPTED, EXIT_OK, PPCError, ScenarioError
 from ..metrics import METRICS, TRANSIENT, evaluate, rms_after
 from ..outputs.files import RUNS, atomic_write_bytes, check_file, output_dir, run_lock, save, write_json
 from ..provenance import provenance
@@ -178,7 +178,15 @@ def compare(paths: Sequence[Path], controllers: Sequence[str], out: Path, overri
             row["gains_from"] = str(source) if tuned is not None else "defaults"
             row["scenario_file"] = str(path)
             rows.append(row)
-    report = {"transient": transient, "definitions": DEFINITIONS, "rows": rows, "provenance": provenance()}
+            if result.status == "interrupted":  # Ctrl-C, SIGTERM, SIGHUP: stop here, keep what ran
+                return _report(out, rows, transient, interrupted=True)
+    return _report(out, rows, transient)
+
+
+def _report(out: Path, rows: list[dict[str, Any]], transient: float, interrupted: bool = False) -> dict[str, Any]:
+    """out/comparison.json of the runs done (``interrupted``: the comparison stopped before the rest)."""
+    report = {"transient": transient, "definitions": DEFINITIONS, "rows": rows, "provenance": provenance(),
+              **({"interrupted": True} if interrupted else {})}
     write_json(out / "comparison.json", report)
     return report
 
@@ -192,6 +200,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     print(format_table(report["rows"]))
     print(f"RMS e after t >= {args.transient:g} s; TV(u) = total variation of the torque. Results in {out}/ "
           "(comparison.json and one folder per run)")
+    if report.get("interrupted"):
+        print(f"interrupted: the runs done are in {out}/ (comparison.json lists them)", file=sys.stderr)
+        return EXIT_INTERRUPTED
     early = [f"{r['scenario']}/{r['controller']}: {r['status']}" for r in report["rows"] if r["status"] != "completed"]
     if early:
         print(f"error: {len(early)} run(s) did not complete ({'; '.join(early)}); none of them counts as inside",
