@@ -465,3 +465,16 @@ def test_sigterm_stops_a_comparison_keeping_the_runs_done(tmp_path: Path):
     assert report["interrupted"] is True and [r["controller"] for r in report["rows"]] == ["ppc"]
     assert report["rows"][0]["status"] == "interrupted"
     assert not (out / "long" / "smc").exists() and not (out / ".ppc-mj.lock").exists()
+
+
+def test_two_compared_scenarios_of_one_name_are_refused_before_running(tmp_path: Path, monkeypatch):
+    from ppc_mj.errors import ScenarioError
+    from ppc_mj.studies import compare
+
+    a = _scenario_file(tmp_path, 0.05)
+    b = tmp_path / "other.yaml"
+    b.write_text(a.read_text())
+    monkeypatch.setattr(compare, "simulate", lambda *a, **k: pytest.fail("ran before refusing"))
+    with pytest.raises(ScenarioError, match=r"other.yaml: name: 'long' is also the name of .*long.yaml"):
+        compare.compare([a, b], ["ppc"], tmp_path / "out")
+    assert not (tmp_path / "out").exists()

@@ -162,6 +162,13 @@ def compare(paths: Sequence[Path], controllers: Sequence[str], out: Path, overri
     common, per = split_overrides(overrides, controllers)
     for c in controllers:
         controller_type(c, "--controllers")
+    named: dict[str, Path] = {}
+    for path in paths:  # each scenario's runs go to out/<name>/: two of one name would share a folder
+        name = load_scenario(path).raw["name"]
+        if name in named:
+            raise ScenarioError(f"{path}: name: '{name}' is also the name of {named[name]}; the runs of each go "
+                                f"to --out/<name>/, so give the scenarios different names (--set applies to both)")
+        named[name] = path
     rows = []
     for path in paths:
         raw = load_scenario(path).raw
