@@ -478,3 +478,41 @@ def test_two_compared_scenarios_of_one_name_are_refused_before_running(tmp_path:
     with pytest.raises(ScenarioError, match=r"other.yaml: name: 'long' is also the name of .*long.yaml"):
         compare.compare([a, b], ["ppc"], tmp_path / "out")
     assert not (tmp_path / "out").exists()
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+
+
+def _gone(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z"
+    except OSError:
+        return True
+
+
+def test_sigterm_ends_a_tune_and_its_workers_at_once(tmp_path: Path):
+    import signal
+
+    proc = _cli("tune", str(_scenario_file(tmp_path, 1000.0)), "--controller", "smc", "--samples", "4",
+                "--workers", "2", "--out", str(tmp_path / "tuned.yaml"), "--table", str(tmp_path / "t.csv"),
+                "--quiet", stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    start = time.monotonic()
+    while len(_children(proc.pid)) < 3:  # the resource tracker and two workers
+        assert proc.poll() is None and time.monotonic() - start < 60
+        time.sleep(0.2)
+    workers = _children(proc.pid)
+    time.sleep(3.0)  # the workers are inside their first sample (1000 s of simulated time)
+    sent = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + signal.SIGTERM, stderr
+    assert time.monotonic() - sent < 15.0  # not after the samples running
+    deadline = time.monotonic() + 5.0
+    while not all(_gone(w) for w in workers):
+        assert time.monotonic() < deadline, "a worker outlived its driver"
+        time.sleep(0.1)
+    assert not (tmp_path / "tuned.yaml").exists()

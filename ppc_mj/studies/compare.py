@@ -39,7 +39,7 @@ from ..outputs.files import RUNS, atomic_write_bytes, check_file, output_dir, ru
 from ..provenance import provenance
 from ..scenario.build import Scenario
 from ..scenario.fields import set_path
-from .sweep_backends import watch_driver
+from .sweep_backends import stop_workers, watch_driver
 
 SAMPLING_KEYS = ("timestep", "integrator", "control_rate")  # a controller's hardware, from its own file
 TASK_KEYS = ("performance", "initial_estimate")  # the yardstick and the initial estimates stay the scenario's
@@ -293,7 +293,8 @@ def tune(path: Path, controller: str, samples: int, seed: int, overrides: Sequen
             try:
                 for fut in as_completed(futures):
                     record(*fut.result())
-            except KeyboardInterrupt:
+            except KeyboardInterrupt:  # Ctrl-C, SIGTERM, SIGHUP: the samples running would finish first
+                stop_workers(pool)
                 pool.shutdown(wait=False, cancel_futures=True)
                 raise
     return raw, [r for r in rows if r is not None]

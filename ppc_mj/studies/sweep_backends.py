@@ -45,6 +45,13 @@ def watch_driver(every: float = 1.0) -> None:
     threading.Thread(target=watch, name="watch-driver", daemon=True).start()
 
 
+def stop_workers(pool: Any) -> None:
+    """End a process pool's workers now: running samples would otherwise finish before the interpreter may
+    exit (its exit joins the pool)."""
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        proc.terminate()
+
+
 def run_local(fn: Fn, tasks: Sequence[Task], workers: int, on_result: OnResult) -> None:
     """A process pool on this machine (spawned workers: no state inherited from the driver)."""
     import multiprocessing
@@ -61,9 +68,7 @@ def run_local(fn: Fn, tasks: Sequence[Task], workers: int, on_result: OnResult) 
         raise PPCError("a worker process died (a crash outside Python); the finished samples are kept, "
                        "rerun the same command to resume") from None
     except BaseException:
-        # Running samples would otherwise finish before the interpreter may exit.
-        for proc in list(getattr(pool, "_processes", {}).values()):
-            proc.terminate()
+        stop_workers(pool)
         raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
