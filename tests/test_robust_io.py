@@ -516,3 +516,14 @@ def test_sigterm_ends_a_tune_and_its_workers_at_once(tmp_path: Path):
         assert time.monotonic() < deadline, "a worker outlived its driver"
         time.sleep(0.1)
     assert not (tmp_path / "tuned.yaml").exists()
+
+
+@pytest.mark.parametrize("key, value", [("name", "x/" * 500_000), ("graph.neighbors.1", {"a": ["b" * 10**6]}),
+                                        ("spacecraft.mass", "9" * 10**6)])
+def test_a_huge_value_from_python_is_shortened_in_the_message(key, value):
+    from ppc_mj.errors import ScenarioError
+    from ppc_mj.scenario.build import scenario_from_dict
+
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(paper_raw(1, {key: value}))
+    assert str(info.value).startswith(key.split(".")[0]) and len(str(info.value)) < 1000

@@ -25,7 +25,7 @@ from ..maths.leader import MRP, Leader
 from ..maths.model import check_inertia
 from . import schema
 from .faults import FaultContext, Faults
-from .fields import kind_of, matrix, numbers, parse_yaml, read_text, set_path, to_params, validate
+from .fields import kind_of, matrix, numbers, parse_yaml, read_text, set_path, short, to_params, validate
 from .hardware import Hardware, build_hardware, check_hardware
 
 
@@ -244,7 +244,7 @@ def _neighbors(value: Any, n: int) -> dict[int, list[int]]:
         if not isinstance(key, int) or isinstance(key, bool):
             raise ScenarioError(f"graph.neighbors.{k}: agent keys are numbers 1..{n}")
         if not isinstance(v, list) or not all(isinstance(j, int) and not isinstance(j, bool) for j in v):
-            raise ScenarioError(f"graph.neighbors.{k}: expected a list of agent numbers (0 = leader), got {v!r}")
+            raise ScenarioError(f"graph.neighbors.{k}: expected a list of agent numbers (0 = leader), got {short(v)}")
         out[key] = list(v)
     missing = [i for i in range(1, n + 1) if i not in out]
     if missing:
@@ -285,7 +285,7 @@ def _formation(value: Any, n: int) -> Array:
         except (TypeError, ValueError):
             vec = np.empty(0)
         if vec.shape != (3,) or not np.all(np.isfinite(vec)):
-            raise ScenarioError(f"{key}: expected three finite numbers, got {v!r}")
+            raise ScenarioError(f"{key}: expected three finite numbers, got {short(v)}")
         c[i - 1] = vec
     return c
 

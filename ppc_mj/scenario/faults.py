@@ -21,7 +21,7 @@ from pydantic import BeforeValidator, model_validator
 from ..maths.attitude import Array
 from ..maths.graph import Graph
 from ..registry import Registry
-from .fields import Integer, Number, Section, checked, fail, join, kind_of, number
+from .fields import Integer, Number, Section, checked, fail, join, kind_of, number, short
 
 FAULTS: Registry[type[Fault]] = Registry("fault")
 
@@ -94,7 +94,7 @@ def _link(v: Any) -> tuple[int, int]:
     try:
         i, j = (int(p) for p in str(v).split(","))
     except ValueError:
-        fail("", f"expected \"i,j\" (agent i receives from j), got {v!r}")
+        fail("", f"expected \"i,j\" (agent i receives from j), got {short(v)}")
     return i, j
 
 

@@ -29,6 +29,7 @@ from .fields import (
     number,
     params_model,
     section,
+    short,
     tagged,
 )
 
@@ -56,12 +57,12 @@ ACTUATOR_TYPES = ("reaction_wheels",)
 def check_name(name: Any) -> str:
     """A scenario name is one safe folder name: the default output folder is ``runs/<name>``."""
     if not isinstance(name, str) or not name.strip():
-        fail("", f"expected a non-empty folder name, got {kind_of(name)} {name!r}")
+        fail("", f"expected a non-empty folder name, got {kind_of(name)} {short(name)}")
     bad = next((c for c in name if c in "/\\" or not c.isprintable()), None)
     problem = (f"contains {bad!r}" if bad is not None else "is not a folder of its own" if name in (".", "..")
                else "has leading or trailing spaces" if name != name.strip() else "")
     if problem:
-        fail("", f"{name!r} {problem}; a scenario name is one folder name (its results go to runs/<name>), e.g. "
+        fail("", f"{short(name)} {problem}; a scenario name is one folder name (its results go to runs/<name>), e.g. "
                  "my_scenario; choose another place with --out")
     return name
 
@@ -184,7 +185,7 @@ def _rho0(v: Any) -> Any:
         return v  # rows: checked against the count where the scenario is built
     if isinstance(v, int | float) and not isinstance(v, bool):
         return number(v, positive=True, min_=ENVELOPE["min"], max_=ENVELOPE["max"])
-    fail("", f"expected 'auto', one number or one row of three per spacecraft, got {kind_of(v)} {v!r}")
+    fail("", f"expected 'auto', one number or one row of three per spacecraft, got {kind_of(v)} {short(v)}")
 
 
 class Performance(Section):
@@ -218,13 +219,13 @@ class InitialEstimate(Section):
 def _controller_type(v: Any) -> str:
     if not isinstance(v, str) or not v.strip():
         fail("", f"expected a controller name, 'path/to/file.py:Class' or 'package.module:Class', got {kind_of(v)} "
-                 f"{v!r}")
+                 f"{short(v)}")
     return v
 
 
 def _backend(v: Any) -> str:
     if not isinstance(v, str):
-        fail("", f"expected a backend name, got {kind_of(v)} {v!r}")
+        fail("", f"expected a backend name, got {kind_of(v)} {short(v)}")
     return v
 
 
@@ -237,7 +238,7 @@ def _gains(v: Any) -> dict[str, Any]:
             try:
                 bad = any(float(x) < 0 for x in g)
             except (TypeError, ValueError):
-                fail(str(k), f"expected numbers, got {g!r}")
+                fail(str(k), f"expected numbers, got {short(g)}")
             if bad:
                 fail(str(k), "gains must not be negative")
         else:
@@ -315,7 +316,7 @@ def _texts(what: str) -> Any:
     def check(v: Any) -> list[str]:
         v = [] if v is None else v
         if not isinstance(v, list) or not all(isinstance(a, str) for a in v):
-            fail("", f"expected a list of {what} texts, got {v!r}")
+            fail("", f"expected a list of {what} texts, got {short(v)}")
         return v
 
     return Annotated[list[str], *checked(check, {"type": ["array", "null"], "items": {"type": "string"}})]
@@ -323,13 +324,13 @@ def _texts(what: str) -> Any:
 
 def _seed(v: Any) -> int:
     if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-        fail("", f"expected a whole number >= 0, got {v!r}")
+        fail("", f"expected a whole number >= 0, got {short(v)}")
     return v
 
 
 def _samples(v: Any) -> int:
     if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= MAX_SAMPLES:
-        fail("", f"expected a whole number in [1, {MAX_SAMPLES}], got {v!r}")
+        fail("", f"expected a whole number in [1, {MAX_SAMPLES}], got {short(v)}")
     return v
 
 
@@ -346,7 +347,7 @@ def _variants(v: Any) -> dict[str, list[str]]:
         fail("", "expected a mapping name -> [key.path=value, ...]")
     for name, assignments in v.items():
         if not isinstance(assignments, list) or not all(isinstance(a, str) for a in assignments):
-            fail(str(name), f"expected a list of key.path=value texts, got {assignments!r}")
+            fail(str(name), f"expected a list of key.path=value texts, got {short(assignments)}")
         if name and not re.fullmatch(VARIANT_NAME, str(name)):  # '' is the run without variants
             fail(str(name), "names are letters, digits and _ . + - (they name folders)")
     return {str(k): a for k, a in v.items()}
