@@ -527,3 +527,25 @@ def test_a_huge_value_from_python_is_shortened_in_the_message(key, value):
     with pytest.raises(ScenarioError) as info:
         scenario_from_dict(paper_raw(1, {key: value}))
     assert str(info.value).startswith(key.split(".")[0]) and len(str(info.value)) < 1000
+
+
+def test_a_full_disk_while_streaming_ends_the_run_as_error_keeping_the_rows_written(tmp_path: Path, monkeypatch):
+    import errno
+
+    from ppc_mj.api import simulate
+    from ppc_mj.outputs import files
+
+    scn = scenario_from_dict(paper_raw(1, {"duration": 3.0, "log_rate": 1000.0}))
+    real, calls = files.SeriesFile.append, []
+
+    def append(self, block):
+        calls.append(len(block["t"]))
+        if len(calls) > 1:
+            raise OSError(errno.ENOSPC, "No space left on device")  # simulated: the second block finds the disk full
+        real(self, block)
+
+    monkeypatch.setattr(files.SeriesFile, "append", append)
+    result = simulate(scn, quiet=True, out=tmp_path / "run")
+    assert result.status == "error" and "No space left on device" in result.metrics["message"]
+    run = load_run(tmp_path / "run")
+    assert run["metrics"]["status"] == "error" and len(run["t"]) == calls[0] > 0
