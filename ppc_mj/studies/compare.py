@@ -33,12 +33,13 @@ import yaml
 
 from ..api import load_scenario, scenario_from_dict, simulate
 from ..controllers import controller_type, registered
-from ..errors import EXIT_EARLY, EXIT_OK, PPCError, ScenarioError
+from ..errors import EXIT_EARLY, EXIT_INTERRUPTED, EXIT_OK, PPCError, ScenarioError
 from ..metrics import METRICS, TRANSIENT, evaluate, rms_after
-from ..outputs.files import RUNS, atomic_write_bytes, output_dir, run_lock, save, write_json
+from ..outputs.files import RUNS, atomic_write_bytes, check_file, output_dir, run_lock, save, write_json
 from ..provenance import provenance
 from ..scenario.build import Scenario
 from ..scenario.fields import set_path
+from .sweep_backends import stop_workers, watch_driver
 
 SAMPLING_KEYS = ("timestep", "integrator", "control_rate")  # a controller's hardware, from its own file
 TASK_KEYS = ("performance", "initial_estimate")  # the yardstick and the initial estimates stay the scenario's
@@ -161,6 +162,13 @@ def compare(paths: Sequence[Path], controllers: Sequence[str], out: Path, overri
     common, per = split_overrides(overrides, controllers)
     for c in controllers:
         controller_type(c, "--controllers")
+    named: dict[str, Path] = {}
+    for path in paths:  # each scenario's runs go to out/<name>/: two of one name would share a folder
+        name = load_scenario(path).raw["name"]
+        if name in named:
+            raise ScenarioError(f"{path}: name: '{name}' is also the name of {named[name]}; the runs of each go "
+                                f"to --out/<name>/, so give the scenarios different names (--set applies to both)")
+        named[name] = path
     rows = []
     for path in paths:
         raw = load_scenario(path).raw
@@ -177,20 +185,31 @@ def compare(paths: Sequence[Path], controllers: Sequence[str], out: Path, overri
             row["gains_from"] = str(source) if tuned is not None else "defaults"
             row["scenario_file"] = str(path)
             rows.append(row)
-    report = {"transient": transient, "definitions": DEFINITIONS, "rows": rows, "provenance": provenance()}
+            if result.status == "interrupted":  # Ctrl-C, SIGTERM, SIGHUP: stop here, keep what ran
+                return _report(out, rows, transient, interrupted=True)
+    return _report(out, rows, transient)
+
+
+def _report(out: Path, rows: list[dict[str, Any]], transient: float, interrupted: bool = False) -> dict[str, Any]:
+    """out/comparison.json of the runs done (``interrupted``: the comparison stopped before the rest)."""
+    report = {"transient": transient, "definitions": DEFINITIONS, "rows": rows, "provenance": provenance(),
+              **({"interrupted": True} if interrupted else {})}
     write_json(out / "comparison.json", report)
     return report
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
-    out = output_dir(args.out, "compare", args.force)
+    out = output_dir(args.out, "compare", args.force, inputs=tuple(args.scenarios))
     overrides = list(args.overrides) + ([f"duration={args.duration!r}"] if args.duration is not None else [])
     with run_lock(out):  # a second compare into the same folder is refused while this one writes
         report = compare(args.scenarios, controllers, out, overrides, args.baselines, args.transient, args.quiet)
     print(format_table(report["rows"]))
     print(f"RMS e after t >= {args.transient:g} s; TV(u) = total variation of the torque. Results in {out}/ "
           "(comparison.json and one folder per run)")
+    if report.get("interrupted"):
+        print(f"interrupted: the runs done are in {out}/ (comparison.json lists them)", file=sys.stderr)
+        return EXIT_INTERRUPTED
     early = [f"{r['scenario']}/{r['controller']}: {r['status']}" for r in report["rows"] if r["status"] != "completed"]
     if early:
         print(f"error: {len(early)} run(s) did not complete ({'; '.join(early)}); none of them counts as inside",
@@ -268,12 +287,14 @@ def tune(path: Path, controller: str, samples: int, seed: int, overrides: Sequen
         for job in jobs:
             record(*_evaluate(job))
     else:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
+                                 initializer=watch_driver) as pool:
             futures = [pool.submit(_evaluate, job) for job in jobs]
             try:
                 for fut in as_completed(futures):
                     record(*fut.result())
-            except KeyboardInterrupt:
+            except KeyboardInterrupt:  # Ctrl-C, SIGTERM, SIGHUP: the samples running would finish first
+                stop_workers(pool)
                 pool.shutdown(wait=False, cancel_futures=True)
                 raise
     return raw, [r for r in rows if r is not None]
@@ -328,9 +349,11 @@ def tuned_scenario_text(raw: Mapping[str, Any], controller: str, best: Mapping[s
 
 def cmd_tune(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else baseline_file(args.scenario, args.controller)
-    if out.exists() and not args.force:
-        raise PPCError(f"--out: {out} exists; pass --force to overwrite it or choose another --out")
     table = args.table if args.table is not None else RUNS / f"tune_{out.stem}.csv"
+    check_file(out, args.force, "--out")  # both refused before the search, not after it
+    check_file(table, args.force, "--table")
+    if out.resolve() == table.resolve():
+        raise PPCError(f"--table: {table} is also the --out file; give them different paths")
     overrides = list(args.overrides) + ([f"duration={args.duration!r}"] if args.duration is not None else [])
     workers = args.workers if args.workers is not None else min(2, os.cpu_count() or 1)
     raw, rows = tune(args.scenario, args.controller, args.samples, args.seed, overrides, workers, table,

@@ -25,6 +25,31 @@ def _init_worker() -> None:
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    watch_driver()
+
+
+def watch_driver(every: float = 1.0) -> None:
+    """A worker exits once its driver is gone (killed with SIGKILL, or ended before it could stop the
+    pool): otherwise it stays, idle and holding its memory. A daemon thread checks the parent pid."""
+    import threading
+    import time
+
+    parent = os.getppid()
+
+    def watch() -> None:
+        while True:
+            time.sleep(every)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="watch-driver", daemon=True).start()
+
+
+def stop_workers(pool: Any) -> None:
+    """End a process pool's workers now: running samples would otherwise finish before the interpreter may
+    exit (its exit joins the pool)."""
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        proc.terminate()
 
 
 def run_local(fn: Fn, tasks: Sequence[Task], workers: int, on_result: OnResult) -> None:
@@ -43,9 +68,7 @@ def run_local(fn: Fn, tasks: Sequence[Task], workers: int, on_result: OnResult) 
         raise PPCError("a worker process died (a crash outside Python); the finished samples are kept, "
                        "rerun the same command to resume") from None
     except BaseException:
-        # Running samples would otherwise finish before the interpreter may exit.
-        for proc in list(getattr(pool, "_processes", {}).values()):
-            proc.terminate()
+        stop_workers(pool)
         raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
