@@ -10,6 +10,7 @@ from typing import Annotated, Any, ClassVar, Literal
 
 from pydantic import Field, model_validator
 
+from ..errors import ScenarioError
 from ..maths.envelope import DEFAULT_RHO0_FACTOR, DEFAULT_RHO0_FLOOR
 from ..maths.leader import LEADERS
 from ..maths.model import DEFAULT_MASS
@@ -49,7 +50,7 @@ MAX_RATE = 1e3  # [rad/s], initial body rates
 MAX_RELATIVE_ERROR = 1.0  # the initial estimates stay within (0, 2 theta) on the diagonal
 ENVELOPE = {"min": 1e-9, "max": 1e3}  # rho_inf, rho0 and the rho0 rule's factor and floor
 MAX_DECAY = 1e3  # [1/s]
-MAX_SAMPLES = 100_000  # a sweep holds every run's scenario in memory
+MAX_SAMPLES = 100_000  # a sweep or a gain search holds every run's scenario in memory: the cap of every --samples
 VARIANT_NAME = r"^[A-Za-z0-9_.+-]+$"  # a sweep variant's name names its runs' folders
 ACTUATOR_TYPES = ("reaction_wheels",)
 
@@ -332,6 +333,17 @@ def _samples(v: Any) -> int:
     if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= MAX_SAMPLES:
         fail("", f"expected a whole number in [1, {MAX_SAMPLES}], got {short(v)}")
     return v
+
+
+def samples_option(v: Any, where: str = "--samples") -> int:
+    """A sample count given on the command line (sweep, tune): a ScenarioError naming ``where`` beyond
+    [1, MAX_SAMPLES], before anything runs."""
+    try:
+        return _samples(v)
+    except ScenarioError:
+        big = isinstance(v, int) and v > MAX_SAMPLES
+        raise ScenarioError(f"{where}: expected a whole number in [1, {MAX_SAMPLES}], got {short(v)}" + big * (
+            " (a larger study holds too many runs in memory: run several with other --seed values)")) from None
 
 
 def _sweep_scenario(v: Any) -> Any:

@@ -39,6 +39,7 @@ from ..outputs.files import RUNS, atomic_write_bytes, check_file, output_dir, ru
 from ..provenance import provenance
 from ..scenario.build import Scenario
 from ..scenario.fields import set_path
+from ..scenario.schema import MAX_SAMPLES, samples_option
 from .sweep_backends import stop_workers, watch_driver
 
 SAMPLING_KEYS = ("timestep", "integrator", "control_rate")  # a controller's hardware, from its own file
@@ -260,8 +261,7 @@ def tune(path: Path, controller: str, samples: int, seed: int, overrides: Sequen
     every sample, so an interrupted search keeps its rows."""
     if not controller_type(controller, "--controller").search_ranges:
         raise ScenarioError(f"--controller: '{controller}' declares no search_ranges to tune over")
-    if samples < 1:
-        raise ScenarioError(f"--samples: need at least 1, got {samples}")
+    samples_option(samples)
     common, per = split_overrides(overrides, [controller])
     raw = build(controller_variant(load_scenario(path).raw, controller), [*common, *per[controller]]).raw
     candidates = draw_gains(controller, samples, seed)
@@ -398,7 +398,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("tune", help="random search of a baseline's gains for the least effort inside the envelope")
     p.add_argument("scenario", type=Path, help="scenario YAML file (its envelope is the constraint)")
     p.add_argument("--controller", required=True, help="a controller type that declares search_ranges")
-    p.add_argument("--samples", type=int, default=30, help="search samples (default 30; sample 0 = defaults)")
+    p.add_argument("--samples", type=int, default=30,
+                   help=f"search samples (default 30, at most {MAX_SAMPLES}; sample 0 = defaults)")
     p.add_argument("--seed", type=int, default=0, help="seed of the search (default 0)")
     p.add_argument("--duration", type=float, help="override the simulated duration [s]")
     p.add_argument("--set", **sets, help="override a scenario key for every sample")
