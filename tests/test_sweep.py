@@ -4,6 +4,7 @@ resumption after a real interruption."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -44,7 +45,13 @@ VARIANTS = {"ok": [], "invalid": ["controller.gains.kp=-1.0"],
 
 
 def _sweep(samples: int = 2, variants: dict | None = None, seed: int = 11):
-    return make_sweep(load_scenario(BASE, SHORT).raw, samples, seed, VARY, variants)
+    """The sweep of VARY; a variant named 'invalid' is added after make_sweep (which refuses it up front), as a
+    sample that fails only when it runs."""
+    valid = {k: v for k, v in (variants or {}).items() if k != "invalid"} or None
+    sweep = make_sweep(load_scenario(BASE, SHORT).raw, samples, seed, VARY, valid)
+    if variants and "invalid" in variants:
+        sweep = dataclasses.replace(sweep, variants={k: tuple(v) for k, v in variants.items()})
+    return sweep
 
 
 def _rows(out: Path) -> list[dict]:

@@ -35,7 +35,7 @@ from ..metrics import evaluate
 from ..outputs.files import LOCK_FILE, RUNS, atomic_write_bytes, check_folder, read_json, run_lock, write_json
 from ..provenance import provenance
 from ..scenario import schema
-from ..scenario.fields import parse_yaml, read_text, set_path, validate
+from ..scenario.fields import is_float, join, parse_yaml, read_text, set_path, short, validate
 from .sweep_backends import run_local, run_ray
 
 DISTRIBUTIONS = ("uniform", "loguniform", "normal", "choice", "int")
@@ -77,10 +77,22 @@ def _call(text: str) -> tuple[str, list[str], dict[str, str]] | None:
 
 
 def _yaml_value(text: str, where: str) -> Any:
+    """One argument of a distribution, read as ``--set`` reads a value (the package's YAML reading path:
+    its limits and shortened messages; 1e-3 is a number)."""
+    value = parse_yaml(text, where) if text.strip() else None
+    return float(value) if isinstance(value, str) and is_float(value) else value
+
+
+def _finite(x: float) -> bool:
     try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError:
-        raise ScenarioError(f"{where}: cannot read {text!r} as a value") from None
+        return math.isfinite(float(x))
+    except OverflowError:  # an integer beyond every float
+        return False
+
+
+def _cut(text: str, width: int = 80) -> str:
+    """A command-line text as it starts a message: cut to a line."""
+    return text if len(text) <= width else f"{text[:width - 3]}..."
 
 
 @dataclass(frozen=True)
@@ -95,7 +107,7 @@ class Distribution:
         """Read a distribution written as in ``--vary``; raise ScenarioError saying what to write."""
         call = _call(text)
         if call is None or call[0] not in DISTRIBUTIONS or call[2]:
-            raise ScenarioError(f"{where}: '{text}' is not a distribution; write one of uniform(a, b), "
+            raise ScenarioError(f"{where}: {short(text)} is not a distribution; write one of uniform(a, b), "
                                 "loguniform(a, b), normal(mean, std), choice(v1, v2, ...), int(a, b)")
         kind, raw = call[0], call[1]
         args = tuple(_yaml_value(a, where) for a in raw)
@@ -104,17 +116,33 @@ class Distribution:
                 raise ScenarioError(f"{where}: choice() needs at least one value")
             return cls(kind, args)
         if len(args) != 2 or not all(isinstance(a, int | float) and not isinstance(a, bool) for a in args):
-            raise ScenarioError(f"{where}: {kind}() takes two numbers, got {text!r}")
+            raise ScenarioError(f"{where}: {kind}() takes two numbers, got {short(text)}")
         a, b = args
+        if not all(map(_finite, args)) or not math.isfinite(float(b) - float(a)):
+            raise ScenarioError(f"{where}: {kind}() needs finite bounds whose difference is finite too, got "
+                                f"{short(text)}; sampled values must be numbers a scenario can take")
         if kind == "int" and not all(isinstance(x, int) and abs(x) < 2**63 for x in args):
-            raise ScenarioError(f"{where}: int(a, b) takes two whole numbers of magnitude below 2**63, got {text!r}")
+            raise ScenarioError(f"{where}: int(a, b) takes two whole numbers of magnitude below 2**63, "
+                                f"got {short(text)}")
         if kind == "normal" and b < 0:
             raise ScenarioError(f"{where}: normal(mean, std) needs std >= 0, got {b}")
         if kind != "normal" and b < a:
-            raise ScenarioError(f"{where}: {kind}(a, b) needs a <= b, got {text!r}")
+            raise ScenarioError(f"{where}: {kind}(a, b) needs a <= b, got {short(text)}")
         if kind == "loguniform" and a <= 0:
             raise ScenarioError(f"{where}: loguniform(a, b) needs 0 < a, got {a}")
         return cls(kind, args)
+
+    def probes(self) -> list[Any]:
+        """Values every scenario key it varies must accept: each value an int() or a choice() can take,
+        the middle of a continuous one (a bound itself may be out of range: uniform(0, 1) of a positive key)."""
+        a = self.args
+        if self.kind == "choice":
+            return [copy.deepcopy(v) for v in a]
+        if self.kind == "int":
+            return list(dict.fromkeys(a))
+        if self.kind == "loguniform":
+            return [float(math.sqrt(a[0]) * math.sqrt(a[1]))]
+        return [float(a[0]) if self.kind == "normal" else float(a[0] / 2 + a[1] / 2)]
 
     def draw(self, rng: np.random.Generator) -> Any:
         """One value (a plain Python value, so that it writes to YAML as written)."""
@@ -143,7 +171,7 @@ class Variation:
     @classmethod
     def parse(cls, text: str) -> Variation:
         """Read one ``--vary`` item."""
-        where = f"--vary {text}"
+        where = f"--vary {_cut(text)}"
         if text.strip() == "seed":
             return cls(text, "seed", Distribution("int", (0, 2**31 - 1)))
         if "=" not in text:
@@ -265,15 +293,51 @@ def load_sweep(path: Path, overrides: Sequence[str] = ()) -> Sweep:
 
 
 def make_sweep(base: Mapping[str, Any], samples: Any, seed: Any, vary: Sequence[str],
-               variants: Mapping[str, Sequence[str]] | None = None, source: str = "") -> Sweep:
-    """Validate a sweep's parts (the base scenario must already be valid) against the sweep schema;
-    ``samples``, ``seed`` or ``variants`` None (or no variants): the schema's default."""
+               variants: Mapping[str, Sequence[str]] | None = None, source: str = "",
+               variants_from: str = "variants") -> Sweep:
+    """Validate a sweep's parts (the base scenario must already be valid) against the sweep schema, and
+    each variation and variant against the base scenario, before any sample runs; ``samples``, ``seed`` or
+    ``variants`` None (or no variants): the schema's default. ``variants_from`` names where the variants
+    came from in a refusal (``variants`` of a sweep file, or ``--controllers``)."""
     given = {"samples": samples, "seed": seed,
              "variants": {k: list(v) for k, v in variants.items()} if variants else None}
     doc = validate(schema.Sweep, {"scenario": "-", "vary": list(vary),
                                   **{k: v for k, v in given.items() if v is not None}})
-    return Sweep(copy.deepcopy(dict(base)), doc.samples, doc.seed, tuple(Variation.parse(v) for v in doc.vary),
-                 {k: tuple(v) for k, v in doc.variants.items()}, source)
+    sweep = Sweep(copy.deepcopy(dict(base)), doc.samples, doc.seed, tuple(Variation.parse(v) for v in doc.vary),
+                  {k: tuple(v) for k, v in doc.variants.items()}, source)
+    check_against_base(sweep, variants_from)
+    return sweep
+
+
+def check_against_base(sweep: Sweep, variants_from: str = "variants") -> None:
+    """Refuse, naming it, a variation whose key the base scenario refuses (an unknown key, a value out of
+    its range: see ``Distribution.probes``) and a variant whose overrides do (an unknown key, a controller
+    that loads nothing), so that a sweep never runs its samples only to record them all as errors."""
+    def accepted(raw: dict, where: str) -> None:
+        raw["name"] = sweep.base["name"]
+        try:
+            scenario_from_dict(raw)  # as run_sample reads each sample
+        except ScenarioError as exc:
+            raise ScenarioError(f"{where}: {exc}") from None
+
+    for v in sweep.vary:
+        if v.dist is None or v.key == "seed":
+            continue  # a graph is drawn from its own checked arguments
+        for value in v.dist.probes():
+            raw = copy.deepcopy(sweep.base)
+            try:
+                set_path(raw, f"{v.key}={json.dumps(value)}")
+            except ScenarioError as exc:
+                raise ScenarioError(f"--vary {_cut(v.text)}: {exc}") from None
+            accepted(raw, f"--vary {_cut(v.text)}" + (f": at {short(value)}" if len(v.dist.probes()) > 1 else ""))
+    for name, overrides in sweep.variants.items():
+        if not overrides:
+            continue
+        raw = copy.deepcopy(sweep.base)
+        for assignment in overrides:
+            set_path(raw, assignment)
+        named = overrides[0].partition("=")[2] if variants_from == "--controllers" else name  # its type, as typed
+        accepted(raw, f"{variants_from} {_cut(named)}" if variants_from.startswith("--") else join(variants_from, name))
 
 
 # --- one run, in a worker -------------------------------------------------------------------------
@@ -622,25 +686,30 @@ def _is_sweep_file(path: Path) -> bool:
 
 def sweep_from_args(args: argparse.Namespace) -> Sweep:
     """The sweep a command line names: a sweep file with command-line additions, or a scenario file."""
+    if args.samples is not None:
+        schema.samples_option(args.samples)
     overrides = list(args.overrides) + ([f"duration={args.duration!r}"] if args.duration is not None else [])
     if _is_sweep_file(args.spec):
         sweep = load_sweep(args.spec, overrides)
         return make_sweep(sweep.base, sweep.samples if args.samples is None else args.samples,
                           sweep.seed if args.seed is None else args.seed,
                           [v.text for v in sweep.vary] + list(args.vary),
-                          _controller_variants(args.controllers, sweep.base) or sweep.variants, sweep.source)
+                          _controller_variants(args.controllers, sweep.base) or sweep.variants, sweep.source,
+                          "--controllers" if args.controllers else "variants")
     base = dict(load_scenario(args.spec, overrides).raw)
     return make_sweep(base, args.samples, args.seed, args.vary, _controller_variants(args.controllers, base),
-                      str(args.spec))
+                      str(args.spec), "--controllers")
 
 
 def _controller_variants(controllers: Sequence[str] | None,
                          base: Mapping[str, Any]) -> dict[str, tuple[str, ...]] | None:
-    """One variant per controller type; a type other than the base scenario's runs at its default gains."""
+    """One variant per controller type; a type other than the base scenario's runs at its default gains and
+    preferred backend (the base's backend may not be one of its)."""
     if not controllers:
         return None
     own = base["controller"]["type"]
-    return {_variant_name(c): (f"controller.type={c}",) + (() if c == own else ("controller.gains={}",))
+    return {_variant_name(c): (f"controller.type={c}",) + (() if c == own else ("controller.gains={}",
+                                                                                  "controller.backend="))
             for c in controllers}
 
 
@@ -680,7 +749,8 @@ def register(subparsers: Any) -> None:
 
     p = subparsers.add_parser("sweep", help="Monte Carlo sweep of a scenario on a process pool or Ray")
     p.add_argument("spec", type=Path, help="a sweep YAML file (see scenarios/sweeps/) or a scenario YAML file")
-    p.add_argument("--samples", type=int, help="number of samples (default: the sweep file's, or 1)")
+    p.add_argument("--samples", type=int, help="number of samples (default: the sweep file's, or 1; at most "
+                   f"{schema.MAX_SAMPLES})")
     p.add_argument("--seed", type=int, help="sweep seed (default: the sweep file's, or 0)")
     p.add_argument("--vary", action="append", default=[], metavar="KEY=DISTRIBUTION",
                    help="vary a scenario key: uniform(a,b), loguniform(a,b), normal(m,s), choice(a,b,...), "
