@@ -402,7 +402,8 @@ def _problem(root: str, error: Mapping[str, Any]) -> str:
 # --- YAML and --set ---------------------------------------------------------------------------------------
 MAX_FILE_BYTES = 4 * 2**20  # a scenario, a sweep or a baseline is a few kB; the cap is read before parsing
 MAX_DEPTH = 64  # mappings and lists nested deeper than this are refused before they are built
-MAX_VALUES = 1_000_000  # values a file holds once its aliases are expanded (an alias bomb holds 10**9)
+MAX_VALUES = 100_000  # values a file holds once its aliases are expanded (an alias bomb holds 10**9); a scenario
+# holds a few thousand, and building 100,000 takes about a second (a file of 4 MB of numbers took 8 s)
 MAX_INT_DIGITS = 400  # a longer integer is out of every range, and Python refuses to convert 4300 digits
 _CYAML = hasattr(yaml, "CSafeLoader")  # the C parser: a 4 MB file in under a second, not minutes
 _Loader: Any = yaml.CSafeLoader if _CYAML else yaml.SafeLoader
@@ -489,6 +490,7 @@ def _check_shape(text: str) -> None:
     """Refuse nesting deeper than MAX_DEPTH and aliases that expand into more than MAX_VALUES values, from
     the parser's events (before any object is built, so neither recursion nor memory can run away)."""
     depth, stack, anchors, total = 0, [], {}, 0  # stack: (anchor, values so far) of each open collection
+    aliased = False
     for event in yaml.parse(text, Loader=_Loader):
         if isinstance(event, yaml.CollectionStartEvent):
             depth += 1
@@ -507,14 +509,22 @@ def _check_shape(text: str) -> None:
             if isinstance(event, yaml.ScalarEvent) and event.anchor is not None:
                 anchors[event.anchor] = 1
             total += size
-            if total > MAX_VALUES:
+            aliased |= isinstance(event, yaml.AliasEvent)
+            if total > MAX_VALUES and aliased:
                 raise ScenarioError(f"line {event.start_mark.line + 1}: the aliases (*name) expand into more than "
                                     f"{MAX_VALUES} values; write the values out or use fewer aliases")
+            if total > MAX_VALUES:
+                raise ScenarioError(f"line {event.start_mark.line + 1}: more than {MAX_VALUES} values; a scenario "
+                                    "holds a few thousand (is this the right file?)")
 
 
 def parse_yaml(text: str, source: str) -> Any:
     if len(text) > MAX_FILE_BYTES:
         raise ScenarioError(f"{source}: more than {MAX_FILE_BYTES} characters; a scenario is at most that")
+    bad = next((k for k, c in enumerate(text) if "\ud800" <= c <= "\udfff"), None) if not text.isascii() else None
+    if bad is not None:  # a command line's bytes that are not UTF-8 arrive as lone surrogates
+        raise ScenarioError(f"{source}: character {bad} is not UTF-8 text (a byte 0x{ord(text[bad]) & 0xff:02x}?); "
+                            "write the value in UTF-8")
     try:
         _check_shape(text)
         data = yaml.load(text, Loader=_Strict)  # a SafeLoader's subclass
@@ -533,12 +543,21 @@ def parse_yaml(text: str, source: str) -> Any:
     return data
 
 
+def cut(text: str, width: int = 80) -> str:
+    """A command-line text as it starts a message: on one line (control characters escaped), cut to ``width``."""
+    text = text if text.isprintable() else repr(text)[1:-1]
+    return text if len(text) <= width else f"{text[:width - 3]}..."
+
+
 def set_path(raw: dict, assignment: str) -> None:
     """Apply one ``key.path=value`` override (value parsed as YAML) to a raw scenario mapping."""
     if "=" not in assignment:
-        raise ScenarioError(f"--set {assignment}: expected key.path=value")
+        raise ScenarioError(f"--set {cut(assignment)}: expected key.path=value")
     path, value = assignment.split("=", 1)
     keys = path.strip().split(".")
+    if not all(k.strip() for k in keys):
+        raise ScenarioError(f"--set {cut(assignment)}: the key path {short(path.strip())} has an empty part; "
+                            "write key.path=value, e.g. controller.gains.kp=2.0")
     node: Any = raw
     for k in keys[:-1]:
         key = _step(node, k, path)
@@ -546,7 +565,7 @@ def set_path(raw: dict, assignment: str) -> None:
             node[key] = {}
         node = node[key]
     last = _step(node, keys[-1], path)
-    parsed = parse_yaml(value, f"--set {path}") if value.strip() else None
+    parsed = parse_yaml(value, f"--set {cut(path.strip())}") if value.strip() else None
     if isinstance(parsed, str) and is_float(parsed):  # YAML 1.1 reads 1e-5 as text; a number is meant
         parsed = float(parsed)
     node[last] = parsed
@@ -556,7 +575,7 @@ def _step(node: dict | list, k: str, path: str) -> Any:
     """The key of ``node`` that ``k`` names: an index of a list, an agent number, else the text."""
     if isinstance(node, list):
         if not (k.isdigit() and int(k) < len(node)):
-            raise ScenarioError(f"--set {path}: '{k}' is not an index of the list there (0..{len(node) - 1})")
+            raise ScenarioError(f"--set {cut(path)}: {short(k)} is not an index of the list there (0..{len(node) - 1})")
         return int(k)
     return int(k) if k.isdigit() and int(k) in node else k
 
