@@ -79,3 +79,28 @@ def test_distributions_no_sample_can_take_are_refused_when_parsed(text):
 
 def test_a_distribution_reads_numbers_as_set_does():
     assert Variation.parse("x=uniform(1e-3, 1)").dist.args == (0.001, 1)
+
+
+@pytest.mark.parametrize("command", [["sweep", str(BASE)], ["tune", str(BASE), "--controller", "chung2009"]])
+def test_a_study_whose_samples_cannot_allocate_their_series_is_refused(tmp_path: Path, capsys, monkeypatch,
+                                                                       command):
+    """A sweep or tuning sample keeps its series in memory: 2 workers of a 60 s run at 100 Hz need about
+    2 x 6,000 rows x the row's bytes; with 1 MB available that is refused before any sample runs."""
+    from ppc_mj.outputs import budget
+
+    monkeypatch.setattr(budget, "available_memory", lambda: 2**20)
+    table = ["--table", str(tmp_path / "t.csv")] if command[0] == "tune" else []
+    err = _refused(capsys, *command, "--samples", "4", "--workers", "2", "--out", str(tmp_path / "out"), "--quiet",
+                   *table)
+    assert err.startswith("error: --workers, duration, log_rate: 2 runs at once, each holding its series in memory")
+    assert f"; {budget.size_text(2**20)} available: lower --workers" in err
+    assert not (tmp_path / "out").exists() and not (tmp_path / "t.csv").exists()
+
+
+def test_the_estimate_of_a_run_held_in_memory_counts_its_series():
+    from ppc_mj.api import load_scenario
+    from ppc_mj.outputs import budget
+
+    scn = load_scenario(BASE)
+    streamed, held = budget.estimate(scn, "fast"), budget.estimate(scn, "fast", in_memory=True)
+    assert held.memory_bytes - streamed.memory_bytes == held.rows * held.row_bytes > 0

@@ -58,8 +58,10 @@ class Budget:
                 f"~{size_text(self.disk_bytes)} ({self.rows:.4g} samples x {self.row_bytes} bytes{rec})"]
 
 
-def estimate(scn: Scenario, backend: str, recording: bool = True) -> Budget:
-    """Steps, wall time, memory and disk of running ``scn`` with ``backend`` (see the module docstring)."""
+def estimate(scn: Scenario, backend: str, recording: bool = True, in_memory: bool = False) -> Budget:
+    """Steps, wall time, memory and disk of running ``scn`` with ``backend`` (see the module docstring);
+    ``in_memory``: the run keeps its whole series in memory (a sweep sample, a tuning sample) rather than
+    streaming them to a file."""
     steps, rows, hw = scn.steps, log_rows(scn), scn.hardware
     row_bytes = Log.row_bytes(scn.n, 0 if hw.wheels is None else len(hw.wheels.axes),
                               0 if hw.panels is None else hw.panels.count)
@@ -67,7 +69,7 @@ def estimate(scn: Scenario, backend: str, recording: bool = True) -> Budget:
     wall = steps * per_step * (1.0 if backend == "fast" else OTHER_BACKEND_FACTOR) + COMPILE_S
     series = rows * row_bytes
     rec = rows * scn.n * RECORDING_BYTES_PER_AGENT_SAMPLE if recording else 0
-    memory = int(MEMORY_FACTOR * min(rows, BUFFER_ROWS) * row_bytes) + PROCESS_BYTES
+    memory = int(MEMORY_FACTOR * min(rows, BUFFER_ROWS) * row_bytes) + (series if in_memory else 0) + PROCESS_BYTES
     disk = series + (series if series <= NPZ_MAX_BYTES else 0) + rec + SMALL_FILES_BYTES
     return Budget(steps, rows, row_bytes, wall, memory, disk, rec)
 
@@ -85,6 +87,20 @@ def problems(budget: Budget, scn: Scenario, out: Path) -> list[str]:
         out_of.append(f"needs ~{size_text(budget.disk_bytes)} of disk for its outputs, {size_text(free)} free "
                       f"under {existing_parent(out)}{_fix(budget, scn, free / budget.disk_bytes)}")
     return out_of
+
+
+def check_held(budgets: list[Budget], workers: int, what: str) -> None:
+    """Raise ResourceError (exit code 2) before a study whose ``workers`` runs at once, each holding its log
+    buffer and series in memory (``estimate(..., in_memory=True)``), could not allocate them in the
+    available memory; ``what`` names the study's options in the message."""
+    memory = available_memory()
+    held = max((b.memory_bytes - PROCESS_BYTES for b in budgets), default=0)
+    if memory is None or workers * held <= memory:
+        return
+    rows = max(budgets, key=lambda b: b.memory_bytes - PROCESS_BYTES)
+    raise ResourceError(f"{what}: {workers} runs at once, each holding its series in memory ({rows.rows:.4g} samples "
+                        f"x {rows.row_bytes} bytes, ~{size_text(held)}), need ~{size_text(workers * held)}; "
+                        f"{size_text(memory)} available: lower --workers, the duration or the log_rate")
 
 
 def check(budget: Budget, scn: Scenario, out: Path) -> None:

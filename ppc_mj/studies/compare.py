@@ -35,6 +35,7 @@ from ..api import load_scenario, scenario_from_dict, simulate
 from ..controllers import controller_type, registered
 from ..errors import EXIT_EARLY, EXIT_INTERRUPTED, EXIT_OK, PPCError, ScenarioError
 from ..metrics import METRICS, TRANSIENT, evaluate, rms_after
+from ..outputs import budget
 from ..outputs.files import RUNS, atomic_write_bytes, check_file, output_dir, run_lock, save, write_json
 from ..provenance import provenance
 from ..scenario.build import Scenario
@@ -264,6 +265,8 @@ def tune(path: Path, controller: str, samples: int, seed: int, overrides: Sequen
     samples_option(samples)
     common, per = split_overrides(overrides, [controller])
     raw = build(controller_variant(load_scenario(path).raw, controller), [*common, *per[controller]]).raw
+    budget.check_held([budget.estimate(scenario_from_dict(raw), "fast", False, in_memory=True)],
+                      max(1, min(workers, samples)), "--workers, duration, log_rate")
     candidates = draw_gains(controller, samples, seed)
     jobs = [(k, _with_gains(raw, g)) for k, g in enumerate(candidates)]
     rows: list[dict[str, Any] | None] = [None] * samples

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import json
 import math
 import re
@@ -32,10 +33,11 @@ from ..errors import EXIT_EARLY, EXIT_INTERRUPTED, EXIT_OK, GraphError, PPCError
 from ..maths.formation import formation_edge_offsets
 from ..maths.graph import Graph, random_balanced_digraph
 from ..metrics import evaluate
+from ..outputs import budget
 from ..outputs.files import LOCK_FILE, RUNS, atomic_write_bytes, check_folder, read_json, run_lock, write_json
 from ..provenance import provenance
 from ..scenario import schema
-from ..scenario.fields import is_float, join, parse_yaml, read_text, set_path, short, validate
+from ..scenario.fields import cut, is_float, join, parse_yaml, read_text, set_path, short, validate
 from .sweep_backends import run_local, run_ray
 
 DISTRIBUTIONS = ("uniform", "loguniform", "normal", "choice", "int")
@@ -88,11 +90,6 @@ def _finite(x: float) -> bool:
         return math.isfinite(float(x))
     except OverflowError:  # an integer beyond every float
         return False
-
-
-def _cut(text: str, width: int = 80) -> str:
-    """A command-line text as it starts a message: cut to a line."""
-    return text if len(text) <= width else f"{text[:width - 3]}..."
 
 
 @dataclass(frozen=True)
@@ -171,7 +168,7 @@ class Variation:
     @classmethod
     def parse(cls, text: str) -> Variation:
         """Read one ``--vary`` item."""
-        where = f"--vary {_cut(text)}"
+        where = f"--vary {cut(text)}"
         if text.strip() == "seed":
             return cls(text, "seed", Distribution("int", (0, 2**31 - 1)))
         if "=" not in text:
@@ -328,8 +325,8 @@ def check_against_base(sweep: Sweep, variants_from: str = "variants") -> None:
             try:
                 set_path(raw, f"{v.key}={json.dumps(value)}")
             except ScenarioError as exc:
-                raise ScenarioError(f"--vary {_cut(v.text)}: {exc}") from None
-            accepted(raw, f"--vary {_cut(v.text)}" + (f": at {short(value)}" if len(v.dist.probes()) > 1 else ""))
+                raise ScenarioError(f"--vary {cut(v.text)}: {exc}") from None
+            accepted(raw, f"--vary {cut(v.text)}" + (f": at {short(value)}" if len(v.dist.probes()) > 1 else ""))
     for name, overrides in sweep.variants.items():
         if not overrides:
             continue
@@ -337,7 +334,7 @@ def check_against_base(sweep: Sweep, variants_from: str = "variants") -> None:
         for assignment in overrides:
             set_path(raw, assignment)
         named = overrides[0].partition("=")[2] if variants_from == "--controllers" else name  # its type, as typed
-        accepted(raw, f"{variants_from} {_cut(named)}" if variants_from.startswith("--") else join(variants_from, name))
+        accepted(raw, f"{variants_from} {cut(named)}" if variants_from.startswith("--") else join(variants_from, name))
 
 
 # --- one run, in a worker -------------------------------------------------------------------------
@@ -718,8 +715,17 @@ def _variant_name(controller: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.+-]", "_", controller.rpartition(":")[2] if ":" in controller else controller)
 
 
+def check_memory(sweep: Sweep, workers: int) -> None:
+    """Refuse (ResourceError) a sweep whose samples, ``workers`` at once, could not allocate their series: a
+    sample keeps them in memory (sample 0 of each variant stands for the others)."""
+    first = dataclasses.replace(sweep, samples=1).runs()
+    budget.check_held([budget.estimate(scenario_from_dict(r.raw), "fast", False, in_memory=True) for r in first],
+                      max(1, min(workers, len(first) * sweep.samples)), "--workers, duration, log_rate")
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     sweep = sweep_from_args(args)
+    check_memory(sweep, 1 if args.backend == "ray" and args.address else args.workers)
     out = args.out or RUNS / "sweeps" / (args.spec.stem if _is_sweep_file(args.spec) else sweep.base["name"])
     check_folder(out)  # before the lock makes the folder
     try:
