@@ -11,16 +11,12 @@ control period run cleanly. Prints how many examples ran, how they ended, and ev
 from __future__ import annotations
 
 import argparse
-import collections
 import sys
 import time
-import traceback
 from pathlib import Path
 
-from hypothesis import HealthCheck, Phase, given, seed, settings
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from fuzzing import cases, run_case
+from fuzzing import cases, drive, run_case
 
 
 def main() -> int:
@@ -28,27 +24,10 @@ def main() -> int:
     parser.add_argument("--examples", type=int, default=2000)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    outcomes: collections.Counter[str] = collections.Counter()
-    failures: dict[str, tuple[str, object]] = {}
     t0 = time.perf_counter()
-
-    @seed(args.seed)
-    @settings(max_examples=args.examples, deadline=None, database=None, phases=[Phase.generate],
-              suppress_health_check=list(HealthCheck))
-    @given(cases())
-    def fuzz(case) -> None:
-        try:
-            outcomes[run_case(case)] += 1
-        except Exception as exc:  # every failure is collected; the fuzzer goes on
-            frame = traceback.extract_tb(exc.__traceback__)[-1]
-            key = f"{type(exc).__name__} at {Path(frame.filename).name}:{frame.lineno}"
-            outcomes["FAILED"] += 1
-            failures.setdefault(key, (f"{type(exc).__name__}: {str(exc)[:300]}", case))
-
-    fuzz()
-    total = sum(outcomes.values())
-    print(f"{total} examples in {time.perf_counter() - t0:.0f} s: " +
-          ", ".join(f"{k} {v}" for k, v in outcomes.most_common()))
+    outcomes, failures, _ = drive(cases(), run_case, args.examples, args.seed)
+    print(f"{sum(outcomes.values())} examples in {time.perf_counter() - t0:.0f} s: " +
+          ", ".join(f"{k} {v}" for k, v in outcomes.items()))
     for key, (message, case) in failures.items():
         kind, path, data = case
         print(f"\nFAILED {key}\n  {message}\n  {kind} of {path.name}: {str(data)[:600]}")

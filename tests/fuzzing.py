@@ -218,3 +218,38 @@ CHECKS: dict[str, Callable[[Path, Any], str]] = {"scenario": check_scenario, "ov
 def run_case(case: tuple[str, Path, Any]) -> str:
     kind, path, data = case
     return CHECKS[kind](path, data)
+
+
+def drive(strategy: st.SearchStrategy, run: Callable[[Any], str], examples: int,
+          seed_: int) -> tuple[dict[str, int], dict[str, tuple[str, Any]], tuple[float, Any]]:
+    """Run ``run`` on ``examples`` cases of ``strategy`` (seeded, generation only, every failure collected):
+    how they ended (outcome -> count), the distinct failures (exception type and where it was raised ->
+    message and first input) and the slowest (seconds, case). For the benchmarks."""
+    import collections
+    import time
+    import traceback
+
+    from hypothesis import HealthCheck, Phase, given, seed, settings
+
+    outcomes: collections.Counter[str] = collections.Counter()
+    failures: dict[str, tuple[str, Any]] = {}
+    slowest: list[Any] = [0.0, None]
+
+    @seed(seed_)
+    @settings(max_examples=examples, deadline=None, database=None, phases=[Phase.generate],
+              suppress_health_check=list(HealthCheck))
+    @given(strategy)
+    def fuzz(case: Any) -> None:
+        start = time.perf_counter()
+        try:
+            outcomes[run(case)] += 1
+        except Exception as exc:  # every failure is collected; the fuzzer goes on
+            frame = traceback.extract_tb(exc.__traceback__)[-1]
+            key = f"{type(exc).__name__} at {Path(frame.filename).name}:{frame.lineno}"
+            outcomes["FAILED"] += 1
+            failures.setdefault(key, (f"{type(exc).__name__}: {str(exc)[:300]}", case))
+        if time.perf_counter() - start > slowest[0]:
+            slowest[:] = [time.perf_counter() - start, case]
+
+    fuzz()
+    return dict(outcomes.most_common()), failures, (slowest[0], slowest[1])
