@@ -159,7 +159,8 @@ def _keys(data: bytes, source: str) -> set[str]:
     if not isinstance(raw, dict):
         return set()
     named = raw.get("scenario")
-    return {str(k) for k in raw} | ({str(Path(source).parent / named)} if isinstance(named, str) else set())
+    keys = {str(k) if str(k).isprintable() else repr(str(k))[1:-1] for k in raw}  # as messages show them
+    return keys | ({str(Path(source).parent / named)} if isinstance(named, str) else set())
 
 
 def run_case(case: tuple[str, bytes], limit: float = LIMIT_S) -> tuple[str, float]:

@@ -29,6 +29,8 @@ def test_the_unmutated_inputs_are_valid(kind, data):
 @pytest.mark.parametrize(("kind", "data"), [
     ("set", b"="),  # an empty key path
     ("set", b"=\r\n"),  # control characters in what the message quotes
+    ("set", "\x00\n\u00e8=|".encode()),  # ... and in the key path itself
+    ("scenario", SEEDS["scenario"] + b'"a\\nb": 1\n'),  # a file's quoted key with a newline
     ("set", "controller.gains.kp=\udcff".encode("utf-8", "surrogatepass")),  # a command line's non-UTF-8 byte
     ("set", ("name={" + alias_bomb(10, 10).replace("\n", ", ") + "}").encode()),
     ("sweep", SEEDS["sweep"] + big(2 * 2**20, "list").encode()),  # 400,000 numbers: refused within a second
@@ -36,8 +38,8 @@ def test_the_unmutated_inputs_are_valid(kind, data):
     ("scenario", SEEDS["scenario"].decode().encode("utf-32")),
     ("scenario", SEEDS["scenario"].decode().encode("utf-16-le")),  # no byte-order mark
     ("scenario", SEEDS["scenario"].replace(b"name:", b"name:\t\x1b")),
-], ids=["empty-key", "control-chars", "surrogate", "alias-bomb", "400k-numbers", "nested-200", "utf-32",
-        "utf-16-no-bom", "tab-escape"])
+], ids=["empty-key", "control-chars", "control-key", "newline-key", "surrogate", "alias-bomb", "400k-numbers",
+        "nested-200", "utf-32", "utf-16-no-bom", "tab-escape"])
 def test_inputs_the_fuzzer_found_are_refused_naming_the_file_or_key(kind, data):
     assert run_case((kind, data), limit=2.0)[0] == "refused"
 

@@ -378,6 +378,7 @@ def _problem(root: str, error: Mapping[str, Any]) -> str:
     loc = [p for p in error["loc"] if not (isinstance(p, str) and p.startswith("="))]  # no union tags
     kind, given, ctx = error["type"], error.get("input"), error.get("ctx", {})
     path = join(root, *loc)
+    path = path if path.isprintable() else repr(path)[1:-1]  # a key of control characters stays on one line
     if kind == "value_error":
         exc = ctx["error"]
         return f"{join(path, getattr(exc, 'at', ''))}: {getattr(exc, 'detail', str(exc))}"
@@ -555,6 +556,8 @@ def set_path(raw: dict, assignment: str) -> None:
         raise ScenarioError(f"--set {cut(assignment)}: expected key.path=value")
     path, value = assignment.split("=", 1)
     keys = path.strip().split(".")
+    if not path.strip().isprintable():
+        raise ScenarioError(f"--set {cut(assignment)}: the key path has control characters; write key.path=value")
     if not all(k.strip() for k in keys):
         raise ScenarioError(f"--set {cut(assignment)}: the key path {short(path.strip())} has an empty part; "
                             "write key.path=value, e.g. controller.gains.kp=2.0")
