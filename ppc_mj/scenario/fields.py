@@ -519,7 +519,8 @@ def _check_shape(text: str) -> None:
                                     "holds a few thousand (is this the right file?)")
 
 
-def parse_yaml(text: str, source: str) -> Any:
+def parse_yaml(text: str, source: str, value: bool = False) -> Any:
+    """The YAML document of a file (refused if empty) or, with ``value``, of one value (``--set``; null allowed)."""
     if len(text) > MAX_FILE_BYTES:
         raise ScenarioError(f"{source}: more than {MAX_FILE_BYTES} characters; a scenario is at most that")
     bad = next((k for k, c in enumerate(text) if "\ud800" <= c <= "\udfff"), None) if not text.isascii() else None
@@ -538,7 +539,10 @@ def parse_yaml(text: str, source: str) -> Any:
         raise ScenarioError(f"{source}: YAML syntax error{where}: {short(problem)[1:-1]}") from None
     except RecursionError:
         raise ScenarioError(f"{source}: nested too deep; a scenario is a few levels of mappings and lists") from None
-    if data is None:
+    except (ValueError, TypeError, OverflowError, KeyError, IndexError, AttributeError) as exc:  # !!int x, !!bool x
+        raise ScenarioError(f"{source}: a tagged value cannot be read ({short(str(exc))[1:-1]}); remove the "
+                            "!!tag or give a value of its type") from None
+    if data is None and not value:
         raise ScenarioError(f"{source}: the file is empty; a scenario needs at least name, duration, "
                             "spacecraft, leader, graph and controller")
     return data
@@ -568,7 +572,7 @@ def set_path(raw: dict, assignment: str) -> None:
             node[key] = {}
         node = node[key]
     last = _step(node, keys[-1], path)
-    parsed = parse_yaml(value, f"--set {cut(path.strip())}") if value.strip() else None
+    parsed = parse_yaml(value, f"--set {cut(path.strip())}", value=True) if value.strip() else None
     if isinstance(parsed, str) and is_float(parsed):  # YAML 1.1 reads 1e-5 as text; a number is meant
         parsed = float(parsed)
     node[last] = parsed

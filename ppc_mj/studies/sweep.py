@@ -81,7 +81,7 @@ def _call(text: str) -> tuple[str, list[str], dict[str, str]] | None:
 def _yaml_value(text: str, where: str) -> Any:
     """One argument of a distribution, read as ``--set`` reads a value (the package's YAML reading path:
     its limits and shortened messages; 1e-3 is a number)."""
-    value = parse_yaml(text, where) if text.strip() else None
+    value = parse_yaml(text, where, value=True) if text.strip() else None
     return float(value) if isinstance(value, str) and is_float(value) else value
 
 
