@@ -33,6 +33,7 @@ def test_the_unmutated_inputs_are_valid(kind, data):
     ("set", "\x00\n\u00e8=|".encode()),  # ... and in the key path itself
     ("scenario", SEEDS["scenario"] + b'"a\\nb": 1\n'),  # a file's quoted key with a newline
     ("set", "controller.gains.kp=\udcff".encode("utf-8", "surrogatepass")),  # a command line's non-UTF-8 byte
+    ("set", "graph.neighbors.\u00b3=[0]".encode()),  # a digit to str.isdigit, not to int() (was ValueError)
     ("set", b"a.b.c=!!int x"),  # a tag on a value it cannot take (was ValueError)
     ("set", b"duration=!!bool x"),  # (was KeyError)
     ("scenario", SEEDS["scenario"].replace(b"duration: 60.0", b"duration: !!timestamp 2020-13-45")),
@@ -42,8 +43,8 @@ def test_the_unmutated_inputs_are_valid(kind, data):
     ("scenario", SEEDS["scenario"].decode().encode("utf-32")),
     ("scenario", SEEDS["scenario"].decode().encode("utf-16-le")),  # no byte-order mark
     ("scenario", SEEDS["scenario"].replace(b"name:", b"name:\t\x1b")),
-], ids=["empty-key", "control-chars", "control-key", "newline-key", "surrogate", "int-tag", "bool-tag", "timestamp-tag",
-        "alias-bomb", "400k-numbers",
+], ids=["empty-key", "control-chars", "control-key", "newline-key", "surrogate", "superscript-digit", "int-tag",
+        "bool-tag", "timestamp-tag", "alias-bomb", "400k-numbers",
         "nested-200", "utf-32", "utf-16-no-bom", "tab-escape"])
 def test_inputs_the_fuzzer_found_are_refused_naming_the_file_or_key(kind, data):
     assert run_case((kind, data), limit=2.0)[0] == "refused"

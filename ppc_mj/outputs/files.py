@@ -390,7 +390,7 @@ def lock_holder(lock: Path) -> int | None:
         age = time.time() - lock.stat().st_mtime
     except OSError:
         return None
-    if not text.isdigit():
+    if not (text.isascii() and text.isdigit()):  # "³" is a digit to isdigit, not to int()
         return -1 if age < LOCK_GRACE_S else None
     pid = int(text)
     try:

@@ -88,7 +88,7 @@ def grpc_url(addr: str) -> tuple[str, str, int]:
                            "rerun+http://HOST:PORT/proxy")
         return addr, parts.hostname, parts.port or DEFAULT_VIEWER_PORT
     host, _, port = addr.rpartition(":")
-    if not port.isdigit() or not 0 < int(port) < 65536:
+    if not (port.isascii() and port.isdigit()) or not 0 < int(port) < 65536:
         raise PPCError(f"--connect: '{addr}' has no port; give HOST:PORT (e.g. 127.0.0.1:9876) or a port")
     host = host.strip("[]") or "127.0.0.1"
     return f"rerun+http://{host}:{port}/proxy", host, int(port)

@@ -240,7 +240,7 @@ def _neighbors(value: Any, n: int) -> dict[int, list[int]]:
         raise ScenarioError(f"graph.neighbors: expected a mapping agent -> [neighbours], got {kind_of(value)}")
     out: dict[int, list[int]] = {}
     for k, v in value.items():
-        key = int(k) if isinstance(k, str) and k.isdigit() else k
+        key = int(k) if isinstance(k, str) and k.isascii() and k.isdigit() else k
         if not isinstance(key, int) or isinstance(key, bool):
             raise ScenarioError(f"graph.neighbors.{k}: agent keys are numbers 1..{n}")
         if not isinstance(v, list) or not all(isinstance(j, int) and not isinstance(j, bool) for j in v):

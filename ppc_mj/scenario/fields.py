@@ -581,10 +581,10 @@ def set_path(raw: dict, assignment: str) -> None:
 def _step(node: dict | list, k: str, path: str) -> Any:
     """The key of ``node`` that ``k`` names: an index of a list, an agent number, else the text."""
     if isinstance(node, list):
-        if not (k.isdigit() and int(k) < len(node)):
+        if not (k.isascii() and k.isdigit() and int(k) < len(node)):
             raise ScenarioError(f"--set {cut(path)}: {short(k)} is not an index of the list there (0..{len(node) - 1})")
         return int(k)
-    return int(k) if k.isdigit() and int(k) in node else k
+    return int(k) if k.isascii() and k.isdigit() and int(k) in node else k
 
 
 def _holds(node: dict | list, key: Any) -> bool:
