@@ -7,6 +7,7 @@ from __future__ import annotations
 import hashlib
 import os
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -24,8 +25,12 @@ def _numba_cache_folder() -> None:
     folder = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "ppc_mj" / digest.hexdigest()[:16]
     try:
         folder.mkdir(parents=True, exist_ok=True)
-    except OSError:
-        return  # numba's default, beside the sources
+    except OSError as exc:  # never numba's default, the package's own source tree
+        fallback = Path(tempfile.gettempdir()) / f"ppc_mj-{os.getuid()}" / "numba" / digest.hexdigest()[:16]
+        fallback.mkdir(parents=True, exist_ok=True)
+        sys.stderr.write(f"warning: cannot write numba's cache under {folder.parent} ({exc.strerror}); compiled "
+                         f"code is cached in {fallback} instead (set NUMBA_CACHE_DIR to choose)\n")
+        folder = fallback
     os.environ["NUMBA_CACHE_DIR"] = str(folder)  # worker processes inherit it
     if "numba.core.config" in sys.modules:  # numba imported first: its config is already read
         sys.modules["numba.core.config"].CACHE_DIR = str(folder)

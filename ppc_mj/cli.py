@@ -26,7 +26,7 @@ from .errors import EXIT_BAD_INPUT, EXIT_EARLY, EXIT_INTERRUPTED, EXIT_OK, PPCEr
 from .loop.demand import wheel_demand
 from .loop.runner import first_period
 from .outputs import budget, figures, recording
-from .outputs.files import clear_outputs, default_output, output_dir, run_lock
+from .outputs.files import clear_outputs, default_output, output_dir, run_lock, write_json
 from .scenario.analysis import feasibility
 from .scenario.faults import Impairments
 from .studies import compare, contract, sweep
@@ -154,13 +154,26 @@ def _run(args: argparse.Namespace, scn: Any, out: Path, backend: str) -> int:
     # the series and the recording stream into out/ as the run goes; metrics.json completes the folder
     result = simulate(scn, quiet=args.quiet, out=out, sinks=sinks, feas=feas)
     for sink in sinks:
-        sink.close(result)
+        try:
+            sink.close(result)
+        except Exception as exc:  # a recording that could not be completed (a full disk): the run says so
+            sink_failed(result, out, f"{type(sink).__name__}: completing it failed ({type(exc).__name__}: {exc})")
     for line in summary_lines(result.metrics):
         print(line)
     print(f"results in {out}/")
     if result.status == "completed":
         return EXIT_OK
     return EXIT_INTERRUPTED if result.status == "interrupted" else EXIT_EARLY
+
+
+def sink_failed(result: Any, out: Path, why: str) -> None:
+    """A run whose recording (or other sink) could not be completed is not a completed run: its status
+    and message say so, in metrics.json too."""
+    if result.status == "completed":
+        result.status = "error"
+    result.message = "; ".join(m for m in (result.message, why) if m)
+    result.metrics.update(status=result.status, message=result.message)
+    write_json(out / "metrics.json", result.metrics)
 
 
 def cmd_schema(args: argparse.Namespace) -> int:

@@ -4,6 +4,7 @@ series file, a damaged metrics.json or scenario.yaml) within seconds, with a PPC
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import textwrap
@@ -13,6 +14,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+import yaml
 from conftest import paper_raw
 
 from ppc_mj.errors import PPCError
@@ -549,3 +551,39 @@ def test_a_full_disk_while_streaming_ends_the_run_as_error_keeping_the_rows_writ
     assert result.status == "error" and "No space left on device" in result.metrics["message"]
     run = load_run(tmp_path / "run")
     assert run["metrics"]["status"] == "error" and len(run["t"]) == calls[0] > 0
+
+
+def test_a_recording_that_cannot_be_completed_makes_the_run_an_error(tmp_path: Path, monkeypatch, capsys):
+    """A full disk while the recording is completed (its end marker and metrics): the run is not reported
+    as completed, and metrics.json says why."""
+    import errno
+
+    from ppc_mj.cli import main
+    from ppc_mj.outputs.recording import RecordingFile
+
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(paper_raw(1, {"duration": 0.05, "name": "rec"})))
+
+    def full(self, result):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(RecordingFile, "close", full)
+    assert main(["run", str(path), "--out", str(tmp_path / "r"), "--quiet"]) == 3
+    m = json.loads((tmp_path / "r" / "metrics.json").read_text())
+    assert m["status"] == "error" and "RecordingFile: completing it failed (OSError: [Errno 28]" in m["message"]
+    assert "status: error" in capsys.readouterr().out
+
+
+def test_numba_never_caches_into_the_package_when_the_cache_folder_is_unwritable(tmp_path: Path):
+    """With ~/.cache unwritable the compiled code goes to a temporary folder, with a warning saying where."""
+    home = tmp_path / "home"
+    home.mkdir()
+    (home / ".cache").write_text("not a folder")  # mkdir under it fails, as on a read-only home
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "XDG_CACHE_HOME")}
+    env["HOME"] = str(home)
+    out = subprocess.run([sys.executable, "-c", "import os, ppc_mj; print(os.environ['NUMBA_CACHE_DIR'])"],
+                         cwd=Path(__file__).resolve().parents[1], env=env, capture_output=True, text=True, timeout=60)
+    folder = Path(out.stdout.strip())
+    package = Path(__file__).resolve().parents[1] / "ppc_mj"
+    assert out.returncode == 0 and folder.is_dir() and package not in folder.parents
+    assert "warning: cannot write numba's cache" in out.stderr and str(folder) in out.stderr
