@@ -587,3 +587,19 @@ def test_numba_never_caches_into_the_package_when_the_cache_folder_is_unwritable
     package = Path(__file__).resolve().parents[1] / "ppc_mj"
     assert out.returncode == 0 and folder.is_dir() and package not in folder.parents
     assert "warning: cannot write numba's cache" in out.stderr and str(folder) in out.stderr
+
+
+def test_a_folder_is_reused_only_by_its_own_kind_of_output(tmp_path: Path):
+    """run --force into a comparison's folder, or compare --force into a run's, is refused before any work."""
+    from ppc_mj.cli import main
+
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(paper_raw(1, {"duration": 0.02, "name": "kinds"})))
+    (tmp_path / "cmp").mkdir()
+    write_json(tmp_path / "cmp" / "comparison.json", {"rows": []})
+    assert main(["run", str(path), "--out", str(tmp_path / "cmp"), "--force", "--quiet"]) == 2
+    assert json.loads((tmp_path / "cmp" / "comparison.json").read_text()) == {"rows": []}
+    assert main(["run", str(path), "--out", str(tmp_path / "run"), "--quiet", "--no-recording"]) == 0
+    assert main(["compare", str(path), "--controllers", "ppc", "--out", str(tmp_path / "run"), "--force",
+                 "--quiet"]) == 2
+    assert (tmp_path / "run" / "metrics.json").is_file() and not (tmp_path / "run" / "comparison.json").exists()

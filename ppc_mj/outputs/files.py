@@ -295,12 +295,24 @@ def default_output(name: str) -> Path:
     return RUNS / name
 
 
-def output_dir(out: Path | None, name: str, force: bool, inputs: tuple[Path, ...] = ()) -> Path:
-    """The run folder (``--out`` as given, else runs/<name>), checked before any work (``check_folder``); one
-    that another run is writing into is refused, an existing non-empty one is never overwritten silently."""
+# What marks a folder as holding a kind of output: a folder is reused (with --force) by its own kind only.
+OUTPUT_KINDS = {"run": ("metrics.json", SERIES_FILE, NPZ_FILE), "comparison": ("comparison.json",),
+                "sweep": ("sweep.json",)}
+
+
+def output_dir(out: Path | None, name: str, force: bool, inputs: tuple[Path, ...] = (), kind: str = "run") -> Path:
+    """The output folder of a ``kind`` of output (``--out`` as given, else runs/<name>), checked before any
+    work (``check_folder``); one that another run is writing into, or that holds another kind's results,
+    is refused, an existing non-empty one is never overwritten silently."""
     path = out if out is not None else default_output(name)
     check_folder(path, inputs)
     refuse_if_locked(path)
+    if path.is_dir():
+        other = next((k for k, marks in OUTPUT_KINDS.items() if k != kind and any((path / m).exists() for m in marks)),
+                     None)
+        if other is not None:
+            raise PPCError(f"--out: {path} holds a {other}'s results; a {kind} is written only into a new folder or "
+                           f"a {kind}'s, even with --force: choose another --out")
     if path.exists() and any(p.name != LOCK_FILE for p in path.iterdir()) and not force:
         raise PPCError(f"--out: {path} already holds results; pass --force to overwrite them or choose "
                        "another --out")

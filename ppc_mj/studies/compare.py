@@ -202,7 +202,7 @@ def _report(out: Path, rows: list[dict[str, Any]], transient: float, interrupted
 
 def cmd_compare(args: argparse.Namespace) -> int:
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
-    out = output_dir(args.out, "compare", args.force, inputs=tuple(args.scenarios))
+    out = output_dir(args.out, "compare", args.force, inputs=tuple(args.scenarios), kind="comparison")
     overrides = list(args.overrides) + ([f"duration={args.duration!r}"] if args.duration is not None else [])
     with run_lock(out):  # a second compare into the same folder is refused while this one writes
         report = compare(args.scenarios, controllers, out, overrides, args.baselines, args.transient, args.quiet)
