@@ -231,7 +231,7 @@ def test_interrupted_sweep_resumes_without_rerunning_finished_samples(tmp_path):
     assert proc.returncode == 130, err.decode()
     done = {p.parent.name: p.stat().st_mtime_ns for p in out.glob("samples/*/result.json")}
     assert 1 <= len(done) < 6
-    assert len(list(out.glob("samples/*/scenario.yaml"))) == 6  # every sample was written before running
+    assert len(list(out.glob("samples/*/scenario.yaml"))) == len(done)  # a sample is written when it has run
     assert len(_rows(out)) == len(done)  # the partial table holds what finished
 
     with pytest.raises(PPCError, match="different sweep"):

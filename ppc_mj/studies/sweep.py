@@ -2,10 +2,10 @@
 
 Sample k of a sweep draws variation v from ``default_rng([sweep seed, k, v])`` only, so the sample
 list depends on neither the backend nor the worker order, and adding a variation does not change the
-values the others draw. Every sample is written out as a full scenario before it runs
-(``DIR/samples/<id>/scenario.yaml``, rerunnable with ``ppc-mj run``); its outcome is written atomically
-to ``DIR/samples/<id>/result.json`` when it ends, so an interrupted sweep restarted with the same command
-runs only what is missing. ``DIR/results.parquet`` (or ``results.csv`` without pyarrow) holds one row per
+values the others draw. When a sample has run it is written out as a full scenario
+(``DIR/samples/<id>/scenario.yaml``, rerunnable with ``ppc-mj run``) and its outcome atomically to
+``DIR/samples/<id>/result.json``, so an interrupted sweep restarted with the same command runs only what
+is missing. ``DIR/results.parquet`` (or ``results.csv`` without pyarrow) holds one row per
 run, ``DIR/summary.json`` the certification figures and ``DIR/sweep.json`` the definition and
 what produced it (``provenance``; a resumed sweep keeps the earlier ones in ``earlier_provenance``).
 """
@@ -428,10 +428,7 @@ def run_sweep(sweep: Sweep, out: Path, backend: str = "local", workers: int = 2,
     samples = out / "samples"
     todo = []
     for run in runs:
-        folder = samples / run.run_id
-        if not (folder / "scenario.yaml").exists():
-            _write_yaml(folder / "scenario.yaml", run.raw)
-        if not (folder / "result.json").exists():
+        if not (samples / run.run_id / "result.json").exists():
             todo.append((run.run_id, run.raw))
     by_id = {r.run_id: r for r in runs}
     progress = SweepProgress(len(runs), len(runs) - len(todo), quiet)
@@ -444,6 +441,8 @@ def run_sweep(sweep: Sweep, out: Path, backend: str = "local", workers: int = 2,
         if row["status"] == "interrupted":
             return  # not an outcome: it runs again when the sweep resumes
         run = by_id[run_id]
+        # A sample's folder is written when it has run (a study of 10^5 samples is not 10^5 folders up front).
+        _write_yaml(samples / run_id / "scenario.yaml", run.raw)
         write_json(samples / run_id / "result.json",
                    {"run_id": run_id, "sample": run.sample, "variant": run.variant, "params": run.params, **row})
         progress(row)
