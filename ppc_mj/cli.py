@@ -54,7 +54,7 @@ def load(args: argparse.Namespace):
 def cmd_validate(args: argparse.Namespace) -> int:
     scn = load(args)
     cls = controller_class(scn.controller)
-    first_period(scn)  # the controller built and one period run on the initial state: its errors are bad input
+    u_B0 = first_period(scn)  # the controller built and one period run on the initial state: its errors are bad input
     feas = feasibility(scn)
     print(f"{args.scenario}: valid ({scn.n} spacecraft, {scn.steps} steps, controller {scn.controller.type}/"
           f"{cls.backend}, sigma_min(L+A0) = {scn.graph.sigma_min:.4g} "
@@ -62,7 +62,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     print(granted(scn, cls))
     if scn.controller.type == "ppc":  # the stiffness estimate is PPC's (its log barrier)
         print(("" if feas.feasible else "warning: ") + feas.message())
-    for line in warnings(scn):
+    for line in warnings(scn, u_B0):
         print(line)
     need = budget.estimate(scn, cls.backend)
     print("\n".join(need.lines()))
@@ -78,10 +78,10 @@ def granted(scn: Any, cls: Any) -> str:
             f"{scn.controller.leader_access}), {cls.rounds} exchange round(s) with its in-neighbours per period")
 
 
-def warnings(scn: Any) -> list[str]:
+def warnings(scn: Any, u_B0: Any = None) -> list[str]:
     """What to say before a run: link-loss windows during which Assumption A fails, and reaction wheels
-    that the law's first command or the leader's momentum would saturate."""
-    demand = wheel_demand(scn)
+    that the law's first command (``u_B0``, computed unless given) or the leader's momentum would saturate."""
+    demand = wheel_demand(scn, u_B0)
     return (Impairments(scn.faults, scn.graph, scn.n, scn.control_period, scn.seed).warnings()
             + ([] if demand is None else demand.warnings()))
 
@@ -129,18 +129,18 @@ def cmd_run(args: argparse.Namespace) -> int:
     scn = load(args)
     out = output_dir(args.out, scn.name, args.force, inputs=(args.scenario,))
     backend = controller_class(scn.controller).backend
-    first_period(scn)  # a controller that fails on the initial state is refused before any file is written
+    u_B0 = first_period(scn)  # a controller that fails on the initial state is refused before any file is written
     budget.check(budget.estimate(scn, backend, recording=not args.no_recording), scn, out)
     with run_lock(out):
         clear_outputs(out, (recording.RECORDING_FILE, figures.FIGURES_DIR))  # --force: no stale file beside the new
-        return _run(args, scn, out, backend)
+        return _run(args, scn, out, backend, u_B0)
 
 
-def _run(args: argparse.Namespace, scn: Any, out: Path, backend: str) -> int:
+def _run(args: argparse.Namespace, scn: Any, out: Path, backend: str, u_B0: Any) -> int:
     feas = feasibility(scn)
     if not feas.feasible and scn.controller.type == "ppc":  # the stiffness estimate is PPC's (its log barrier)
         print(f"warning: {feas.message()}", file=sys.stderr)
-    for line in warnings(scn):
+    for line in warnings(scn, u_B0):
         print(line, file=sys.stderr)
     if not args.quiet:
         print(f"running {scn.name}: {scn.n} spacecraft, {scn.duration:g} s, timestep {scn.timestep:g} s "

@@ -69,11 +69,12 @@ class WheelDemand:
         return out
 
 
-def wheel_demand(scn: Scenario) -> WheelDemand | None:
-    """The prediction for a scenario with reaction wheels (None without them)."""
+def wheel_demand(scn: Scenario, u_B0: Array | None = None) -> WheelDemand | None:
+    """The prediction for a scenario with reaction wheels (None without them), from the controller's
+    first command ``u_B0`` (computed here unless the caller has it)."""
     wheels = scn.hardware.wheels
     if wheels is None:
         return None
-    u_B0 = first_period(scn)  # the plant's hardware does not change what the controller measures at t = 0
+    u_B0 = first_period(scn) if u_B0 is None else u_B0
     return WheelDemand(u_B0, u_B0 @ allocation_matrix(wheels.axes).T, wheels.max_torque, leader_momentum(scn),
                        wheel_momentum_capacity(scn))

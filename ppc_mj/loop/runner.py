@@ -217,25 +217,19 @@ def loop_parts(scn: Scenario, controller: Controller | None = None,
     return plant, envelope, controller, leader_sees(scn)
 
 
-def first_period(scn: Scenario, controller: Controller | None = None, hardware: bool = False) -> Array:
-    """u_B (N, 3) of one control period at t = 0 on the scenario's initial state, through the Python loop
-    path with a fresh plant (nothing stepped) and the scenario's controller (or a fresh copy of the state
-    of ``controller``: it is reset before and after). Raises what the run would end with (ControllerError
-    naming the user's file and line, EnvelopeBreach, Diverged)."""
-    if controller is not None:
-        controller.reset()
-    plant, _, ctrl, sees = loop_parts(scn, controller, hardware=hardware)
+def first_period(scn: Scenario) -> Array:
+    """u_B (N, 3) of the scenario's controller's first control period, at t = 0 on the initial state,
+    through the Python loop path with a fresh rigid plant (nothing stepped; the hardware does not change
+    what the controller measures at t = 0). Raises what the run would end with (ControllerError naming
+    the user's file and line, EnvelopeBreach, Diverged)."""
+    plant, envelope, ctrl, sees = loop_parts(scn, hardware=False)
     imp = Impairments(scn.faults, scn.graph, scn.n, scn.control_period, scn.seed)
     imp.chunk(np.zeros(1))
-    log = Log.allocate(1, scn.n, plant.n_wheels, plant.n_panels, diagnostic_layout(type(ctrl).diagnostics))
-    referee = Referee(scn.graph, initial_envelope(scn), scn.x_init, imp.measured)
-    path = PythonPeriod(ctrl, scn, referee, sees, imp, plant, log, run_name(scn, controller))
+    log = Log.allocate(1, scn.n, diagnostics=diagnostic_layout(type(ctrl).diagnostics))
+    referee = Referee(scn.graph, envelope, scn.x_init, imp.measured)
+    path = PythonPeriod(ctrl, scn, referee, sees, imp, plant, log, scn.controller.type)
     path.load_chunk(0, leader_table(scn, np.zeros(1)))
-    try:
-        path.step(0, 0.0, False)
-    finally:
-        if controller is not None:
-            controller.reset()
+    path.step(0, 0.0, False)
     return path.u_B
 
 
