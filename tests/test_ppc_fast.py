@@ -96,8 +96,7 @@ def _inbox(graph: Graph, x: np.ndarray, x_dot: np.ndarray, theta_hat: np.ndarray
 
 def _fast_xi(fast: FastPPCController) -> np.ndarray:
     """xi (N, 3) as the compiled law last wrote it into its state buffer."""
-    h, n = fast.F.view(np.int64), fast.setup.n
-    return fast.F[h[ppc_fast.O_XI]:h[ppc_fast.O_XI] + 3 * n].reshape(n, 3)
+    return ppc_fast.FAST.view(fast.F, "xi", (fast.setup.n, 3))
 
 
 @pytest.mark.parametrize("coriolis", CORIOLIS)
@@ -117,6 +116,39 @@ def test_regressor_from_pinocchio_tensors_equals_the_model_regressor(record_prop
         worst = max(worst, err)
         assert err <= 1e-12, (scale, err)
     record_property("max_rel_err", worst)
+
+
+@pytest.mark.parametrize("coriolis", CORIOLIS)
+def test_feature_terms_sum_to_the_dense_contraction_bit_for_bit(coriolis):
+    """The law sums only the nonzero terms of Pinocchio's feature tensor, padded with zeros to TERMS: on
+    random features spanning 12 decades, 0.0 plus those terms in order equals the left-to-right sum over all
+    12 features of the dense tensor (the contraction before the terms were extracted), exactly; and the
+    terms hold every nonzero entry of the tensor."""
+    tensors = MODEL.paper_regressor_tensors() if coriolis == "paper" else MODEL.regressor_tensors()
+    T = ppc_fast.feature_tensor(*tensors)
+    feature, value = ppc_fast.feature_terms(T)
+    rebuilt = np.zeros_like(T)
+    np.add.at(rebuilt, (feature, np.arange(T.shape[1])[:, None]), value)
+    np.testing.assert_array_equal(rebuilt, T)
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        f = rng.normal(size=12) * 10.0 ** rng.uniform(-6, 6, size=12)
+        for j in range(T.shape[1]):
+            dense = f[0] * T[0, j]
+            for k in range(1, 12):
+                dense = dense + f[k] * T[k, j]
+            sparse = 0.0
+            for k, c in zip(feature[j], value[j], strict=True):
+                sparse = sparse + f[k] * c
+            assert sparse == dense, (j, sparse, dense)
+
+
+def test_feature_terms_refuse_a_tensor_with_more_terms_than_the_law_sums():
+    """A feature tensor with an entry of Rb made of more than TERMS features is refused, naming the entry."""
+    T = np.zeros((12, ppc_fast.RB))
+    T[: ppc_fast.TERMS + 1, 4] = 1.0
+    with pytest.raises(ValueError, match="entry 4 of Rb has 4 terms"):
+        ppc_fast.feature_terms(T)
 
 
 @pytest.mark.parametrize("coriolis", CORIOLIS)

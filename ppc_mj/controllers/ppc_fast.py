@@ -10,14 +10,15 @@ reference backend.
 
 The loop runs this controller inside its own compiled control period (``loop.compiled``) through the two
 kernels ``compiled_broadcast`` and ``compiled_law``; ``command`` calls the same law from Python. All state
-lives in one preallocated float64 buffer (integers in an int64 view of its head): a kernel call passes a
-handful of arrays and allocates nothing.
+lives in one preallocated float64 buffer laid out by ``FAST`` (integers in an int64 view): a kernel call
+passes a handful of arrays and allocates nothing.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from functools import partial
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
@@ -25,7 +26,7 @@ import numpy as np
 from ..errors import EnvelopeBreach
 from ..maths.attitude import Array, Z_inv
 from ..maths.formation import neighbourhood_error_into
-from ..maths.kernels import JIT, Z_entries, Z_inv_entries, region
+from ..maths.kernels import JIT, Layout, Z_entries, Z_inv_entries, flat, grid
 from ..maths.model import THETA_NAMES
 from .base import DIAGNOSTICS, Command, ControllerSetup, Inbox, LeaderView, Measurement, register
 from .ppc import PPCBase
@@ -34,13 +35,34 @@ from .ppc_law import envelope_velocity_into, torque_and_estimator_into
 Q = len(THETA_NAMES)  # parameters per agent
 BW = 6 + Q  # a broadcast: x, x_dot, theta_hat
 DW = sum(DIAGNOSTICS.values())  # a diagnostics row: e, rho, xi, tau, theta_hat
-# Integer header of the buffer F: sizes and the offsets (into F) of its regions.
-(H_N, H_E, H_AGENT, H_AXIS, O_PTR, O_OFFSETS, O_A0, O_OFFSETS0, O_SPAN, O_TH, O_TDOT, O_E, O_EDOT, O_RHO, O_XI,
- O_VD, O_VDD, O_TAU, O_RB, O_TENSOR, O_PARAMS) = range(21)
-HEADER = 21
+RB = 3 * Q  # entries of the body regressor Rb (3, Q), row-major
+TERMS = 3  # the most nonzero terms of the feature tensor in one entry of Rb (Christoffel C: three)
 # Parameters: scalars, then Gamma (Q).
 S_KP, S_KV, S_GAMMA, S_DT, S_DECAY, S_RHO_INF, S_BREACH_XI, S_CORIOLIS = range(8)
 P_GAMMA = 8
+# The law's buffer F. Header: agents, edges, and where a breach happened. Regions, sized by FastDims (agents n,
+# edges ne):
+FAST = Layout("Fast", ("n", "ne", "agent", "axis"), {
+    "ptr": lambda d: d.n + 1,  # (int64) each agent's first in-edge
+    "offsets": lambda d: 3 * d.ne,  # the formation offsets c_ij (E, 3)
+    "a0": lambda d: d.n,  # the leader weights a_i0
+    "offsets0": lambda d: 3 * d.n,  # the offsets to the leader (N, 3)
+    "span": lambda d: 3 * d.n,  # rho0 - rho_inf (N, 3)
+    "theta_hat": lambda d: d.n * Q,
+    "theta_dot": lambda d: d.n * Q,
+    "e": lambda d: 3 * d.n,
+    "e_dot": lambda d: 3 * d.n,
+    "rho": lambda d: 3 * d.n,
+    "xi": lambda d: 3 * d.n,
+    "v_d": lambda d: 3 * d.n,
+    "v_d_dot": lambda d: 3 * d.n,
+    "tau": lambda d: 3 * d.n,
+    "Rb": lambda d: RB * d.n,
+    "term_feature": lambda d: RB * TERMS,  # (int64) the features of each entry of Rb's terms (RB, TERMS)
+    "term_value": lambda d: RB * TERMS,  # their coefficients (RB, TERMS), zero where an entry has fewer
+    "params": lambda d: P_GAMMA + Q,
+})
+Fast = FAST.index
 # Return codes of the law.
 OK, BREACH = 0, 1
 # Features of the body regressor (``feature_tensor``): an acceleration term (3) and products of two body
@@ -48,12 +70,34 @@ OK, BREACH = 0, 1
 CORIOLIS_CODES = {"christoffel": 0.0, "paper": 1.0}  # params[S_CORIOLIS]
 
 
+class FastDims(NamedTuple):
+    """The sizes the law's buffer is laid out for: agents and edges."""
+
+    n: int
+    ne: int
+
+
 def feature_tensor(L: Array, K: Array) -> Array:
-    """(12, 18) matrix T with R.ravel() = f @ T, f = [alpha, u_l w_m (row-major l, m)], from the Pinocchio
+    """(12, RB) matrix T with R.ravel() = f @ T, f = [alpha, u_l w_m (row-major l, m)], from the Pinocchio
     tensors R = sum_l alpha_l L[l] + sum_lm u_l w_m K[l, m]: ``regressor_tensors()`` (L, G) for the
     Christoffel C, ``paper_regressor_tensors()`` (L, K) for the corrected eq. (20)."""
     rows = [L[k].ravel() for k in range(3)] + [K[a, b].ravel() for a in range(3) for b in range(3)]
     return np.ascontiguousarray(rows, dtype=float)
+
+
+def feature_terms(T: Array) -> tuple[Array, Array]:
+    """The nonzero entries of the feature tensor T (12, RB) by column, features ascending, padded to TERMS:
+    (feature, value), each (RB, TERMS). Most of T is zero (J enters each entry of Rb through at most three
+    of its six parameters); summing a column's nonzero terms, and zeros after them, in the order of the
+    dense sum gives the dense sum's floating-point result."""
+    feature, value = np.zeros((T.shape[1], TERMS), dtype=np.int64), np.zeros((T.shape[1], TERMS))
+    for j in range(T.shape[1]):
+        k = np.flatnonzero(T[:, j])
+        if len(k) > TERMS:
+            raise ValueError(f"feature tensor: entry {j} of Rb has {len(k)} terms, more than the {TERMS} the "
+                             "compiled law sums")
+        feature[j, :len(k)], value[j, :len(k)] = k, T[k, j]
+    return feature, value
 
 
 # --- compiled pieces ----------------------------------------------------------------------------------
@@ -107,59 +151,36 @@ def _paper_features(zi: tuple, q0: float, q1: float, q2: float, d0: float, d1: f
     return _products((b[3], b[4], b[5]), (b[0], b[1], b[2]), (w0, w1, w2))
 
 
-@numba.njit(inline="always", **JIT)
-def _dot12(F: Array, o: int, g: tuple) -> float:
-    """sum_k g[k] T[k, m] for the feature tensor T (12, 18) whose entry (0, m) is at F[o]."""
-    return (g[0] * F[o] + g[1] * F[o + 18] + g[2] * F[o + 36] + g[3] * F[o + 54] + g[4] * F[o + 72]
-            + g[5] * F[o + 90] + g[6] * F[o + 108] + g[7] * F[o + 126] + g[8] * F[o + 144] + g[9] * F[o + 162]
-            + g[10] * F[o + 180] + g[11] * F[o + 198])
-
-
-@numba.njit(inline="always", **JIT)
-def _row6(F: Array, o: int, g: tuple) -> tuple:
-    return (_dot12(F, o, g), _dot12(F, o + 1, g), _dot12(F, o + 2, g), _dot12(F, o + 3, g), _dot12(F, o + 4, g),
-            _dot12(F, o + 5, g))
-
-
-@numba.njit(inline="always", **JIT)
-def _body_regressor(F: Array, ot: int, paper: bool, q0: float, q1: float, q2: float, d0: float, d1: float,
-                    d2: float, v0: float, v1: float, v2: float, a0: float, a1: float, a2: float) -> tuple:
-    """Property 1 (model.regressor_from_tensors): the rows of Rb with Y = Z^-T Rb, from the feature tensor
-    at F[ot:] of the Christoffel C (by polarisation) or of the corrected eq. (20) (``paper``)."""
-    z = Z_entries(q0, q1, q2)
-    zi = Z_inv_entries(z, q0, q1, q2)
-    if paper:
-        g = _paper_features(zi, q0, q1, q2, d0, d1, d2, v0, v1, v2, a0, a1, a2)
-    else:
-        g = _christoffel_features(zi, q0, q1, q2, d0, d1, d2, v0, v1, v2, a0, a1, a2)
-    return _row6(F, ot, g), _row6(F, ot + 6, g), _row6(F, ot + 12, g)
-
-
-@numba.njit(**JIT)
-def _view(F: Array, h: Array, slot: int, rows: int, cols: int) -> Array:
-    """Region ``slot`` of F, (rows, cols)."""
-    return region(F, h[slot], rows, cols)
-
-
 @numba.njit(**JIT)
 def regressor_into(F: Array, x: Array, x_dot: Array, v: Array, v_dot: Array, Rb: Array) -> None:
-    """Rb (N, 3, Q) with Y(x, x_dot, v, v_dot) = Z^-T Rb, from the tensors in F."""
+    """Property 1 (model.regressor_from_tensors): Rb (N, 3, Q) with Y(x, x_dot, v, v_dot) = Z^-T Rb, the features
+    of the Christoffel C (by polarisation) or of the corrected eq. (20) contracted with the nonzero terms of
+    the feature tensor in F."""
     h = F.view(np.int64)
-    paper = F[h[O_PARAMS] + S_CORIOLIS] != 0.0
+    paper = F[h[Fast.params] + S_CORIOLIS] != 0.0
+    feature, value = flat(h, Fast.term_feature, RB * TERMS), flat(F, Fast.term_value, RB * TERMS)
     for i in range(x.shape[0]):
-        r0, r1, r2 = _body_regressor(F, h[O_TENSOR], paper, x[i, 0], x[i, 1], x[i, 2], x_dot[i, 0], x_dot[i, 1],
-                                           x_dot[i, 2], v[i, 0], v[i, 1], v[i, 2], v_dot[i, 0], v_dot[i, 1],
-                                           v_dot[i, 2])
-        for m in range(6):
-            Rb[i, 0, m], Rb[i, 1, m], Rb[i, 2, m] = r0[m], r1[m], r2[m]
+        q0, q1, q2 = x[i, 0], x[i, 1], x[i, 2]
+        d0, d1, d2, v0, v1, v2 = x_dot[i, 0], x_dot[i, 1], x_dot[i, 2], v[i, 0], v[i, 1], v[i, 2]
+        a0, a1, a2 = v_dot[i, 0], v_dot[i, 1], v_dot[i, 2]
+        zi = Z_inv_entries(Z_entries(q0, q1, q2), q0, q1, q2)
+        if paper:
+            g = _paper_features(zi, q0, q1, q2, d0, d1, d2, v0, v1, v2, a0, a1, a2)
+        else:
+            g = _christoffel_features(zi, q0, q1, q2, d0, d1, d2, v0, v1, v2, a0, a1, a2)
+        o = 0
+        for r in range(3):
+            for m in range(Q):  # TERMS = 3 terms, unrolled
+                Rb[i, r, m] = (0.0 + g[feature[o]] * value[o] + g[feature[o + 1]] * value[o + 1]
+                               + g[feature[o + 2]] * value[o + 2])
+                o += TERMS
 
 
 @numba.njit(**JIT)
 def compiled_broadcast(F: Array, x: Array, x_dot: Array, out: Array) -> None:
     """Each agent's broadcast row [x, x_dot, theta_hat] (N, BW)."""
-    h = F.view(np.int64)
-    n = h[H_N]
-    th = _view(F, h, O_TH, n, Q)
+    n = F.view(np.int64)[Fast.n]
+    th = grid(F, Fast.theta_hat, n, Q)
     for i in range(n):
         for c in range(3):
             out[i, c], out[i, 3 + c] = x[i, c], x_dot[i, c]
@@ -173,27 +194,27 @@ def compiled_law(F: Array, x: Array, x_dot: Array, inbox: Array, weight: Array, 
     """Eqs. (3), (7a)-(7d) for all agents: body torques into u_B, [e, rho, xi, tau, theta_hat] into diag;
     advances theta_hat one period. Returns BREACH (agent, axis and xi in F) or OK."""
     h = F.view(np.int64)
-    n, ne = h[H_N], h[H_E]
-    p = h[O_PARAMS]
-    ptr = h[h[O_PTR]:h[O_PTR] + n + 1]
-    e, e_dot = _view(F, h, O_E, n, 3), _view(F, h, O_EDOT, n, 3)
-    rho, xi = _view(F, h, O_RHO, n, 3), _view(F, h, O_XI, n, 3)
-    v_d, v_d_dot, tau = _view(F, h, O_VD, n, 3), _view(F, h, O_VDD, n, 3), _view(F, h, O_TAU, n, 3)
-    neighbourhood_error_into(x, x_dot, inbox[:, 0:3], inbox[:, 3:6], weight, ptr, _view(F, h, O_OFFSETS, ne, 3),
-                             F[h[O_A0]:h[O_A0] + n], _view(F, h, O_OFFSETS0, n, 3), x0, x0_dot, e, e_dot)
-    worst, xi_worst, _ = envelope_velocity_into(e, e_dot, _view(F, h, O_SPAN, n, 3), F[p + S_RHO_INF],
-                                                F[p + S_DECAY], t, F[p + S_KP], rho, xi, v_d, v_d_dot)
+    n, ne = h[Fast.n], h[Fast.ne]
+    params = flat(F, Fast.params, P_GAMMA + Q)
+    ptr = flat(h, Fast.ptr, n + 1)
+    e, e_dot = grid(F, Fast.e, n, 3), grid(F, Fast.e_dot, n, 3)
+    rho, xi = grid(F, Fast.rho, n, 3), grid(F, Fast.xi, n, 3)
+    v_d, v_d_dot, tau = grid(F, Fast.v_d, n, 3), grid(F, Fast.v_d_dot, n, 3), grid(F, Fast.tau, n, 3)
+    neighbourhood_error_into(x, x_dot, inbox[:, 0:3], inbox[:, 3:6], weight, ptr, grid(F, Fast.offsets, ne, 3),
+                             flat(F, Fast.a0, n), grid(F, Fast.offsets0, n, 3), x0, x0_dot, e, e_dot)
+    worst, xi_worst, _ = envelope_velocity_into(e, e_dot, grid(F, Fast.span, n, 3), params[S_RHO_INF],
+                                                params[S_DECAY], t, params[S_KP], rho, xi, v_d, v_d_dot)
     for i in range(n):
         for c in range(3):
             diag[i, c], diag[i, 3 + c], diag[i, 6 + c] = e[i, c], rho[i, c], xi[i, c]
     if not abs(xi_worst) < 1.0:
-        h[H_AGENT], h[H_AXIS], F[p + S_BREACH_XI] = worst // 3, worst % 3, xi_worst
+        h[Fast.agent], h[Fast.axis], params[S_BREACH_XI] = worst // 3, worst % 3, xi_worst
         return BREACH
-    Rb = F[h[O_RB]:h[O_RB] + n * 3 * Q].reshape((n, 3, Q))
+    Rb = flat(F, Fast.Rb, n * RB).reshape((n, 3, Q))
     regressor_into(F, x, x_dot, v_d, v_d_dot, Rb)
-    th = _view(F, h, O_TH, n, Q)
-    torque_and_estimator_into(Rb, x, x_dot, v_d, th, inbox[:, 6:6 + Q], weight, ptr, F[p + S_KV], F[p + S_GAMMA],
-                              F[p + P_GAMMA:p + P_GAMMA + Q], F[p + S_DT], tau, u_B, _view(F, h, O_TDOT, n, Q))
+    th = grid(F, Fast.theta_hat, n, Q)
+    torque_and_estimator_into(Rb, x, x_dot, v_d, th, inbox[:, 6:6 + Q], weight, ptr, params[S_KV], params[S_GAMMA],
+                              params[P_GAMMA:], params[S_DT], tau, u_B, grid(F, Fast.theta_dot, n, Q))
     for i in range(n):
         for c in range(3):
             diag[i, 9 + c] = tau[i, c]
@@ -220,31 +241,23 @@ class FastPPCController(PPCBase):
             raise ValueError(f"theta_hat0: expected {Q} parameters {THETA_NAMES} per agent, "
                              f"got {self.theta_hat.shape[1]}")
         model = setup.model
-        tensor = feature_tensor(*(model.paper_regressor_tensors() if self.coriolis == "paper"
-                                  else model.regressor_tensors()))
-        sizes = {O_PTR: n + 1, O_OFFSETS: 3 * ne, O_A0: n, O_OFFSETS0: 3 * n, O_SPAN: 3 * n, O_TH: n * Q,
-                 O_TDOT: n * Q, O_E: 3 * n, O_EDOT: 3 * n, O_RHO: 3 * n, O_XI: 3 * n, O_VD: 3 * n, O_VDD: 3 * n,
-                 O_TAU: 3 * n, O_RB: 3 * Q * n, O_TENSOR: tensor.size, O_PARAMS: P_GAMMA + Q}
-        F = self.F = np.zeros(HEADER + sum(sizes.values()))
+        feature, value = feature_terms(feature_tensor(*(model.paper_regressor_tensors() if self.coriolis == "paper"
+                                                       else model.regressor_tensors())))
+        F = self.F = FAST.allocate(FastDims(n, ne))
         h = F.view(np.int64)
-        h[[H_N, H_E]] = n, ne
-        o = HEADER
-        for slot, size in sizes.items():
-            h[slot], o = o, o + size
-        h[h[O_PTR]:h[O_PTR] + n + 1] = graph.ptr
-
-        def region(slot: int, shape: tuple[int, ...]) -> Array:
-            return F[h[slot]:h[slot] + int(np.prod(shape))].reshape(shape)
-
-        region(O_TENSOR, tensor.shape)[:] = tensor
-        region(O_OFFSETS, (ne, 3))[:] = graph.offsets
-        region(O_A0, (n,))[:] = graph.a0
-        region(O_OFFSETS0, (n, 3))[:] = graph.offsets0
-        region(O_SPAN, (n, 3))[:] = env.rho0 - env.rho_inf
-        region(O_TH, (n, Q))[:] = self.theta_hat
-        self.theta_hat = region(O_TH, (n, Q))
-        self.theta_dot = region(O_TDOT, (n, Q))
-        self.params = P = region(O_PARAMS, (P_GAMMA + Q,))
+        h[Fast.n], h[Fast.ne] = n, ne
+        view = partial(FAST.view, F)
+        FAST.view(h, "ptr", n + 1)[:] = graph.ptr
+        FAST.view(h, "term_feature", feature.shape)[:] = feature
+        view("term_value", value.shape)[:] = value
+        view("offsets", (ne, 3))[:] = graph.offsets
+        view("a0", n)[:] = graph.a0
+        view("offsets0", (n, 3))[:] = graph.offsets0
+        view("span", (n, 3))[:] = env.rho0 - env.rho_inf
+        view("theta_hat", (n, Q))[:] = self.theta_hat
+        self.theta_hat = view("theta_hat", (n, Q))
+        self.theta_dot = view("theta_dot", (n, Q))
+        self.params = P = view("params", P_GAMMA + Q)
         P[[S_KP, S_KV, S_GAMMA, S_DT, S_DECAY, S_RHO_INF]] = (g.kp, g.kv, g.gamma, setup.control_period, env.decay,
                                                             env.rho_inf)
         P[S_CORIOLIS] = CORIOLIS_CODES[self.coriolis]
@@ -260,7 +273,7 @@ class FastPPCController(PPCBase):
     def breach(self, t: float) -> EnvelopeBreach:
         """The breach the law reported at time t."""
         h = self.F.view(np.int64)
-        return EnvelopeBreach(t, int(h[H_AGENT]), int(h[H_AXIS]), float(self.params[S_BREACH_XI]))
+        return EnvelopeBreach(t, int(h[Fast.agent]), int(h[Fast.axis]), float(self.params[S_BREACH_XI]))
 
     # --- the Python interface ------------------------------------------------------------------------------
     def command(self, t: float, meas: Measurement, inbox: Inbox, leader: LeaderView) -> Command:
