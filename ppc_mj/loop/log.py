@@ -68,21 +68,18 @@ def series_name(diagnostic: str) -> str:
 @numba.njit(**JIT)
 def accumulate_into(acc: Array, u_B: Array, u_prev: Array, dt: float, first: bool) -> None:
     """Update the running figures (EFFORT order) with this period's commanded torque."""
-    n = u_B.shape[0]
-    big = 0.0
-    for i in range(n):
-        for c in range(3):
-            big = max(big, abs(u_B[i, c]))
-    acc[A_MAX_U] = max(acc[A_MAX_U], big)
-    for i in range(n):
+    big, top, effort, tv = 0.0, acc[A_MAX_NORM], acc[A_EFFORT], acc[A_TV]
+    for i in range(u_B.shape[0]):
         u0, u1, u2 = u_B[i, 0], u_B[i, 1], u_B[i, 2]
+        big = max(big, abs(u0), abs(u1), abs(u2))
         norm2 = u0 * u0 + u1 * u1 + u2 * u2
-        acc[A_MAX_NORM] = max(acc[A_MAX_NORM], math.sqrt(norm2))
-        acc[A_EFFORT] += norm2 * dt
+        top = max(top, math.sqrt(norm2))
+        effort += norm2 * dt
         if not first:
             d0, d1, d2 = u0 - u_prev[i, 0], u1 - u_prev[i, 1], u2 - u_prev[i, 2]
-            acc[A_TV] += math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            tv += math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
         u_prev[i, 0], u_prev[i, 1], u_prev[i, 2] = u0, u1, u2
+    acc[A_MAX_U], acc[A_MAX_NORM], acc[A_EFFORT], acc[A_TV] = max(acc[A_MAX_U], big), top, effort, tv
 
 
 @numba.njit(**JIT)

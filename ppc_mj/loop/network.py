@@ -20,11 +20,14 @@ from ..maths.kernels import JIT
 def deliver_into(history: Array, count: int, sent: Array, src: Array, inbox: Array) -> None:
     """Store period ``count``'s broadcast rows ``sent`` (N, W) in the ring ``history`` (D + 1, N, W) and
     gather, per edge, the one sent D periods ago (the oldest until that many exist) into ``inbox`` (E, W)."""
-    slots = history.shape[0]
-    history[count % slots] = sent
-    old = history[max(0, count - (slots - 1)) % slots]
+    slots, n, w = history.shape
+    new, old = count % slots, max(0, count - (slots - 1)) % slots
+    for i in range(n):  # element loops: a period copies a few hundred numbers, and slice assignment costs more
+        for c in range(w):
+            history[new, i, c] = sent[i, c]
     for k in range(src.shape[0]):
-        inbox[k] = old[src[k]]
+        for c in range(w):
+            inbox[k, c] = history[old, src[k], c]
 
 
 class Network:
