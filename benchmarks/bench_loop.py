@@ -249,36 +249,52 @@ def recording_case(n: int) -> dict[str, Any] | None:
     return {"n": n, "fixed_s": cost[100] - 100 * per_row, "per_row_s": per_row}
 
 
-def faithful_case(bare_run: Callable[[], tuple[float, float]], path: Path = SCENARIO1) -> dict[str, Any]:
+def faithful_case(bare_run: Callable[[], tuple[float, float]], path: Path = SCENARIO1, runs: int = 1) -> dict[str, Any]:
     """A shipped scenario (scenarios/scenario1.yaml by default) end to end (load, simulate, save), then its
     recording; against the bare steps of the same plant measured right before and after it (min of 3
     each). ``loop_ratio_to_bare`` is the runner's own wall time of its stepping loop (what ``ppc-mj run``
-    reports as wall) over the bare steps' wall time."""
+    reports as wall) over the bare steps' wall time; with ``runs`` > 1 the scenario runs that many times and
+    each figure is the fastest run's. ``stepping_s`` is the loop's time inside ``Plant.step`` (MuJoCo and the
+    control callback), ``between_chunks_s`` the rest of it: the Python between chunks (tables, drains)."""
     from ppc_mj.outputs.files import save
 
+    step = Plant.step
     bare = [bare_run() for _ in range(3)]
-    with tempfile.TemporaryDirectory() as tmp:
-        c0, t0 = time.process_time(), time.perf_counter()
-        scn = load_scenario(path)
-        result = api.simulate(scn)
-        save(result, scn, Path(tmp))
-        cpu, wall = time.process_time() - c0, time.perf_counter() - t0
-        rec = None
-        with contextlib.suppress(ImportError):
-            from ppc_mj.outputs.recording import write_recording
+    best: dict[str, Any] = {}
+    for _ in range(runs):
+        stepping = [0.0, 0]
 
-            t1 = time.perf_counter()
-            write_recording(result, scn, Path(tmp) / "recording.rrd")
-            rec = time.perf_counter() - t1
+        def timed_step(plant: Plant, nstep: int = 1, stepping: list = stepping) -> None:
+            t = time.perf_counter()
+            step(plant, nstep)
+            stepping[0] += time.perf_counter() - t
+            stepping[1] += 1
+
+        with tempfile.TemporaryDirectory() as tmp, mock.patch.object(Plant, "step", timed_step):
+            c0, t0 = time.process_time(), time.perf_counter()
+            scn = load_scenario(path)
+            result = api.simulate(scn)
+            save(result, scn, Path(tmp))
+            cpu, wall = time.process_time() - c0, time.perf_counter() - t0
+            rec = None
+            with contextlib.suppress(ImportError):
+                from ppc_mj.outputs.recording import write_recording
+
+                t1 = time.perf_counter()
+                write_recording(result, scn, Path(tmp) / "recording.rrd")
+                rec = time.perf_counter() - t1
+        m = result.metrics
+        if not best or m["wall_time_s"] < best["loop_s"]:
+            best = {"status": m["status"], "steps": m["steps"], "max_abs_xi": m["max_abs_xi"], "end_to_end_s": wall,
+                    "end_to_end_cpu_s": cpu, "loop_s": m["wall_time_s"], "stepping_s": stepping[0],
+                    "between_chunks_s": m["wall_time_s"] - stepping[0], "chunks": stepping[1], "recording_s": rec}
     bare += [bare_run() for _ in range(3)]
-    m = result.metrics
-    bare_cpu, bare_wall = (1e-6 * m["steps"] * min(b[i] for b in bare) for i in (0, 1))
-    return {"status": m["status"], "steps": m["steps"], "max_abs_xi": m["max_abs_xi"], "end_to_end_s": wall,
-            "end_to_end_cpu_s": cpu, "loop_s": m["wall_time_s"], "bare_steps_s": bare_wall,
-            "bare_steps_cpu_s": bare_cpu,
-            "ratio_to_bare": cpu / bare_cpu, "wall_ratio_to_bare": wall / bare_wall,
-            "loop_ratio_to_bare": m["wall_time_s"] / bare_wall, "recording_s": rec,
-            "recording_ratio": None if rec is None else (wall + rec) / wall}
+    bare_cpu, bare_wall = (1e-6 * best["steps"] * min(b[i] for b in bare) for i in (0, 1))
+    rec = best["recording_s"]
+    return {**best, "bare_steps_s": bare_wall, "bare_steps_cpu_s": bare_cpu,
+            "ratio_to_bare": best["end_to_end_cpu_s"] / bare_cpu,
+            "wall_ratio_to_bare": best["end_to_end_s"] / bare_wall, "loop_ratio_to_bare": best["loop_s"] / bare_wall,
+            "recording_ratio": None if rec is None else (best["end_to_end_s"] + rec) / best["end_to_end_s"]}
 
 
 def main() -> None:
@@ -376,12 +392,16 @@ def main() -> None:
 
     if args.scenario2:
         bare_run = bare_runner(scenario(6, "RK4 1ms", steps=20000))
-        f = faithful_case(bare_run, SCENARIO2)
+        f = faithful_case(bare_run, SCENARIO2, runs=3)
         report["scenario2"] = f
-        print(f"\nscenario2_1khz.yaml as shipped (60 s, RK4 1 ms, control 1 kHz, fast backend): {f['status']}, "
-              f"loop {f['loop_s']:.2f} s wall (the run's own wall time) against {f['bare_steps_s']:.2f} s of its bare "
-              f"MuJoCo steps -> {f['loop_ratio_to_bare']:.2f}x; end to end {f['end_to_end_s']:.2f} s "
-              f"({f['wall_ratio_to_bare']:.2f}x)", flush=True)
+        print(f"\nscenario2_1khz.yaml as shipped (60 s, RK4 1 ms, control 1 kHz, fast backend), fastest of 3 runs: "
+              f"{f['status']}, loop {f['loop_s']:.3f} s wall (the run's own wall time) against "
+              f"{f['bare_steps_s']:.3f} s of its bare MuJoCo steps -> {f['loop_ratio_to_bare']:.3f}x; end to end "
+              f"{f['end_to_end_s']:.2f} s ({f['wall_ratio_to_bare']:.2f}x)", flush=True)
+        per_step = 1e6 / f["steps"]
+        print(f"  the loop per physics step: {per_step * f['stepping_s']:.2f} us in Plant.step (MuJoCo and the control "
+              f"callback; bare {per_step * f['bare_steps_s']:.2f} us), {per_step * f['between_chunks_s']:.3f} us of "
+              f"Python between its {f['chunks']} chunks", flush=True)
 
     print("\ntargets (ratios in this run):")
     report["targets"] = []
