@@ -165,15 +165,27 @@ def test_memory_does_not_grow_with_physics_steps(paper_scenario):
     """After the log is allocated, stepping allocates nothing that stays: traced memory is flat."""
     scn = paper_scenario(1, {**FEASIBLE, "duration": 0.6})
     simulate(scn)  # one-off costs (kernel compilation on a fresh checkout, lazy imports) come first
-    current = []
+    samples, current = [], {}
+
+    def sample(log, rows) -> None:
+        samples.append(rows)
+        if len(samples) in (11, 60):  # 0.1 s and 0.6 s: 500 physics steps apart
+            # collect cycles first: garbage that the collector has not reached yet is not kept memory
+            gc.collect()
+            current[len(samples)] = tracemalloc.get_traced_memory()[0]
+
+    # Objects alive before the run are frozen out of the collector's passes: it then walks only what the
+    # run allocates, not the rest of the process (the whole test session's heap).
+    gc.collect()
+    gc.freeze()
     tracemalloc.start()
     try:
-        # collect cycles first: garbage that the collector has not reached yet is not kept memory
-        simulate(scn, on_sample=lambda log, rows: (gc.collect(), current.append(tracemalloc.get_traced_memory()[0])))
+        simulate(scn, on_sample=sample)
     finally:
         tracemalloc.stop()
-    early, late = current[10], current[-1]  # 0.1 s and 0.6 s: 500 physics steps apart
-    assert len(current) == 60
+        gc.unfreeze()
+    early, late = current[11], current[60]
+    assert len(samples) == 60
     # one array kept per step would be >= 50 kB; a few one-off caches are a few kB
     assert late - early < 16 * 1024, f"{(late - early) / 1024:.1f} kB kept over 500 steps"
 
