@@ -3,6 +3,8 @@ controller may know granted by the scenario; user code failing with its own file
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import subprocess
 import sys
@@ -15,6 +17,7 @@ import yaml
 from conftest import paper_raw
 
 import ppc_mj
+from ppc_mj import cli
 from ppc_mj.errors import ControllerError, ScenarioError
 from ppc_mj.maths.attitude import mrp_to_quat, omega_to_qdot
 from ppc_mj.outputs.files import load_run
@@ -98,8 +101,13 @@ def _file(tmp_path: Path, controller: dict, number: int = 2, **top) -> Path:
 
 
 def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "ppc_mj", *args], cwd=cwd, capture_output=True, text=True,
-                          timeout=300)
+    """``ppc-mj`` run in ``cwd`` through ``cli.main`` in this process: its exit code and what it printed. The
+    verdicts are the subject here, not the interpreter's start-up (a second a call), which the subprocess
+    tests of tests/test_cli.py and tests/test_validation.py cover."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.chdir(cwd), contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = cli.main(list(args))
+    return subprocess.CompletedProcess(["ppc-mj", *args], code, out.getvalue(), err.getvalue())
 
 
 def _true_yardstick(scn, series) -> tuple[np.ndarray, np.ndarray]:
