@@ -112,14 +112,15 @@ def test_star_tracker_noise_statistics_and_sample_times():
     tables = SensorTables(nav, n, seed=5, block=10)
     block = Navigator(tables, np.zeros((n, 3)))
     tables.chunk(np.arange(steps) * 0.01)
-    v = np.empty((steps, n, 3))
+    q_m = np.empty((steps, n, 4))
     omega = np.zeros((n, 3))
     for k in range(steps):
         block.read(k, k, quat, omega)
-        q_m = block.ring[0, :, R_SAMPLE:R_SAMPLE + 4]
-        rel = Rotation.from_quat(quat[:, [1, 2, 3, 0]]).inv() * Rotation.from_quat(q_m[:, [1, 2, 3, 0]])
-        v[k] = rel.as_rotvec()
-    v = v.reshape(-1, 3) / ARCSEC
+        q_m[k] = block.ring[0, :, R_SAMPLE:R_SAMPLE + 4]
+    # SciPy on all samples at once: the same q^-1 (x) q_m per sample as one call a step
+    rel = (Rotation.from_quat(np.tile(quat[:, [1, 2, 3, 0]], (steps, 1))).inv()
+           * Rotation.from_quat(q_m.reshape(-1, 4)[:, [1, 2, 3, 0]]))
+    v = rel.as_rotvec() / ARCSEC
     count = len(v)
     assert np.all(np.abs(v.mean(axis=0)) < 4.0 * np.array(sigma) / math.sqrt(count))
     assert v.std(axis=0) == pytest.approx(sigma, rel=0.03)
