@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -160,9 +161,17 @@ def test_shipped_sweeps_are_valid():
     assert gamma == {"gamma0": 0.0, "gamma1": 1.0}
 
 
-def test_local_and_ray_give_identical_results_and_failed_runs_are_reported(tmp_path):
-    sweep = _sweep(2, VARIANTS)
-    local = run_sweep(sweep, tmp_path / "local", "local", workers=2, quiet=True)
+@pytest.fixture(scope="module")
+def local_sweep(tmp_path_factory) -> tuple:
+    """The VARIANTS sweep (two samples of each) on the process pool: (sweep, its folder, its report). Read
+    only, and copied by a test that changes it."""
+    sweep, out = _sweep(2, VARIANTS), tmp_path_factory.mktemp("sweep") / "local"
+    return sweep, out, run_sweep(sweep, out, "local", workers=2, quiet=True)
+
+
+def test_local_and_ray_give_identical_results_and_failed_runs_are_reported(tmp_path, local_sweep):
+    sweep, folder, local = local_sweep
+    shutil.copytree(folder, tmp_path / "local")
     rows = _rows(tmp_path / "local")
     assert local.ran == len(rows) == 6
     by_variant = {v: [r for r in rows if r["variant"] == v] for v in VARIANTS}
@@ -204,10 +213,11 @@ def test_local_and_ray_give_identical_results_and_failed_runs_are_reported(tmp_p
     assert all(p.stat().st_size > 10_000 for p in paths) and len(paths) == 2
 
 
-def test_csv_results_without_pyarrow(tmp_path, monkeypatch):
-    sweep = _sweep(1, {"ok": [], "invalid": ["controller.gains.kp=-1.0"]})
-    run_sweep(sweep, tmp_path, "local", workers=1, quiet=True)
+def test_csv_results_without_pyarrow(tmp_path, monkeypatch, local_sweep):
+    sweep, folder, _ = local_sweep
+    shutil.copytree(folder, tmp_path, dirs_exist_ok=True)
     parquet = _rows(tmp_path)
+    assert len(parquet) == 6 and {r["status"] for r in parquet} == {"completed", "error", "breach"}
     (tmp_path / "results.parquet").unlink()
     monkeypatch.setitem(sys.modules, "pyarrow", None)  # import pyarrow now raises ImportError
     write_results(tmp_path, sweep.runs())
