@@ -4,7 +4,10 @@ For N = 6, 60 and 600 spacecraft (ring graphs, the leader seen by agent 1, scena
 in one process, with every case run once per round and each figure the minimum over the rounds:
 
 - bare ``mj_step`` of the plant the runner builds, without a control callback, stepped like the runner
-  does (``nstep`` = one log period): Euler at 5 us (scenario 1's faithful set-up) and RK4 at 1 ms;
+  does (``nstep`` = one log period): Euler at 5 us (scenario 1's faithful set-up) and RK4 at 1 ms, with
+  every motor holding a small torque so that the bodies turn as in a run (``bare``, the reference of every
+  ratio), and at rest without torque (``rest``, which MuJoCo steps about a tenth faster: see
+  ``bare_runner``);
 - the closed loop through ``ppc_mj.api.simulate`` with the fast and the reference backend, Euler at 5 us with
   the controller every step, and RK4 at 1 ms with the controller at 1 kHz; the figure is the runner's own
   wall time of its stepping loop (``metrics.wall_time_s``) per physics step;
@@ -26,8 +29,10 @@ the feasibility estimate (scenario.analysis.feasibility, dense eigenvalues of N 
 computed once for N = 6 and reused, and each size's compiled MuJoCo model is built once and given a
 fresh MjData per run (building the N = 600 model takes ~10 s).
 
-``--scenario2`` runs scenarios/scenario2_1khz.yaml as shipped (60 s, RK4 1 ms, control at 1 kHz) and
-compares the run's own loop wall time with its bare RK4 steps.
+``--scenario2`` runs scenarios/scenario2_1khz.yaml as shipped (60 s, RK4 1 ms, control at 1 kHz) five times,
+alternating with its bare RK4 steps, and compares the fastest run's own loop wall time with the fastest bare
+steps; it also prints each run against the bare steps on either side of it (this machine's speed drifts by
+tens of percent between rounds).
 
 Run: python benchmarks/bench_loop.py [--rounds R] [--sizes 6 60 600] [--json PATH] [--faithful] [--scenario2]
 """
@@ -73,10 +78,12 @@ ROOT = Path(__file__).resolve().parents[1]
 SCENARIO1 = ROOT / "scenarios" / "scenario1.yaml"
 SCENARIO2 = ROOT / "scenarios" / "scenario2_1khz.yaml"
 SCENARIO2_TARGET = 1.3  # a whole 1 kHz run of scenario 2 against its bare RK4 steps
+SCENARIO2_RUNS = 5  # runs of it, alternating with its bare steps
 SETUPS = {"Euler 5us": {"timestep": 5e-6, "integrator": "Euler", "control_rate": 2e5},
           "RK4 1ms": {"timestep": 1e-3, "integrator": "RK4", "control_rate": 1e3}}
 BACKENDS = ("fast", "reference")
 CASE_SECONDS = 0.15  # wall time of one timed run of one case (after calibration)
+BARE_TORQUE = 1e-3  # [N m] held on every motor of a bare plant: the bodies turn, as in a run
 SCIPY_HORIZON = {6: 60.0, 60: 5.0}
 FULL_RUN = 60.0  # [s] of a full scenario-1 run, for the recording's share
 TARGETS = (("fast", 6, 1.3), ("fast", 600, 1.15), ("reference", 6, 6.0))
@@ -112,10 +119,15 @@ def light_setup() -> Iterator[None]:
         yield
 
 
-def bare_runner(scn: Scenario) -> Callable[[], tuple[float, float]]:
-    """(CPU, wall) us per step of mj_step without a control callback, in log-period chunks like the runner."""
+def bare_runner(scn: Scenario, torque: float = BARE_TORQUE) -> Callable[[], tuple[float, float]]:
+    """(CPU, wall) us per step of mj_step without a control callback, in log-period chunks like the runner,
+    with every motor holding ``torque`` [N m] so that MuJoCo integrates turning, torqued bodies as in a run:
+    at rest with no torque it skips the quaternion integration's sine and cosine (``mju_axisAngle2Quat`` at
+    a zero angle) and the rotation of zero forces (``mju_rotVecQuat``), and a step costs about a tenth less.
+    ``torque=0`` measures that step (the ``rest`` rows)."""
     plant = Plant.build(scn.n, scn.theta, scn.mass, timestep=scn.timestep, integrator=scn.integrator)
     plant.set_attitude(scn.x_init, scn.omega_init)
+    plant.data.ctrl[:] = torque
     chunk = min(scn.steps_per_log, scn.steps)
 
     def run() -> tuple[float, float]:
@@ -181,6 +193,8 @@ def build_cases(sizes: list[int]) -> dict[str, dict[str, Any]]:
             scn = scenario(n, setup, steps=steps_for(b))
             cases[f"N={n} bare {setup}"] = {"n": n, "setup": setup, "kind": "bare", "scenario": scn,
                                            "run": bare_runner(scn)}
+            cases[f"N={n} rest {setup}"] = {"n": n, "setup": setup, "kind": "rest", "scenario": scn,
+                                           "run": bare_runner(scn, torque=0.0)}
             for backend in BACKENDS:
                 probe = scenario(n, setup, backend, steps=min(trial.steps, 200 if backend == "reference" else 2000))
                 loop_runner(probe)()  # compiles or loads the kernels
@@ -251,16 +265,23 @@ def recording_case(n: int) -> dict[str, Any] | None:
 
 def faithful_case(bare_run: Callable[[], tuple[float, float]], path: Path = SCENARIO1, runs: int = 1) -> dict[str, Any]:
     """A shipped scenario (scenarios/scenario1.yaml by default) end to end (load, simulate, save), then its
-    recording; against the bare steps of the same plant measured right before and after it (min of 3
-    each). ``loop_ratio_to_bare`` is the runner's own wall time of its stepping loop (what ``ppc-mj run``
-    reports as wall) over the bare steps' wall time; with ``runs`` > 1 the scenario runs that many times and
-    each figure is the fastest run's. ``stepping_s`` is the loop's time inside ``Plant.step`` (MuJoCo and the
-    control callback), ``between_chunks_s`` the rest of it: the Python between chunks (tables, drains)."""
+    recording; against the bare steps of the same plant (min of 3 each) measured right before and after it.
+    ``loop_ratio_to_bare`` is the runner's own wall time of its stepping loop (what ``ppc-mj run`` reports as
+    wall) over the bare steps' wall time. With ``runs`` > 1 the runs and the bare steps alternate and each
+    figure is the fastest run's (a shared machine only ever slows code down, so the fastest is the nearest
+    to its cost); ``round_ratios`` are each run's loop over the bare steps on either side of it, to show
+    how much the machine drifted. ``stepping_s`` is the
+    loop's time inside ``Plant.step`` (MuJoCo and the control callback), ``between_chunks_s`` the rest of it:
+    the Python between chunks (tables, drains)."""
     from ppc_mj.outputs.files import save
 
     step = Plant.step
-    bare = [bare_run() for _ in range(3)]
-    best: dict[str, Any] = {}
+
+    def bare_wall() -> tuple[float, float]:
+        both = [bare_run() for _ in range(3)]
+        return min(b[0] for b in both), min(b[1] for b in both)
+
+    bare, best, round_ratios = [bare_wall()], {}, []
     for _ in range(runs):
         stepping = [0.0, 0]
 
@@ -283,17 +304,20 @@ def faithful_case(bare_run: Callable[[], tuple[float, float]], path: Path = SCEN
                 t1 = time.perf_counter()
                 write_recording(result, scn, Path(tmp) / "recording.rrd")
                 rec = time.perf_counter() - t1
+        bare.append(bare_wall())
         m = result.metrics
+        round_ratios.append(m["wall_time_s"] / (1e-6 * m["steps"] * min(bare[-2][1], bare[-1][1])))
         if not best or m["wall_time_s"] < best["loop_s"]:
             best = {"status": m["status"], "steps": m["steps"], "max_abs_xi": m["max_abs_xi"], "end_to_end_s": wall,
                     "end_to_end_cpu_s": cpu, "loop_s": m["wall_time_s"], "stepping_s": stepping[0],
                     "between_chunks_s": m["wall_time_s"] - stepping[0], "chunks": stepping[1], "recording_s": rec}
-    bare += [bare_run() for _ in range(3)]
-    bare_cpu, bare_wall = (1e-6 * best["steps"] * min(b[i] for b in bare) for i in (0, 1))
+    bare_cpu, bare_wall_s = (1e-6 * best["steps"] * min(b[i] for b in bare) for i in (0, 1))
     rec = best["recording_s"]
-    return {**best, "bare_steps_s": bare_wall, "bare_steps_cpu_s": bare_cpu,
+    return {**best, "bare_steps_s": bare_wall_s, "bare_steps_cpu_s": bare_cpu,
             "ratio_to_bare": best["end_to_end_cpu_s"] / bare_cpu,
-            "wall_ratio_to_bare": best["end_to_end_s"] / bare_wall, "loop_ratio_to_bare": best["loop_s"] / bare_wall,
+            "wall_ratio_to_bare": best["end_to_end_s"] / bare_wall_s,
+            "loop_ratio_to_bare": best["loop_s"] / bare_wall_s,
+            "round_ratios": round_ratios,
             "recording_ratio": None if rec is None else (best["end_to_end_s"] + rec) / best["end_to_end_s"]}
 
 
@@ -305,7 +329,7 @@ def main() -> None:
     ap.add_argument("--faithful", action="store_true", help="also run scenario1.yaml as shipped (~2 min)")
     ap.add_argument("--no-scipy", action="store_true", help="leave out the SciPy integrations")
     ap.add_argument("--scenario2", action="store_true",
-                    help="also run scenario2_1khz.yaml as shipped (60 s, RK4 1 ms, fast backend, ~5 s)")
+                    help="also run scenario2_1khz.yaml as shipped (60 s, RK4 1 ms, fast backend) 5 times (~30 s)")
     args = ap.parse_args()
     machine = (f"{machine_line()}, numba {numba.__version__}, scipy {scipy.__version__}, "
                f"cpu '{_cpu_model()}', load average {os.getloadavg()[0]:.2f}")
@@ -392,16 +416,18 @@ def main() -> None:
 
     if args.scenario2:
         bare_run = bare_runner(scenario(6, "RK4 1ms", steps=20000))
-        f = faithful_case(bare_run, SCENARIO2, runs=3)
+        f = faithful_case(bare_run, SCENARIO2, runs=SCENARIO2_RUNS)
         report["scenario2"] = f
-        print(f"\nscenario2_1khz.yaml as shipped (60 s, RK4 1 ms, control 1 kHz, fast backend), fastest of 3 runs: "
-              f"{f['status']}, loop {f['loop_s']:.3f} s wall (the run's own wall time) against "
-              f"{f['bare_steps_s']:.3f} s of its bare MuJoCo steps -> {f['loop_ratio_to_bare']:.3f}x; end to end "
-              f"{f['end_to_end_s']:.2f} s ({f['wall_ratio_to_bare']:.2f}x)", flush=True)
+        print(f"\nscenario2_1khz.yaml as shipped (60 s, RK4 1 ms, control 1 kHz, fast backend), {SCENARIO2_RUNS} runs "
+              f"alternating with its bare MuJoCo steps: {f['status']}; the run's own loop wall time over the bare "
+              f"steps on either side, per run: {', '.join(f'{r:.3f}x' for r in f['round_ratios'])}; fastest loop "
+              f"{f['loop_s']:.3f} s against the fastest bare "
+              f"{f['bare_steps_s']:.3f} s -> {f['loop_ratio_to_bare']:.3f}x; end to end {f['end_to_end_s']:.2f} s "
+              f"({f['wall_ratio_to_bare']:.2f}x)", flush=True)
         per_step = 1e6 / f["steps"]
-        print(f"  the loop per physics step: {per_step * f['stepping_s']:.2f} us in Plant.step (MuJoCo and the control "
-              f"callback; bare {per_step * f['bare_steps_s']:.2f} us), {per_step * f['between_chunks_s']:.3f} us of "
-              f"Python between its {f['chunks']} chunks", flush=True)
+        print(f"  the fastest loop per physics step: {per_step * f['stepping_s']:.2f} us in Plant.step (MuJoCo and the "
+              f"control callback; bare {per_step * f['bare_steps_s']:.2f} us), "
+              f"{per_step * f['between_chunks_s']:.3f} us of Python between its {f['chunks']} chunks", flush=True)
 
     print("\ntargets (ratios in this run):")
     report["targets"] = []
