@@ -4,13 +4,15 @@ For scenario 1 (Euler 5 us, the controller at every step, fast backend) with N =
 (ring graphs, as ``bench_loop.py`` builds them), in one process, each figure the minimum over the rounds
 of CPU time per call:
 
-- ``bare``: ``mj_step`` of the run's own plant without a control callback;
+- ``bare``: ``mj_step`` of the run's own plant without a control callback, as the run left it (turning,
+  its motors holding the last command: the physics a run asks for);
 - ``entry``: what the installed native callback adds to a step that is not a control instant (the
   address table, the clock, the schedule's early return: what every RK4 trial stage costs);
 - ``period``: ``loop.native.period`` alone, called from compiled code on the run's own buffers;
 - its blocks, each called the same way: the sensors (``sense_into``), the referee (``judge``), the
   controller's ``broadcast`` and ``law`` kernels; ``rest`` is the period minus those (network, leader
-  rows, actuators, effort, the reported-xi comparison, views).
+  rows, actuators, effort, the reported-xi comparison, views); ``no law x`` is the step and the period
+  without the law against the bare step, what the testbed's own blocks cost.
 
 The figures are the cost of one call on state that does not move (the plant is not stepped between
 calls), so they isolate the code from the dynamics; ``bench_loop.py`` measures whole runs.
@@ -138,7 +140,7 @@ def main() -> None:
     print(f"{machine_line()}, numba {numba.__version__}, load average {os.getloadavg()[0]:.2f}")
     print("CPU us per call, min over rounds; x bare = ratio to the bare Euler 5 us step of the same N")
     names = ["bare", "entry", "period", *BLOCKS, "rest"]
-    print(f"  {'N':>5}" + "".join(f"{k:>11}" for k in names) + f"{'step+cb x':>11}")
+    print(f"  {'N':>5}" + "".join(f"{k:>11}" for k in names) + f"{'step+cb x':>11}{'no law x':>11}")
     with light_setup():
         for n in args.sizes:
             cp = captured_period(n)
@@ -151,8 +153,10 @@ def main() -> None:
             best["entry"] = best.pop("stepped") - best["bare"]
             best["rest"] = best["period"] - sum(best[name] for name in BLOCKS)
             ratio = (best["bare"] + best["entry"] + best["period"]) / best["bare"]
-            print(f"  {n:>5}" + "".join(f"{best[k]:>11.3f}" for k in names) + f"{ratio:>11.2f}")
-    print("step+cb x: (bare + entry + period) / bare, the control instant's cost when every step is one")
+            free = ratio - best["law"] / best["bare"]
+            print(f"  {n:>5}" + "".join(f"{best[k]:>11.3f}" for k in names) + f"{ratio:>11.2f}{free:>11.2f}")
+    print("step+cb x: (bare + entry + period) / bare, the control instant's cost when every step is one; no law x: "
+          "the same less the law, what the testbed's own blocks cost with a controller that took no time")
 
 
 if __name__ == "__main__":
