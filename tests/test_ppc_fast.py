@@ -17,7 +17,7 @@ from ppc_mj.controllers import ppc_fast
 from ppc_mj.controllers.base import NOMINAL_THETA, ControllerSetup, Inbox, LeaderView, Measurement
 from ppc_mj.controllers.ppc import PPCController, PPCGains
 from ppc_mj.controllers.ppc_fast import FastPPCController
-from ppc_mj.errors import EnvelopeBreach
+from ppc_mj.errors import EnvelopeBreach, ModelError
 from ppc_mj.loop.sensors import Sensors
 from ppc_mj.maths.attitude import mrp_to_quat
 from ppc_mj.maths.envelope import Envelope
@@ -147,7 +147,7 @@ def test_feature_terms_refuse_a_tensor_with_more_terms_than_the_law_sums():
     """A feature tensor with an entry of Rb made of more than TERMS features is refused, naming the entry."""
     T = np.zeros((12, ppc_fast.RB))
     T[: ppc_fast.TERMS + 1, 4] = 1.0
-    with pytest.raises(ValueError, match="entry 4 of Rb has 4 terms"):
+    with pytest.raises(ModelError, match="entry 4 of Rb has 4 terms"):
         ppc_fast.feature_terms(T)
 
 

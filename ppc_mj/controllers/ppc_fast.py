@@ -23,7 +23,7 @@ from typing import Any, NamedTuple
 import numba
 import numpy as np
 
-from ..errors import EnvelopeBreach
+from ..errors import EnvelopeBreach, ModelError
 from ..maths.attitude import Array, Z_inv
 from ..maths.formation import neighbourhood_error_into
 from ..maths.kernels import JIT, Layout, Z_entries, Z_inv_entries, flat, grid
@@ -58,7 +58,7 @@ FAST = Layout("Fast", ("n", "ne", "agent", "axis"), {
     "v_d_dot": lambda d: 3 * d.n,
     "tau": lambda d: 3 * d.n,
     "Rb": lambda d: RB * d.n,
-    "term_feature": lambda d: RB * TERMS,  # (int64) the features of each entry of Rb's terms (RB, TERMS)
+    "term_feature": lambda d: RB * TERMS,  # (int64) the feature each term of each entry of Rb takes (RB, TERMS)
     "term_value": lambda d: RB * TERMS,  # their coefficients (RB, TERMS), zero where an entry has fewer
     "params": lambda d: P_GAMMA + Q,
 })
@@ -94,7 +94,7 @@ def feature_terms(T: Array) -> tuple[Array, Array]:
     for j in range(T.shape[1]):
         k = np.flatnonzero(T[:, j])
         if len(k) > TERMS:
-            raise ValueError(f"feature tensor: entry {j} of Rb has {len(k)} terms, more than the {TERMS} the "
+            raise ModelError(f"feature tensor: entry {j} of Rb has {len(k)} terms, more than the {TERMS} the "
                              "compiled law sums")
         feature[j, :len(k)], value[j, :len(k)] = k, T[k, j]
     return feature, value
