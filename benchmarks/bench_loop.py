@@ -321,6 +321,14 @@ def faithful_case(bare_run: Callable[[], tuple[float, float]], path: Path = SCEN
             "recording_ratio": None if rec is None else (best["end_to_end_s"] + rec) / best["end_to_end_s"]}
 
 
+def print_split(f: dict[str, Any]) -> None:
+    """A ``faithful_case``'s loop per physics step: in Plant.step, and the Python between its chunks."""
+    per_step = 1e6 / f["steps"]
+    print(f"  the fastest loop per physics step: {per_step * f['stepping_s']:.2f} us in Plant.step (MuJoCo and the "
+          f"control callback; bare {per_step * f['bare_steps_s']:.2f} us), "
+          f"{per_step * f['between_chunks_s']:.3f} us of Python between its {f['chunks']} chunks", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=5)
@@ -411,6 +419,7 @@ def main() -> None:
               f"{f['end_to_end_s']:.1f} s wall, {f['end_to_end_cpu_s']:.1f} s CPU (loop {f['loop_s']:.1f} s wall); "
               f"its bare MuJoCo steps take {f['bare_steps_s']:.1f} s wall, {f['bare_steps_cpu_s']:.1f} s CPU -> "
               f"{f['ratio_to_bare']:.2f}x CPU, {f['wall_ratio_to_bare']:.2f}x wall")
+        print_split(f)
         if f["recording_s"] is not None:
             print(f"  recording {f['recording_s']:.2f} s more -> recording on / off {f['recording_ratio']:.3f}x")
 
@@ -424,10 +433,7 @@ def main() -> None:
               f"{f['loop_s']:.3f} s against the fastest bare "
               f"{f['bare_steps_s']:.3f} s -> {f['loop_ratio_to_bare']:.3f}x; end to end {f['end_to_end_s']:.2f} s "
               f"({f['wall_ratio_to_bare']:.2f}x)", flush=True)
-        per_step = 1e6 / f["steps"]
-        print(f"  the fastest loop per physics step: {per_step * f['stepping_s']:.2f} us in Plant.step (MuJoCo and the "
-              f"control callback; bare {per_step * f['bare_steps_s']:.2f} us), "
-              f"{per_step * f['between_chunks_s']:.3f} us of Python between its {f['chunks']} chunks", flush=True)
+        print_split(f)
 
     print("\ntargets (ratios in this run):")
     report["targets"] = []

@@ -4,7 +4,8 @@ The model terms are Pinocchio's: the body regressor is linear in an acceleration
 body rates (R(omega, alpha) theta = J alpha + omega x J omega for the Christoffel C, J a + b x J w for the
 corrected eq. (20)), so the tensors that ``AttitudeModel.regressor_tensors`` and
 ``paper_regressor_tensors`` extract from Pinocchio on basis vectors reproduce it exactly; the compiled law
-contracts them as ``model.regressor_from_tensors`` does and never calls Pinocchio. Eq. (3) and
+contracts them as ``model.regressor_from_tensors`` does, over their nonzero terms only (``feature_terms``),
+and never calls Pinocchio. Eq. (3) and
 eqs. (7a)-(7d) are the shared compiled functions of ``maths.formation`` and ``ppc_law``, as in the
 reference backend.
 
