@@ -270,9 +270,8 @@ def faithful_case(bare_run: Callable[[], tuple[float, float]], path: Path = SCEN
     wall) over the bare steps' wall time. With ``runs`` > 1 the runs and the bare steps alternate and each
     figure is the fastest run's (a shared machine only ever slows code down, so the fastest is the nearest
     to its cost); ``round_ratios`` are each run's loop over the bare steps on either side of it, to show
-    how much the machine drifted. ``stepping_s`` is the
-    loop's time inside ``Plant.step`` (MuJoCo and the control callback), ``between_chunks_s`` the rest of it:
-    the Python between chunks (tables, drains)."""
+    how much the machine drifted. ``stepping_s`` is the loop's time inside ``Plant.step`` (MuJoCo and the
+    control callback), ``between_chunks_s`` the rest of it: the Python between chunks (tables, drains)."""
     from ppc_mj.outputs.files import save
 
     step = Plant.step
