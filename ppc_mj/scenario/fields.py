@@ -419,6 +419,7 @@ def _problem(root: str, error: Mapping[str, Any]) -> str:
 # --- YAML and --set ---------------------------------------------------------------------------------------
 MAX_FILE_BYTES = 4 * 2**20  # a scenario, a sweep or a baseline is a few kB; the cap is read before parsing
 MAX_DEPTH = 64  # mappings and lists nested deeper than this are refused before they are built
+NESTED = f"nested more than {MAX_DEPTH} levels deep; a scenario is a few levels of mappings and lists"
 MAX_VALUES = 100_000  # values a file holds once its aliases are expanded (an alias bomb holds 10**9); a scenario
 # holds a few thousand, and building 100,000 takes about a second (a file of 4 MB of numbers took 8 s)
 MAX_INT_DIGITS = 400  # a longer integer is out of every range, and Python refuses to convert 4300 digits
@@ -512,8 +513,7 @@ def _check_shape(text: str) -> None:
         if isinstance(event, yaml.CollectionStartEvent):
             depth += 1
             if depth > MAX_DEPTH:
-                raise ScenarioError(f"line {event.start_mark.line + 1}: nested more than {MAX_DEPTH} levels deep; "
-                                    "a scenario is a few levels of mappings and lists")
+                raise ScenarioError(f"line {event.start_mark.line + 1}: {NESTED}")
             stack.append((event.anchor, total))
             total += 1
         elif isinstance(event, yaml.CollectionEndEvent):
@@ -550,8 +550,10 @@ def parse_yaml(text: str, source: str, value: bool = False) -> Any:
         raise ScenarioError(f"{source}: {exc}") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         problem = getattr(exc, "problem", None) or str(exc)
+        if mark is not None and "nesting depth" in problem:  # libyaml >= 0.2.6 has a depth limit of its own
+            raise ScenarioError(f"{source}: line {mark.line + 1}: {NESTED}") from None
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         raise ScenarioError(f"{source}: YAML syntax error{where}: {short(problem)[1:-1]}") from None
     except RecursionError:
         raise ScenarioError(f"{source}: nested too deep; a scenario is a few levels of mappings and lists") from None
