@@ -5,6 +5,7 @@ every registered controller."""
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -78,10 +79,14 @@ def test_a_file_controller_is_named_by_its_reference():
 
 
 def test_the_exported_schema_has_every_registered_controller_and_is_the_shipped_one():
-    """The shipped files are what ``ppc-mj schema [--sweep]`` prints (regenerate them with it)."""
+    """The shipped files are what ``ppc-mj schema [--sweep]`` prints (regenerate them with it), and printing them
+    warns of nothing (pydantic 2.14 warns of a default whose value its annotation does not describe)."""
     for sweep, path in SCHEMA_FILES.items():
         stale = f"{path} is stale: ppc-mj schema{' --sweep' * sweep} > {path}"
-        assert path.read_text() == scenario_schema(sweep), stale
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            text = scenario_schema(sweep)
+        assert path.read_text() == text, stale
     defs = json.loads(scenario_schema())["$defs"]
     for name, backends in registered().items():
         member = next(d for d in defs.values() if d.get("properties", {}).get("type", {}).get("const") == name)

@@ -194,7 +194,7 @@ class LinkLoss(Fault):
 
     key: ClassVar[str] = "link_loss"
     section: ClassVar[Any] = Items(Window)
-    default: ClassVar[Any] = ()
+    default: ClassVar[Any] = []  # as a section holds it: a list
     windows: tuple[tuple[float, float, tuple[tuple[int, int], ...]], ...]
 
     @classmethod
@@ -282,7 +282,7 @@ class AgentFailure(Fault):
 
     key: ClassVar[str] = "agent_failure"
     section: ClassVar[Any] = Items(Failure)
-    default: ClassVar[Any] = ()
+    default: ClassVar[Any] = []  # as a section holds it: a list
     failures: tuple[tuple[int, float], ...]  # (agent 1-based, time)
 
     @classmethod

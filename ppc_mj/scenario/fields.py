@@ -28,6 +28,7 @@ from pydantic import (
     ConfigDict,
     Discriminator,
     Field,
+    PlainSerializer,
     PlainValidator,
     Tag,
     ValidationError,
@@ -162,8 +163,14 @@ def matrix(v: Any, path: str, shape: tuple[int, ...]) -> Array:
 # --- typed fields: the check above and the JSON Schema of each -------------------------------------------
 def checked(check: Callable[[Any], Any], schema: dict[str, Any]) -> Any:
     """The metadata of a typed field: ``check`` validates a value (raising ScenarioError without a key path),
-    ``schema`` is its JSON Schema; use as ``Annotated[type, *checked(check, schema)]``."""
-    return (PlainValidator(check), WithJsonSchema(schema))
+    ``schema`` is its JSON Schema; use as ``Annotated[type, *checked(check, schema)]``. A value is written out
+    as it is (a default of ``()`` for a list, a list for a tuple): the check, not the annotation, says what
+    a value may be."""
+    return (PlainValidator(check), WithJsonSchema(schema), PlainSerializer(_as_is, return_type=Any))
+
+
+def _as_is(v: Any) -> Any:
+    return v
 
 
 def _range_schema(kind: str, positive: bool = False, min_: float | None = None,
