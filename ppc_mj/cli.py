@@ -1,9 +1,9 @@
 """Command line: ``ppc-mj run|validate|...`` (also ``python -m ppc_mj``).
 
 Exit codes: 0 the command did its job (a run completed, whatever its metrics), 1 a check of
-``check-controller`` failed, 2 bad input (also a run that would not fit in memory or on disk, or an output
-folder another run is writing into), 3 a run ended early (breach, divergence, controller error), 130
-interrupted.
+``check-controller`` failed, or a run left the envelope under ``--require-envelope``, 2 bad input (also a
+run that would not fit in memory or on disk, or an output folder another run is writing into), 3 a run
+ended early (breach, divergence, controller error), 130 interrupted.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import numpy as np
 from .api import load_scenario, simulate
 from .controllers import controller_class, leader_sees, scenario_schema
 from .controllers.sections import SCHEMA_FILES
-from .errors import EXIT_BAD_INPUT, EXIT_EARLY, EXIT_INTERRUPTED, EXIT_OK, PPCError, Terminated
+from .errors import EXIT_BAD_INPUT, EXIT_EARLY, EXIT_INTERRUPTED, EXIT_LEFT_ENVELOPE, EXIT_OK, PPCError, Terminated
 from .loop.demand import wheel_demand
 from .loop.runner import first_period
 from .outputs import budget, figures, recording
@@ -31,9 +31,14 @@ from .scenario.analysis import feasibility, noise_floor
 from .scenario.faults import Impairments
 from .studies import compare, contract, sweep
 
-__all__ = ["EXIT_BAD_INPUT", "EXIT_EARLY", "EXIT_INTERRUPTED", "EXIT_OK", "build_parser", "main"]
+__all__ = ["EXIT_BAD_INPUT", "EXIT_EARLY", "EXIT_INTERRUPTED", "EXIT_LEFT_ENVELOPE", "EXIT_OK", "build_parser",
+           "main"]
 # Modules that add sub-commands of their own through ``register(subparsers)``.
 COMMAND_MODULES = (sweep, recording, figures, compare, contract)
+# The commands whose runs are judged against the envelope; --require-envelope turns that verdict into an exit code.
+JUDGED_COMMANDS = ("run", "compare", "sweep")
+REQUIRE_ENVELOPE_HELP = ("exit 1 when a run left the envelope (some true |e_ij| >= rho_ij at a control instant), "
+                         "for CI; without it leaving the envelope is a verdict in the results and the exit code is 0")
 
 
 def _scenario_args(p: argparse.ArgumentParser) -> None:
@@ -166,9 +171,14 @@ def _run(args: argparse.Namespace, scn: Any, out: Path, backend: str, u_B0: Any)
     for line in summary_lines(result.metrics):
         print(line)
     print(f"results in {out}/")
-    if result.status == "completed":
-        return EXIT_OK
-    return EXIT_INTERRUPTED if result.status == "interrupted" else EXIT_EARLY
+    if result.status != "completed":
+        return EXIT_INTERRUPTED if result.status == "interrupted" else EXIT_EARLY
+    m = result.metrics
+    if args.require_envelope and m["envelope_violated"]:
+        print(f"error: --require-envelope: the run left the envelope at t = {m['first_violation_time']:.6g} s "
+              f"(max |xi| {m['max_abs_xi']:.4f})", file=sys.stderr)
+        return EXIT_LEFT_ENVELOPE
+    return EXIT_OK
 
 
 def sink_failed(result: Any, out: Path, why: str) -> None:
@@ -211,6 +221,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_schema)
     for module in COMMAND_MODULES:
         module.register(sub)
+    for name in JUDGED_COMMANDS:  # one flag with one meaning on every command that runs scenarios
+        sub.choices[name].add_argument("--require-envelope", action="store_true", help=REQUIRE_ENVELOPE_HELP)
     sub.choices["plot"].set_defaults(func=cmd_plot)
     return parser
 

@@ -62,3 +62,4 @@ def interrupt_message(exc: BaseException) -> str:
 # Exit codes of the command line (and of the studies that end like a run).
 EXIT_OK, EXIT_BAD_INPUT, EXIT_EARLY, EXIT_INTERRUPTED = 0, 2, 3, 130
 EXIT_CHECK_FAILED = 1  # a check of ``ppc-mj check-controller`` failed
+EXIT_LEFT_ENVELOPE = 1  # ``run``, ``compare``, ``sweep --require-envelope``: a run that ran left the envelope

@@ -33,7 +33,7 @@ import yaml
 
 from ..api import load_scenario, scenario_from_dict, simulate
 from ..controllers import controller_type, registered
-from ..errors import EXIT_EARLY, EXIT_INTERRUPTED, EXIT_OK, PPCError, ScenarioError
+from ..errors import EXIT_EARLY, EXIT_INTERRUPTED, EXIT_LEFT_ENVELOPE, EXIT_OK, PPCError, ScenarioError
 from ..metrics import METRICS, TRANSIENT, evaluate, rms_after
 from ..outputs import budget
 from ..outputs.files import RUNS, atomic_write_bytes, check_file, output_dir, run_lock, save, write_json
@@ -217,6 +217,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
         print(f"error: {len(early)} run(s) did not complete ({'; '.join(early)}); none of them counts as inside",
               file=sys.stderr)
         return EXIT_EARLY
+    left = [f"{r['scenario']}/{r['controller']} at t = {r['first_violation_time']:.6g} s" for r in report["rows"]
+            if not r["envelope_respected"]]
+    if args.require_envelope and left:
+        print(f"error: --require-envelope: {len(left)} run(s) left the envelope ({'; '.join(left)})", file=sys.stderr)
+        return EXIT_LEFT_ENVELOPE
     return EXIT_OK
 
 

@@ -29,7 +29,7 @@ import numpy as np
 import yaml
 
 from ..api import load_scenario, scenario_from_dict, simulate
-from ..errors import EXIT_EARLY, EXIT_INTERRUPTED, EXIT_OK, GraphError, PPCError, ScenarioError
+from ..errors import EXIT_EARLY, EXIT_INTERRUPTED, EXIT_LEFT_ENVELOPE, EXIT_OK, GraphError, PPCError, ScenarioError
 from ..maths.formation import formation_edge_offsets
 from ..maths.graph import Graph, random_balanced_digraph
 from ..metrics import evaluate
@@ -745,6 +745,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
           + (f" ({report.ran / report.wall_time_s:.3f} runs/s)" if report.ran and report.wall_time_s > 0 else ""))
     print(f"results in {out}/")
     errors = sum(s["status"].get("error", 0) for s in report.summary["variants"].values())
+    left = sum(s["simulated"] - s["envelope_respected"] for s in report.summary["variants"].values())
+    if args.require_envelope and left and not errors:
+        print(f"error: --require-envelope: {left} run(s) left the envelope (the rows of the results table with "
+              "envelope_respected false)", file=sys.stderr)
+        return EXIT_LEFT_ENVELOPE
     return EXIT_EARLY if errors else EXIT_OK
 
 
