@@ -6,6 +6,7 @@ strict: true
 exclude_docs: |
   figures/*.py
   gen_scenario_reference.py
+  gen_recording_entities.py
   runnable.py
 
 theme:

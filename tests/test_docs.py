@@ -231,6 +231,13 @@ def test_scenario_reference_is_generated():
     assert gen.PAGE.read_text(encoding="utf-8") == gen.generate(), "run python docs/gen_scenario_reference.py"
 
 
+def test_recording_entities_are_generated():
+    """docs/recordings.md's entity table is what docs/gen_recording_entities.py writes from the recording's
+    declared entities (tests/test_recording.py checks that a run writes exactly those)."""
+    gen = _script("docs/gen_recording_entities.py")
+    assert gen.PAGE.read_text(encoding="utf-8") == gen.generate(), "run python docs/gen_recording_entities.py"
+
+
 def test_scenario_reference_lists_every_key():
     """Every key of every section of the exported schema has a row with a description."""
     import json

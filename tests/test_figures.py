@@ -1,5 +1,7 @@
 """``ppc-mj plot``: the paper-style PNGs exist, are drawn from the run's own series (the dashed envelope is
-±rho of the run), are reproducible, and change when the data change; missing inputs say what to do."""
+±rho of the run), are reproducible, and change when the data change; missing inputs say what to do. It draws
+what the run has (estimates only when the controller reports them, a figure per declared diagnostic) on time
+axes that suit a 50 ms run as well as a 600 s one."""
 
 from __future__ import annotations
 
@@ -12,7 +14,15 @@ import numpy as np
 import pytest
 
 from ppc_mj.cli import EXIT_BAD_INPUT, EXIT_OK, main
-from ppc_mj.outputs.figures import FIGURES, attitudes_figure, errors_figure, estimates_figure, load_run
+from ppc_mj.outputs.figures import (
+    FIGURES,
+    TimeAxis,
+    attitudes_figure,
+    errors_figure,
+    estimates_figure,
+    figures_for,
+    load_run,
+)
 
 mpl_image = pytest.importorskip("matplotlib.image")
 
@@ -108,3 +118,79 @@ def test_attitudes_are_solid_and_their_targets_dashed(runs):
             np.testing.assert_array_equal(np.array(solid), series["q"][:, i].T)
             dashed = [line.get_ydata() for line in ax.lines if line.get_linestyle() == "--"]
             np.testing.assert_array_equal(np.array(dashed), (series["q_leader"] - offsets[i]).T)
+
+
+SIGNALS = '''
+import numpy as np
+from ppc_mj import Command, Controller
+
+
+class Signals(Controller):
+    """Rate damping, no estimates, and two series of its own: a flag and a three-wide signal."""
+
+    diagnostics = {"mode": 1, "gain_hat": 3}
+
+    def command(self, t, meas, inbox, leader):
+        n = len(meas.x)
+        mode = np.full((n, 1), float(t > 0.02))
+        return Command(-0.1 * meas.omega_B, {"mode": mode, "gain_hat": meas.x + t})
+'''
+
+
+@pytest.fixture(scope="module")
+def signals_run(tmp_path_factory) -> Path:
+    """A non-adaptive controller of one's own with declared diagnostics, run for 0.05 s (five samples)."""
+    folder = tmp_path_factory.mktemp("signals")
+    (folder / "signals.py").write_text(SIGNALS)
+    out = folder / "run"
+    assert main(["run", str(SCENARIO.with_name("scenario1_1khz.yaml")), "--set",
+                 f"controller.type={folder / 'signals.py'}:Signals", "--set", "controller.gains={}", "--duration",
+                 "0.05", "--no-recording", "--quiet", "--out", str(out)]) == 0
+    return out
+
+
+def test_plot_draws_what_the_run_has(signals_run, capsys):
+    """No estimate figure without estimates; a figure per declared diagnostic, its panels the series' own
+    values; the time axes span the five samples of a 50 ms run, in ms."""
+    assert main(["plot", str(signals_run)]) == EXIT_OK
+    names = [Path(p).stem for p in capsys.readouterr().out.split()]
+    assert names == ["errors", "torques", "attitudes", "diagnostic_mode", "diagnostic_gain_hat"]
+    series, metrics = load_run(signals_run)
+    assert np.isnan(series["theta_hat"]).all() and len(series["t"]) == 5
+    made = figures_for(series)
+    for name in ("mode", "gain_hat"):
+        fig = made[f"diagnostic_{name}"](series, metrics)
+        for i, ax in enumerate(fig.axes[: series[name].shape[1]]):
+            np.testing.assert_array_equal(np.array([line.get_ydata() for line in ax.lines]), series[name][:, i].T)
+            for line in ax.lines:
+                np.testing.assert_allclose(line.get_xdata(), 1e3 * series["t"])
+            assert ax.get_xlim() == pytest.approx((0.0, 1e3 * series["t"][-1])) and ax.get_xlabel() in ("", "t [ms]")
+        assert "t [ms]" in [ax.get_xlabel() for ax in fig.axes]
+
+
+def test_a_600_s_run_reads_in_seconds_over_its_whole_length(tmp_path):
+    """600 s of scenario 1 at 20 Hz (a loose envelope that rate holds): every panel spans 0 to the last sample,
+    in s, without an offset on the axis."""
+    out = tmp_path / "long"
+    assert main(["run", str(SCENARIO.with_name("scenario1_1khz.yaml")), "--duration", "600", "--set", "timestep=0.05",
+                 "--set", "control_rate=20", "--set", "log_rate=1", "--set", "controller.performance.rho_inf=1",
+                 "--no-recording", "--quiet", "--out", str(out)]) == 0
+    series, metrics = load_run(out)
+    assert series["t"][-1] == pytest.approx(599.0) and metrics["status"] == "completed"
+    for name, make in figures_for(series).items():
+        for ax in [a for a in make(series, metrics).axes if a.get_visible()]:
+            assert ax.get_xlim() == pytest.approx((0.0, 599.0)), name
+            assert ax.get_xlabel() in ("", "t [s]") and ax.xaxis.get_major_formatter().get_useOffset() is False
+
+
+@pytest.mark.parametrize("t,metrics,unit,limits", [
+    (np.arange(5) * 0.01, {"status": "completed"}, "ms", (0.0, 40.0)),
+    (np.arange(600.0), {"status": "completed"}, "s", (0.0, 599.0)),
+    (np.arange(3601.0), {"status": "completed"}, "min", (0.0, 60.0)),
+    (np.arange(0.0, 86400.0 * 2, 60.0), {"status": "completed"}, "h", (0.0, (86400.0 * 2 - 60.0) / 3600.0)),
+    (np.arange(30.0), {"status": "breach", "end_time": 29.4}, "s", (0.0, 29.4)),  # to the end mark
+    (np.array([0.0]), {"status": "diverged", "end_time": 0.0}, "ms", (-1.0, 1.0)),  # one sample
+], ids=["50 ms", "600 s", "1 h", "2 days", "stopped", "one sample"])
+def test_time_axis_suits_the_runs_length(t, metrics, unit, limits):
+    time = TimeAxis.of(t, metrics)
+    assert time.unit == unit and (time.lo, time.hi) == pytest.approx(limits)

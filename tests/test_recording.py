@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -19,10 +20,24 @@ from scipy.spatial.transform import Rotation
 
 from ppc_mj.api import load_scenario
 from ppc_mj.cli import EXIT_BAD_INPUT, EXIT_EARLY, EXIT_OK, main
+from ppc_mj.controllers.base import DIAGNOSTICS
+from ppc_mj.controllers.baseline import BaselineController
 from ppc_mj.errors import PPCError
+from ppc_mj.loop.log import HARDWARE_SERIES, REPORTED, series_name
+from ppc_mj.loop.navigation import NAV_SERIES
 from ppc_mj.maths.attitude import mrp_to_rotation
 from ppc_mj.maths.model import THETA_NAMES
-from ppc_mj.outputs.recording import LEADER_HEIGHT, RECORDING_FILE, TARGET_HEIGHT, grpc_url, rerun_command
+from ppc_mj.outputs.recording import (
+    ENTITIES,
+    LEADER_HEIGHT,
+    RECORDING_FILE,
+    SERIES,
+    SERIES_TITLES,
+    SHOWN,
+    TARGET_HEIGHT,
+    grpc_url,
+    rerun_command,
+)
 from ppc_mj.physics.plant import ring_positions
 from ppc_mj.scenario.build import initial_envelope
 
@@ -105,6 +120,50 @@ def completed(tmp_path_factory) -> Run:
 def breached(tmp_path_factory) -> Run:
     out = tmp_path_factory.mktemp("breached")
     return Run(out, run(out, BREACH))
+
+
+@pytest.fixture(scope="module")
+def wheeled_baseline(tmp_path_factory) -> Run:
+    """chung2009 (declared diagnostics qr_dot, qr_ddot) on reaction wheels (their series), 0.2 s."""
+    out = tmp_path_factory.mktemp("wheeled_baseline")
+    code = main(["run", str(SCENARIOS / "hardware" / "wheels.yaml"), "--set", "controller.type=chung2009",
+                 "--set", "controller.gains={}", "--set", "controller.backend=reference", "--duration", "0.2",
+                 "--out", str(out), "--quiet"])
+    return Run(out, code)
+
+
+def _template(entity) -> re.Pattern:
+    """An entity's path template as a pattern of the paths Rerun stores (leading /, + escaped)."""
+    fill = {"k": "[0-9]+", "axis": "[xyz]", "sign": r"(\\\+|-)", "p": "(" + "|".join(THETA_NAMES) + ")",
+            "geom": "[A-Za-z0-9_]+", "series": "(?P<series>[a-z_][a-z0-9_]*)", "m": "[0-9]+"}
+    parts = re.split(r"\{(\w+)\}", entity.path)
+    return re.compile("/" + "".join(re.escape(s) if i % 2 == 0 else fill[s] for i, s in enumerate(parts)))
+
+
+def test_every_entity_a_run_writes_is_declared_and_every_declaration_is_written(completed, breached,
+                                                                                 wheeled_baseline):
+    """The recordings of PPC, of a baseline with declared diagnostics on wheels and of a breach hold only the
+    paths ENTITIES declares (the table of docs/recordings.md), and together every one of them."""
+    assert wheeled_baseline.code == EXIT_OK
+    patterns = [(e, _template(e)) for e in ENTITIES]
+    used = set()
+    for r in (completed, breached, wheeled_baseline):
+        for path in set(r.temporal) | set(r.static):
+            matched = [e for e, pattern in patterns if pattern.fullmatch(path)]
+            assert matched, f"{path} is written but not declared in recording.ENTITIES"
+            used.update(matched)
+            if SERIES in matched and not any(e is not SERIES for e in matched):
+                name = _template(SERIES).fullmatch(path)["series"]
+                assert name in SERIES_TITLES or name in BaselineController.diagnostics, path
+    assert used == set(ENTITIES), [e.path for e in ENTITIES if e not in used]
+    assert {"/agents/sc1/qr_dot/2", "/agents/sc1/wheel_speed/3"} <= set(wheeled_baseline.temporal)
+
+
+def test_the_series_titles_name_every_series_a_run_plots_under_its_own_name():
+    """Every per-agent series a run can have that has no view of its own (SHOWN) is written under SERIES, and
+    has a title there; a controller's declared diagnostics come on top."""
+    possible = {*REPORTED.values(), *map(series_name, DIAGNOSTICS), *HARDWARE_SERIES, *NAV_SERIES}
+    assert possible - SHOWN == set(SERIES_TITLES)
 
 
 def test_rerun_verifies_the_recordings_of_a_completed_and_a_failed_run(completed, breached):

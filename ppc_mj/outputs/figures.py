@@ -2,32 +2,78 @@
 and DIR/metrics.json, as PNGs in DIR/figures/ (matplotlib, the optional ``plot`` extra, Agg canvas).
 
 errors.png     neighbourhood errors e_i (red, green, blue) inside dashed ±rho_i, one panel per agent (Figs. 2, 12)
-estimate_norms.png   |theta_hat_i| per agent against |theta| (Fig. 3)
+estimate_norms.png   |theta_hat_i| per agent against |theta| (Fig. 3), when the controller reports estimates
 torques.png    control torques u_i, one panel per agent (Figs. 4, 13)
-estimates.png  each estimated parameter per agent against its true value, dotted (Figs. 14, 15)
+estimates.png  each estimated parameter per agent against its true value, dotted (Figs. 14, 15), likewise
 attitudes.png  each spacecraft's attitude x_i (MRP) beside its target x0 - c_i of eq. (5), dashed
-A run that ended early has its end marked in every panel.
+navigation.png the attitude estimator's error within its filter's ±3 sigma, when the run navigates
+wheel_speed.png, wheel_torque.png, panel_deflection.png, angular_momentum.png   the hardware's series it has
+diagnostic_<name>.png   each series the controller declares, one panel per agent, one line per component
+A run that ended early has its end marked in every panel. Every panel's time axis spans the run's samples, in
+the unit its length reads best in (ms, s, min or h).
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..controllers.base import DIAGNOSTICS
 from ..errors import PPCError
+from ..loop.log import HARDWARE_SERIES, RESERVED, series_name
 from ..maths.attitude import Array
 from ..maths.formation import target_attitude
 from ..maths.model import THETA_NAMES
 from . import files
-from .recording import AGENT_COLOURS, AXES, AXIS_COLOURS
+from .recording import AGENT_COLOURS, AXES, AXIS_COLOURS, SERIES_TITLES
 
 FIGURES_DIR = "figures"
 DPI = 120
 PANEL_SIZE = (4.2, 2.6)  # [in] of one panel
+# (longest span [s] shown in the unit, seconds per unit, unit): a 50 ms run reads in ms, an hour in min
+TIME_UNITS = ((1.0, 1e-3, "ms"), (1200.0, 1.0, "s"), (12 * 3600.0, 60.0, "min"), (math.inf, 3600.0, "h"))
+MAX_LEGEND = 12  # components of a series beyond which its panels get no legend
+
+
+@dataclass(frozen=True)
+class TimeAxis:
+    """The time axis every panel of a run's figures shares: its samples' span (to the end of a run that
+    stopped early, so that its end mark shows) in the unit that suits the span."""
+
+    scale: float  # [s] per unit
+    unit: str
+    lo: float  # [unit]
+    hi: float
+
+    @classmethod
+    def of(cls, t: Array, metrics: dict[str, Any]) -> TimeAxis:
+        t0, t1 = float(t[0]), float(t[-1])
+        if metrics.get("status", "completed") != "completed" and metrics.get("end_time") is not None:
+            t1 = max(t1, float(metrics["end_time"]))
+        _, scale, unit = next(u for u in TIME_UNITS if t1 - t0 < u[0])
+        lo, hi = t0 / scale, t1 / scale
+        if hi <= lo:  # one sample: a unit either side of it
+            lo, hi = lo - 1.0, hi + 1.0
+        return cls(scale, unit, lo, hi)
+
+    def apply(self, ax: Any, label: bool = True) -> None:
+        """Limits, plain tick labels (no offset) and, with ``label``, the axis title."""
+        ax.set_xlim(self.lo, self.hi)
+        ax.ticklabel_format(axis="x", useOffset=False)
+        if label:
+            ax.set_xlabel(f"t [{self.unit}]")
+
+
+def _style(t: Array) -> dict[str, Any]:
+    """Line options: a single sample is drawn as a dot (a line through one point is invisible)."""
+    return {"marker": "o", "ms": 3} if len(t) == 1 else {}
 
 
 def _figure(rows: float, cols: float) -> Any:
@@ -52,10 +98,10 @@ def _grid(n: int) -> tuple[int, int]:
     return math.ceil(n / cols), cols
 
 
-def _mark_end(ax: Any, metrics: dict[str, Any]) -> None:
+def _mark_end(ax: Any, metrics: dict[str, Any], time: TimeAxis) -> None:
     status = metrics.get("status", "completed")
     if status != "completed" and metrics.get("end_time") is not None:
-        ax.axvline(metrics["end_time"], color="m", lw=1.2, ls="-.", label=f"run stopped ({status})")
+        ax.axvline(metrics["end_time"] / time.scale, color="m", lw=1.2, ls="-.", label=f"run stopped ({status})")
 
 
 def _title(fig: Any, metrics: dict[str, Any], what: str) -> None:
@@ -65,31 +111,38 @@ def _title(fig: Any, metrics: dict[str, Any], what: str) -> None:
 
 
 def _per_agent(s: dict[str, Array], metrics: dict[str, Any], key: str, ylabel: str, envelope: bool,
-               dashed: Array | None = None, dashed_label: str = "") -> Any:
-    t, y = s["t"], s[key]
-    n = y.shape[1]
+               dashed: Array | None = None, dashed_label: str = "", components: tuple[str, ...] = AXES) -> Any:
+    """One panel per agent of series ``key``: its components named ``components`` in the axes' colours (x, y,
+    z), or, when they are not that many, ``key[m]`` in matplotlib's colour cycle."""
+    time = TimeAxis.of(s["t"], metrics)
+    t, y, style = s["t"] / time.scale, s[key], _style(s["t"])
+    n, width = y.shape[1], y.shape[2]
+    if len(components) == width:
+        labels, colours = [f"{ylabel}_{c}" for c in components], [_rgb(c) for c in AXIS_COLOURS]
+    else:
+        labels, colours = [f"{ylabel}[{m}]" for m in range(width)], [f"C{m % 10}" for m in range(width)]
     rows, cols = _grid(n)
     fig = _figure(rows, cols)
     axes = fig.subplots(rows, cols, sharex=True, squeeze=False).ravel()
     for i in range(n):
         ax = axes[i]
-        for j, name in enumerate(AXES):
-            ax.plot(t, y[:, i, j], color=_rgb(AXIS_COLOURS[j]), lw=1.2, label=f"{ylabel}_{name}")
+        for j, label in enumerate(labels):
+            ax.plot(t, y[:, i, j], color=colours[j], lw=1.2, label=label, **style)
         if envelope:
-            ax.plot(t, s["rho"][:, i], "k--", lw=0.9, label=["±ρ", None, None])
-            ax.plot(t, -s["rho"][:, i], "k--", lw=0.9)
+            ax.plot(t, s["rho"][:, i], "k--", lw=0.9, label=["±ρ", None, None], **style)
+            ax.plot(t, -s["rho"][:, i], "k--", lw=0.9, **style)
         if dashed is not None:
             for j, name in enumerate(AXES):
                 ax.plot(t, dashed[:, i, j], color=_rgb(AXIS_COLOURS[j]), lw=1.0, ls="--",
-                        label=f"{dashed_label}_{name}")
-        _mark_end(ax, metrics)
+                        label=f"{dashed_label}_{name}", **style)
+        _mark_end(ax, metrics, time)
         ax.set_title(f"spacecraft {i + 1}", fontsize=10)
         ax.grid(alpha=0.3)
         if i % cols == 0:
             ax.set_ylabel(f"{ylabel}_{i + 1}")
-        if i >= n - cols:
-            ax.set_xlabel("t [s]")
-    axes[0].legend(fontsize=8, loc="upper right")
+        time.apply(ax, label=i >= n - cols)
+    if width <= MAX_LEGEND:
+        axes[0].legend(fontsize=8, loc="upper right")
     for ax in axes[n:]:
         ax.set_visible(False)
     return fig
@@ -111,15 +164,16 @@ def torques_figure(s: dict[str, Array], metrics: dict[str, Any]) -> Any:
 
 def estimate_norms_figure(s: dict[str, Array], metrics: dict[str, Any]) -> Any:
     """Fig. 3: |theta_hat_i(t)| per agent, with |theta| dotted."""
+    time = TimeAxis.of(s["t"], metrics)
     fig = _figure(1.5, 2)
     ax = fig.subplots()
     norms = np.linalg.norm(s["theta_hat"], axis=-1)
     for i in range(norms.shape[1]):
-        ax.plot(s["t"], norms[:, i], color=_rgb(AGENT_COLOURS[i % len(AGENT_COLOURS)]), lw=1.2,
-                label=f"|θ̂_{i + 1}|")
+        ax.plot(s["t"] / time.scale, norms[:, i], color=_rgb(AGENT_COLOURS[i % len(AGENT_COLOURS)]), lw=1.2,
+                label=f"|θ̂_{i + 1}|", **_style(s["t"]))
     ax.axhline(float(np.linalg.norm(s["theta"])), color="k", ls=":", lw=1.2, label="|θ| (true)")
-    _mark_end(ax, metrics)
-    ax.set_xlabel("t [s]")
+    _mark_end(ax, metrics, time)
+    time.apply(ax)
     ax.set_ylabel("|θ̂_i|")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, ncol=2)
@@ -130,6 +184,7 @@ def estimate_norms_figure(s: dict[str, Array], metrics: dict[str, Any]) -> Any:
 def estimates_figure(s: dict[str, Array], metrics: dict[str, Any]) -> Any:
     """Figs. 14/15: each parameter's estimate per agent, with its true value dotted."""
     names = [str(v) for v in s.get("theta_names", THETA_NAMES)]
+    time = TimeAxis.of(s["t"], metrics)
     rows, cols = _grid(len(names))
     fig = _figure(rows, cols)
     axes = fig.subplots(rows, cols, sharex=True, squeeze=False).ravel()
@@ -137,14 +192,13 @@ def estimates_figure(s: dict[str, Array], metrics: dict[str, Any]) -> Any:
     for m, name in enumerate(names):
         ax = axes[m]
         for i in range(th.shape[1]):
-            ax.plot(s["t"], th[:, i, m], color=_rgb(AGENT_COLOURS[i % len(AGENT_COLOURS)]), lw=1.1,
-                    label=f"agent {i + 1}")
+            ax.plot(s["t"] / time.scale, th[:, i, m], color=_rgb(AGENT_COLOURS[i % len(AGENT_COLOURS)]), lw=1.1,
+                    label=f"agent {i + 1}", **_style(s["t"]))
         ax.axhline(float(s["theta"][m]), color="k", ls=":", lw=1.4, label="true")
-        _mark_end(ax, metrics)
+        _mark_end(ax, metrics, time)
         ax.set_title(name, fontsize=10)
         ax.grid(alpha=0.3)
-        if m >= len(names) - cols:
-            ax.set_xlabel("t [s]")
+        time.apply(ax, label=m >= len(names) - cols)
     axes[0].legend(fontsize=7, ncol=2)
     _title(fig, metrics, "parameter estimates and true values")
     return fig
@@ -173,8 +227,40 @@ def navigation_figure(s: dict[str, Array], metrics: dict[str, Any]) -> Any:
     return fig
 
 
+def series_figure(s: dict[str, Array], metrics: dict[str, Any], name: str, what: str) -> Any:
+    """Any per-agent series (a hardware series, a diagnostic the controller declares): one panel per agent,
+    one line per component."""
+    fig = _per_agent(s, metrics, name, name, envelope=False, components=())
+    _title(fig, metrics, what)
+    return fig
+
+
 FIGURES = {"errors": errors_figure, "estimate_norms": estimate_norms_figure, "torques": torques_figure,
            "estimates": estimates_figure, "attitudes": attitudes_figure}
+ESTIMATE_FIGURES = ("estimate_norms", "estimates")  # drawn when the controller reported some estimate
+# Per-agent series every run may have that are no controller's own (the standard diagnostics' series included).
+STANDARD_SERIES = RESERVED | {series_name(d) for d in DIAGNOSTICS}
+Figure = Callable[[dict[str, Array], dict[str, Any]], Any]
+
+
+def declared_diagnostics(series: dict[str, Array]) -> list[str]:
+    """The series of a run that its controller declared (``diagnostics = {"name": width}``), in log order."""
+    return [k for k in series if k not in STANDARD_SERIES and np.ndim(series[k]) == 3]
+
+
+def figures_for(series: dict[str, Array]) -> dict[str, Figure]:
+    """The figures a run's series make, by file name: FIGURES (the estimates' only when the controller reported
+    an estimate), the navigation's, one per hardware series and one per declared diagnostic."""
+    estimates = bool(np.isfinite(series["theta_hat"]).any())
+    out: dict[str, Figure] = {k: f for k, f in FIGURES.items() if estimates or k not in ESTIMATE_FIGURES}
+    if "nav_attitude_error" in series:
+        out["navigation"] = navigation_figure
+    for name in HARDWARE_SERIES:
+        if name in series:
+            out[name] = partial(series_figure, name=name, what=SERIES_TITLES[name])
+    for name in declared_diagnostics(series):
+        out[f"diagnostic_{name}"] = partial(series_figure, name=name, what=f"{name}, as the controller declares it")
+    return out
 
 
 def load_run(run_dir: Path) -> tuple[dict[str, Array], dict[str, Any]]:
@@ -184,17 +270,18 @@ def load_run(run_dir: Path) -> tuple[dict[str, Array], dict[str, Any]]:
         if not path.is_file():
             raise PPCError(f"plot: {path} is missing; give a folder written by `ppc-mj run ... --out DIR`")
     run = files.load_run(run_dir)
+    if len(run["t"]) == 0:
+        raise PPCError(f"plot: {run_dir} holds no logged sample (the run ended before its first log instant)")
     return {k: v for k, v in run.items() if k not in ("metrics", "scenario")}, run["metrics"]
 
 
 def plot_run(run_dir: Path, out_dir: Path | None = None) -> list[Path]:
-    """Write the run's figures as PNGs (default DIR/figures/); returns their paths."""
+    """Write the run's figures as PNGs (default DIR/figures/, see ``figures_for``); returns their paths."""
     series, metrics = load_run(run_dir)
     out_dir = out_dir if out_dir is not None else run_dir / FIGURES_DIR
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
-    figures = {**FIGURES, **({"navigation": navigation_figure} if "nav_attitude_error" in series else {})}
-    for name, make in figures.items():
+    for name, make in figures_for(series).items():
         path = out_dir / f"{name}.png"
         make(series, metrics).savefig(path, dpi=DPI)
         paths.append(path)

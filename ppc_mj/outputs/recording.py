@@ -8,13 +8,9 @@ opening the file shows the 3D view beside the stacked time-series panels. ``ppc-
 as it comes (to the ``rr.save`` file, flushed, or to a viewer), so a killed run leaves a recording up to
 its last block and the recording holds nothing of the run in memory.
 
-Entities, all on the ``sim_time`` timeline (seconds):
-``world/sc{k}`` (attitude and ring position, with the MJCF geometry and body axes as static children),
-``world/leader`` (translucent ghost above the ring centre), ``world/target{k}`` (translucent ghost above
-spacecraft k at its target attitude x0 - c_k of eq. 5), ``agents/sc{k}/error/{x,y,z}``,
-``agents/sc{k}/envelope/{x+,x-,...}``, ``agents/sc{k}/theta_hat/{Jxx,...}``, ``agents/sc{k}/torque/{x,y,z}``,
-``truth/theta/{Jxx,...}``, ``events`` (text log, the end of a run that stopped early as ERROR/WARN) and
-``metrics`` (static text document).
+Every entity path a recording can hold is declared once, in ENTITIES (templates with the PLACEHOLDERS
+{k}, {axis}, ...), with what it shows; the Recorder and the blueprint write those paths, and
+docs/recordings.md's table is generated from them (docs/gen_recording_entities.py).
 """
 
 from __future__ import annotations
@@ -24,6 +20,7 @@ import os
 import socket
 import sys
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -55,6 +52,61 @@ LIVE_FLUSH_TIMEOUT = 5.0  # [s] to deliver the last live batch before giving up 
 CONNECT_TIMEOUT = 2.0  # [s] to reach --connect's address before the run starts
 DEFAULT_VIEWER_PORT = 9876
 
+
+@dataclass(frozen=True)
+class Entity:
+    """An entity path of the recording as a template of PLACEHOLDERS, and what it shows."""
+
+    path: str
+    what: str
+
+    def at(self, **names: Any) -> str:
+        """The path with its placeholders filled (``SPACECRAFT.at(k=1)`` is ``world/sc1``)."""
+        return self.path.format(**names)
+
+    def parent(self, **names: Any) -> str:
+        """The path up to its last part (``ERROR.parent(k=1)`` is ``agents/sc1/error``)."""
+        return self.path.rpartition("/")[0].format(**names)
+
+
+PLACEHOLDERS = {"k": "a spacecraft's number, 1 to N", "axis": "x, y or z",
+                "sign": "`+` or `-` (Rerun stores `x+` as `x\\+`)",
+                "p": "an inertia parameter: " + ", ".join(THETA_NAMES),
+                "geom": "a visual geom of models/spacecraft.xml", "series": "one of the series in the rows after it",
+                "m": "the series' component, from 0"}
+WORLD = Entity("world", "the 3D scene's frame: right-handed, z up (static)")
+SPACECRAFT = Entity("world/sc{k}", "spacecraft k's attitude, at its place on the viewing ring")
+SPACECRAFT_GEOM = Entity("world/sc{k}/{geom}", "its MJCF visual geoms (static)")
+SPACECRAFT_AXES = Entity("world/sc{k}/axes", "its body axes: x red, y green, z blue (static)")
+LEADER = Entity("world/leader", "the leader's attitude: a translucent green spacecraft 1.5 m above the ring centre")
+LEADER_GEOM = Entity("world/leader/{geom}", "its geoms, translucent green (static)")
+LEADER_AXES = Entity("world/leader/axes", "its body axes (static)")
+TARGET = Entity("world/target{k}", "spacecraft k's target attitude x₀ − c_k (eq. 5): a translucent amber spacecraft "
+                "1.5 m above it (the leader's attitude when there are no offsets)")
+TARGET_GEOM = Entity("world/target{k}/{geom}", "its geoms, translucent amber (static)")
+TARGET_AXES = Entity("world/target{k}/axes", "its body axes (static)")
+ERROR = Entity("agents/sc{k}/error/{axis}", "neighbourhood error e_i, the referee's (from the true state)")
+ENVELOPE = Entity("agents/sc{k}/envelope/{axis}{sign}", "±ρ_i, the scenario's envelope")
+THETA_HAT = Entity("agents/sc{k}/theta_hat/{p}", "estimates θ̂_i as the controller reports them (NaN where it "
+                   "reports none)")
+TORQUE = Entity("agents/sc{k}/torque/{axis}", "body torque u_i [N m]")
+SERIES = Entity("agents/sc{k}/{series}/{m}", "every other per-agent series the run has, one line per component: "
+                "those below when the run has them, and each diagnostic the controller declares, under its name")
+TRUTH = Entity("truth/theta/{p}", "the true inertia, a line from the first sample to the last")
+EVENTS = Entity("events", "text log: the feasibility prediction at t = 0, and how the run ended at its end time "
+                "(INFO completed; ERROR breach, diverged or error; WARN interrupted)")
+METRICS = Entity("metrics", "metrics.json as a table (static)")
+PROPERTIES = Entity("__properties", "the recording's name, which is the scenario's (Rerun's own entity)")
+ENTITIES = (WORLD, SPACECRAFT, SPACECRAFT_GEOM, SPACECRAFT_AXES, LEADER, LEADER_GEOM, LEADER_AXES, TARGET,
+            TARGET_GEOM, TARGET_AXES, ERROR, ENVELOPE, THETA_HAT, TORQUE, SERIES, TRUTH, EVENTS, METRICS, PROPERTIES)
+# The series written under SERIES besides a controller's declared diagnostics (every per-agent series a run can
+# have that is not in SHOWN), and the title of their panels.
+SERIES_TITLES = {"reported_xi": "ξ_i as the controller reports it (NaN where it reports none)",
+                 "wheel_speed": "wheel speeds [rad/s]", "wheel_torque": "wheel motor torques [N m]",
+                 "panel_deflection": "panel deflections [rad]",
+                 "angular_momentum": "total angular momentum, world frame [N m s]",
+                 "nav_attitude_error": "estimated - true attitude [rad]",
+                 "nav_bias_error": "estimated - true gyro bias [rad/s]", "nav_3sigma": "filter 3-sigma"}
 
 
 def _rr() -> Any:
@@ -144,17 +196,18 @@ def blueprint(n: int, failed: bool = False, hardware: Sequence[str] = ()) -> Any
     cols = min(n, 3)
     agents = range(1, n + 1)
     legend = rrb.PlotLegend(visible=False)  # legends would cover small panels: the titles name the colours
-    errors = [rrb.TimeSeriesView(origin=f"/agents/sc{k}", contents=["$origin/error/**", "$origin/envelope/**"],
+    errors = [rrb.TimeSeriesView(origin="/" + ERROR.parent(k=k).rpartition("/")[0],
+                                 contents=[f"/{ERROR.parent(k=k)}/**", f"/{ENVELOPE.parent(k=k)}/**"],
                                  name=f"sc{k}: e_x e_y e_z (r g b), ±ρ (grey)", plot_legend=legend) for k in agents]
-    estimates = [rrb.TimeSeriesView(origin="/", contents=[f"/agents/sc{k}/theta_hat/{p}" for k in agents]
-                                    + [f"/truth/theta/{p}"], name=f"{p}: θ̂ per agent, true (light grey)",
+    estimates = [rrb.TimeSeriesView(origin="/", contents=[f"/{THETA_HAT.at(k=k, p=p)}" for k in agents]
+                                    + [f"/{TRUTH.at(p=p)}"], name=f"{p}: θ̂ per agent, true (light grey)",
                                     plot_legend=legend) for p in THETA_NAMES]
-    torques = [rrb.TimeSeriesView(origin=f"/agents/sc{k}/torque", name=f"sc{k}: u_x u_y u_z (r g b) [N m]",
+    torques = [rrb.TimeSeriesView(origin=f"/{TORQUE.parent(k=k)}", name=f"sc{k}: u_x u_y u_z (r g b) [N m]",
                                   plot_legend=legend) for k in agents]
-    text = rrb.Tabs(rrb.TextLogView(origin="/events", name="Events"),
-                    rrb.TextDocumentView(origin="/metrics", name="Metrics"), active_tab=0 if failed else 1)
-    scene = rrb.Spatial3DView(origin="/world", name="Formation (leader: green ghost; each spacecraft's target "
-                                                    "attitude: amber ghost above it)")
+    text = rrb.Tabs(rrb.TextLogView(origin=f"/{EVENTS.path}", name="Events"),
+                    rrb.TextDocumentView(origin=f"/{METRICS.path}", name="Metrics"), active_tab=0 if failed else 1)
+    scene = rrb.Spatial3DView(origin=f"/{WORLD.path}", name="Formation (leader: green ghost; each spacecraft's "
+                                                            "target attitude: amber ghost above it)")
     left = rrb.Vertical(scene, text, row_shares=[3, 1])
     right = rrb.Vertical(rrb.Grid(*errors, grid_columns=cols, name="Neighbourhood errors and envelopes"),
                          rrb.Grid(*estimates, grid_columns=3, name="Parameter estimates"),
@@ -165,22 +218,16 @@ def blueprint(n: int, failed: bool = False, hardware: Sequence[str] = ()) -> Any
                          rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"))
 
 
-HARDWARE_TITLES = {"wheel_speed": "wheel speeds [rad/s]", "wheel_torque": "wheel motor torques [N m]",
-                   "panel_deflection": "panel deflections [rad]",
-                   "angular_momentum": "total angular momentum, world frame [N m s]",
-                   "nav_attitude_error": "estimated - true attitude [rad]",
-                   "nav_bias_error": "estimated - true gyro bias [rad/s]", "nav_3sigma": "filter 3-sigma"}
-
-
 def _with_hardware(torques: Any, n: int, hardware: Sequence[str], legend: Any) -> Any:
     """The torque grid alone, or in tabs with one grid per hardware series (one plot per agent)."""
     if not hardware:
         return torques
     import rerun.blueprint as rrb
 
-    grids = [rrb.Grid(*(rrb.TimeSeriesView(origin=f"/agents/sc{k}/{name}", name=f"sc{k}: {HARDWARE_TITLES[name]}",
-                                           plot_legend=legend) for k in range(1, n + 1)),
-                      grid_columns=min(n, 3), name=HARDWARE_TITLES[name].capitalize()) for name in hardware]
+    grids = [rrb.Grid(*(rrb.TimeSeriesView(origin=f"/{SERIES.parent(k=k, series=name)}",
+                                           name=f"sc{k}: {SERIES_TITLES[name]}", plot_legend=legend)
+                        for k in range(1, n + 1)),
+                      grid_columns=min(n, 3), name=SERIES_TITLES[name].capitalize()) for name in hardware]
     return rrb.Tabs(torques, *grids)
 
 
@@ -214,33 +261,33 @@ class Recorder:
         """Scene geometry, body axes, the series' names and colours (static, sent once)."""
         rr, log = self.rr, self.rec.log
         self.rec.send_recording_name(name)
-        log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        log(WORLD.path, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         axes = rr.Arrows3D(vectors=AXIS_LENGTH * np.eye(3), colors=AXIS_COLOURS)
         for k in range(1, self.n + 1):
             for part, arch in spacecraft_geometry(rr, label=f"sc{k}"):
-                log(f"world/sc{k}/{part}", arch, static=True)
-            log(f"world/sc{k}/axes", axes, static=True)
-            a = f"agents/sc{k}"
+                log(SPACECRAFT_GEOM.at(k=k, geom=part), arch, static=True)
+            log(SPACECRAFT_AXES.at(k=k), axes, static=True)
             for j, ax in enumerate(AXES):
-                log(f"{a}/error/{ax}", rr.SeriesLines(colors=AXIS_COLOURS[j], names=f"e_{ax}", widths=1.5),
+                log(ERROR.at(k=k, axis=ax), rr.SeriesLines(colors=AXIS_COLOURS[j], names=f"e_{ax}", widths=1.5),
                     static=True)
                 for sign in "+-":
-                    log(f"{a}/envelope/{ax}{sign}", rr.SeriesLines(colors=ENVELOPE_COLOUR, names=f"{sign}ρ_{ax}",
-                                                                   widths=1.0), static=True)
-                log(f"{a}/torque/{ax}", rr.SeriesLines(colors=AXIS_COLOURS[j], names=f"u_{ax}", widths=1.5),
+                    log(ENVELOPE.at(k=k, axis=ax, sign=sign), rr.SeriesLines(colors=ENVELOPE_COLOUR,
+                                                                             names=f"{sign}ρ_{ax}", widths=1.0),
+                        static=True)
+                log(TORQUE.at(k=k, axis=ax), rr.SeriesLines(colors=AXIS_COLOURS[j], names=f"u_{ax}", widths=1.5),
                     static=True)
             colour = AGENT_COLOURS[(k - 1) % len(AGENT_COLOURS)]
             for p in THETA_NAMES:
-                log(f"{a}/theta_hat/{p}", rr.SeriesLines(colors=colour, names=f"sc{k}", widths=1.5), static=True)
+                log(THETA_HAT.at(k=k, p=p), rr.SeriesLines(colors=colour, names=f"sc{k}", widths=1.5), static=True)
         for p in THETA_NAMES:
-            log(f"truth/theta/{p}", rr.SeriesLines(colors=TRUTH_COLOUR, names="true", widths=1.0), static=True)
+            log(TRUTH.at(p=p), rr.SeriesLines(colors=TRUTH_COLOUR, names="true", widths=1.0), static=True)
         for part, arch in spacecraft_geometry(rr, rgba=LEADER_RGBA, label="leader"):
-            log(f"world/leader/{part}", arch, static=True)
-        log("world/leader/axes", axes, static=True)
+            log(LEADER_GEOM.at(geom=part), arch, static=True)
+        log(LEADER_AXES.path, axes, static=True)
         for k in range(1, self.n + 1):
             for part, arch in spacecraft_geometry(rr, rgba=TARGET_RGBA, label=f"sc{k} target"):
-                log(f"world/target{k}/{part}", arch, static=True)
-            log(f"world/target{k}/axes", axes, static=True)
+                log(TARGET_GEOM.at(k=k, geom=part), arch, static=True)
+            log(TARGET_AXES.at(k=k), axes, static=True)
 
     def _scalars(self, path: str, t: Array, values: Array) -> None:
         rr = self.rr
@@ -264,30 +311,30 @@ class Recorder:
         if len(t) == 0:
             return
         for i in range(self.n):
-            k, a = i + 1, f"agents/sc{i + 1}"
-            self._pose(f"world/sc{k}", t, self.ring[i], quat[:, i])
+            k = i + 1
+            self._pose(SPACECRAFT.at(k=k), t, self.ring[i], quat[:, i])
             for j, ax in enumerate(AXES):
-                self._scalars(f"{a}/error/{ax}", t, e[:, i, j])
-                self._scalars(f"{a}/envelope/{ax}+", t, rho[:, i, j])
-                self._scalars(f"{a}/envelope/{ax}-", t, -rho[:, i, j])
-                self._scalars(f"{a}/torque/{ax}", t, u[:, i, j])
+                self._scalars(ERROR.at(k=k, axis=ax), t, e[:, i, j])
+                self._scalars(ENVELOPE.at(k=k, axis=ax, sign="+"), t, rho[:, i, j])
+                self._scalars(ENVELOPE.at(k=k, axis=ax, sign="-"), t, -rho[:, i, j])
+                self._scalars(TORQUE.at(k=k, axis=ax), t, u[:, i, j])
             for m, p in enumerate(THETA_NAMES):
-                self._scalars(f"{a}/theta_hat/{p}", t, theta_hat[:, i, m])
+                self._scalars(THETA_HAT.at(k=k, p=p), t, theta_hat[:, i, m])
             for name, values in (hardware or {}).items():
                 for m in range(values.shape[2]):
-                    self._scalars(f"{a}/{name}/{m}", t, values[:, i, m])
+                    self._scalars(SERIES.at(k=k, series=name, m=m), t, values[:, i, m])
         if self.t_first is None:  # a constant needs its first and (sent at the end) last instant only
             self._truth(t[:1])
             self.t_first = float(t[0])
         self.t_last = float(t[-1])
-        self._pose("world/leader", t, np.array([0.0, 0.0, LEADER_HEIGHT]), mrp_to_quat(q_leader))
+        self._pose(LEADER.path, t, np.array([0.0, 0.0, LEADER_HEIGHT]), mrp_to_quat(q_leader))
         target = mrp_to_quat(target_attitude(q_leader, self.formation))
         for i in range(self.n):
-            self._pose(f"world/target{i + 1}", t, self.ring[i] + [0.0, 0.0, TARGET_HEIGHT], target[:, i])
+            self._pose(TARGET.at(k=i + 1), t, self.ring[i] + [0.0, 0.0, TARGET_HEIGHT], target[:, i])
 
     def _truth(self, t: Array) -> None:
         for m, p in enumerate(THETA_NAMES):
-            self._scalars(f"truth/theta/{p}", t, np.full(len(t), self.theta[m]))
+            self._scalars(TRUTH.at(p=p), t, np.full(len(t), self.theta[m]))
 
     def send_series(self, series: dict[str, Array]) -> None:
         """All rows of a finished run's series (runner.simulate's RunResult.series)."""
@@ -299,8 +346,8 @@ class Recorder:
         """What is known before the first sample: the feasibility prediction, as a text log entry at t = 0."""
         rr = self.rr
         self.rec.set_time(TIMELINE, duration=0.0)
-        self.rec.log("events", rr.TextLog(feas.message(), level=rr.TextLogLevel.INFO if feas.feasible
-                                          else rr.TextLogLevel.WARN))
+        self.rec.log(EVENTS.path, rr.TextLog(feas.message(), level=rr.TextLogLevel.INFO if feas.feasible
+                                             else rr.TextLogLevel.WARN))
 
     def send_end(self, result: Any) -> None:
         """How the run ended, at its end time (ERROR for a breach/divergence/error, WARN if interrupted),
@@ -313,8 +360,9 @@ class Recorder:
         end = float(m.get("end_time") or 0.0)
         self.rec.set_time(TIMELINE, duration=end)
         text = f"{result.status} at t = {end:.6g} s" + (f": {result.message}" if result.message else "")
-        self.rec.log("events", rr.TextLog(text, level=level))
-        self.rec.log("metrics", rr.TextDocument(metrics_markdown(m), media_type=rr.MediaType.MARKDOWN), static=True)
+        self.rec.log(EVENTS.path, rr.TextLog(text, level=level))
+        self.rec.log(METRICS.path, rr.TextDocument(metrics_markdown(m), media_type=rr.MediaType.MARKDOWN),
+                     static=True)
 
 
 def metrics_markdown(metrics: dict[str, Any]) -> str:
