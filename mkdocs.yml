@@ -7,6 +7,7 @@ exclude_docs: |
   figures/*.py
   gen_scenario_reference.py
   gen_recording_entities.py
+  stale_figures.py
   runnable.py
 
 theme:

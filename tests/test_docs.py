@@ -14,6 +14,7 @@ import shlex
 import subprocess
 import sys
 import types
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,7 +28,6 @@ LINKED = ("scenarios", "examples", "models")  # what the examples may name, rela
 
 MARK = re.compile(r"^<!-- run(?P<opts>[^>]*?)-->\s*$")
 FENCE = re.compile(r"^```(?P<lang>[\w-]*)")
-FIGURE = re.compile(r"^<!-- figure: (?P<script>\S+)(?P<opts>[^>]*?)-->\s*$")
 NUMBER = re.compile(r"[-−]?\d+(?:\.\d+)?(?:e[-+]?\d+|·10[⁻]?[⁰¹²³⁴⁵⁶⁷⁸⁹]+)?")
 
 
@@ -43,12 +43,16 @@ class Block:
         return f"{self.page.relative_to(ROOT)}:{self.line}"
 
 
-def _opts(text: str) -> dict[str, str]:
-    out = {}
-    for word in shlex.split(text):
-        key, _, value = word.partition("=")
-        out[key] = value
-    return out
+def _load(path: Path) -> types.ModuleType:
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    module = sys.modules[path.stem] = importlib.util.module_from_spec(spec)  # its dataclasses look it up there
+    spec.loader.exec_module(module)
+    return module
+
+
+# The figure markers, their scripts and what each measures (the check of stale figures, which the tests run).
+FIGURE_CHECK = _load(DOCS / "stale_figures.py")
+_opts, _script = FIGURE_CHECK.marker_options, FIGURE_CHECK.script
 
 
 def runnable_blocks(page: Path) -> list[Block]:
@@ -63,17 +67,6 @@ def runnable_blocks(page: Path) -> list[Block]:
             i = end
         i += 1
     return blocks
-
-
-def figures(page: Path) -> list[tuple[int, str, dict[str, str], str]]:
-    """(line, script, options, the page's text) of each ``<!-- figure: ... -->`` ... ``<!-- /figure -->``."""
-    lines = page.read_text(encoding="utf-8").split("\n")
-    out = []
-    for i, line in enumerate(lines):
-        if m := FIGURE.match(line):
-            end = next(j for j in range(i + 1, len(lines)) if lines[j].strip() == "<!-- /figure -->")
-            out.append((i + 1, m["script"], _opts(m["opts"]), "\n".join(lines[i + 1:end]).strip("\n")))
-    return out
 
 
 @pytest.fixture
@@ -153,17 +146,6 @@ def test_every_page_has_its_examples_marked():
         assert runnable_blocks(DOCS / name), f"docs/{name} has no example marked <!-- run -->"
 
 
-def _script(path: str):
-    spec = importlib.util.spec_from_file_location(Path(path).stem, ROOT / path)
-    module = importlib.util.module_from_spec(spec)
-    sys.path.insert(0, str((ROOT / path).parent))
-    try:
-        spec.loader.exec_module(module)
-    finally:
-        sys.path.remove(str((ROOT / path).parent))
-    return module
-
-
 def _numbers(text: str) -> list[str]:
     return NUMBER.findall(text)
 
@@ -181,19 +163,21 @@ def _value(token: str) -> tuple[float, float]:
     return float(mantissa) * 10.0**exp, 0.5 * 10.0 ** (exp - decimals)
 
 
-ALL_FIGURES = [(p, *f) for p in [*PAGES, README] for f in figures(p)]
+ALL_FIGURES = [f for p in [*PAGES, README] for f in FIGURE_CHECK.figures(p)]
 
 
-@pytest.mark.parametrize("page,line,script,opts,text", ALL_FIGURES,
-                         ids=[f"{p.relative_to(ROOT)}:{f[0]}" for p, *f in ALL_FIGURES])
-def test_figures(page, line, script, opts, text, capsys):
+@pytest.mark.parametrize("figure", ALL_FIGURES, ids=[str(f) for f in ALL_FIGURES])
+def test_figures(figure, capsys):
     """A figure names the committed script that prints it; a cheap one is rerun here and its numbers must
-    match the page's to the precision printed; an expensive one names its command, date and machine."""
-    module = _script(script)
-    where = f"{page.relative_to(ROOT)}:{line}"
+    match the page's to the precision printed; an expensive one names its command, date, machine and the
+    commit it was measured at, and what it measures exists."""
+    module, opts, text, where = _script(figure.script), figure.opts, figure.text, str(figure)
     if not module.CHEAP:
         assert re.fullmatch(r"\d{4}-\d{2}-\d{2}", opts.get("measured", "")), f"{where}: give measured=YYYY-MM-DD"
         assert opts.get("machine"), f"{where}: give machine=... (what it was measured on)"
+        assert re.fullmatch(r"[0-9a-f]{7,40}", opts.get("commit", "")), f"{where}: give commit=HASH (the code measured)"
+        missing = [p for p in FIGURE_CHECK.measures(figure.script) if not (ROOT / p).exists()]
+        assert not missing, f"{where}: {figure.script} measures {missing}, which do not exist"
         return
     capsys.readouterr()
     module.main()
@@ -223,6 +207,24 @@ def test_every_figure_script_is_on_a_page():
         name = f"docs/figures/{path.name}"
         assert name in text, f"{name} is not named by any page"
         assert isinstance(_script(name).CHEAP, bool), f"{name}: give CHEAP = True or False"
+
+
+def test_stale_figures_are_listed():
+    """``python docs/stale_figures.py`` lists the measured figures whose measured code changed since their
+    commit: shown here as a warning on every test run. The comparison it rests on: a file is changed since the
+    parent of the commit that last changed it, and not since that commit."""
+    if not FIGURE_CHECK.known("HEAD"):
+        pytest.skip("not a git checkout")
+    path = "pyproject.toml"
+    last = subprocess.run(["git", "log", "-1", "--format=%H", "--", path], cwd=ROOT, capture_output=True,
+                          text=True, check=True).stdout.strip()
+    if not FIGURE_CHECK.known(f"{last}~1"):
+        pytest.skip("a shallow clone: the history of the measured files is not here")
+    assert FIGURE_CHECK.changed_since(last, (path,), to="HEAD") == []
+    assert FIGURE_CHECK.changed_since(f"{last}~1", (path,), to="HEAD") == [path]
+    found = FIGURE_CHECK.stale()
+    if found:
+        warnings.warn("stale figures (python docs/stale_figures.py):\n" + "\n".join(map(str, found)), stacklevel=1)
 
 
 def test_scenario_reference_is_generated():

@@ -9,11 +9,13 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-from _common import scenario
+from _common import SIMULATION, STUDIES, scenario
 
 from ppc_mj.studies.compare import compare, format_table
 
 CHEAP = False  # six 60 s runs: the page names this command, the date and the machine
+MEASURES = (*SIMULATION, *STUDIES, "scenarios/scenario1_1khz.yaml", "scenarios/scenario2_1khz.yaml",
+            "scenarios/baselines")
 
 
 def main() -> None:

@@ -6,11 +6,12 @@ fault each) run for its full 60 s, beside the same scenario without faults (abou
 
 from __future__ import annotations
 
-from _common import ROOT, scenario, table
+from _common import ROOT, SIMULATION, scenario, table
 
 import ppc_mj
 
 CHEAP = False  # six full runs: the page names this command, the date and the machine
+MEASURES = (*SIMULATION, "scenarios/scenario1_1khz.yaml", "scenarios/faults")
 CASES = ["torque_limit", "sensor_noise", "link_loss", "delay", "agent_failure"]
 
 

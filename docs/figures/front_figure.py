@@ -10,11 +10,12 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from _common import ROOT, scenario
+from _common import COMMAND_LINE, ROOT, SIMULATION, scenario
 
 from ppc_mj.cli import main as ppc_mj
 
 CHEAP = False
+MEASURES = (*SIMULATION, *COMMAND_LINE, "scenarios/scenario1_1khz.yaml")
 
 
 def main() -> None:

@@ -8,8 +8,10 @@ figures are those of benchmarks/hardware_figures.py, which also prints the date 
 from __future__ import annotations
 
 from _bench import benchmark
+from _common import SIMULATION
 
 CHEAP = False  # eleven full runs: the page names this command, the date and the machine
+MEASURES = (*SIMULATION, "benchmarks/hardware_figures.py", "scenarios/scenario1_1khz.yaml", "scenarios/hardware")
 
 
 def main() -> None:

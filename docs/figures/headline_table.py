@@ -7,11 +7,13 @@
 
 from __future__ import annotations
 
-from _common import scenario, table
+from _common import SIMULATION, scenario, table
 
 import ppc_mj
 
 CHEAP = False  # full horizons: the page names this command, the date and the machine
+MEASURES = (*SIMULATION, *(f"scenarios/{name}" for name in ("scenario1.yaml", "scenario2.yaml", "scenario1_1khz.yaml",
+                                                           "scenario2_1khz.yaml")))
 ONE_KHZ = ["timestep=0.001", "control_rate=1000", "integrator=RK4"]
 CASES = [  # (label, control, scenario, overrides)
     ("`scenario1.yaml`", "200 kHz (5 µs, Euler)", "scenario1.yaml", []),

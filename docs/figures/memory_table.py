@@ -11,9 +11,10 @@ import tempfile
 from pathlib import Path
 
 from _bench import benchmark
-from _common import scenario, table
+from _common import COMMAND_LINE, SIMULATION, scenario, table
 
 CHEAP = False  # an hour of simulated time: the page names this command, the date and the machine
+MEASURES = (*SIMULATION, *COMMAND_LINE, "benchmarks/bench_memory.py", "scenarios/scenario1_1khz.yaml")
 DURATIONS = (60.0, 1200.0, 3600.0)
 
 

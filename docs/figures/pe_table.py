@@ -7,11 +7,12 @@
 
 from __future__ import annotations
 
-from _common import scenario, table
+from _common import SIMULATION, scenario, table
 
 import ppc_mj
 
 CHEAP = False  # four 600 s runs: the page names this command, the date and the machine
+MEASURES = (*SIMULATION, "scenarios/pe_independent.yaml", "scenarios/pe_distributed.yaml")
 CASES = [  # (label, scenario, coriolis)
     ("`pe_independent.yaml`, γ = 0", "pe_independent.yaml", "paper"),
     ("`pe_distributed.yaml`, γ = 1", "pe_distributed.yaml", "paper"),

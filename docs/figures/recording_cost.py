@@ -9,9 +9,10 @@ times depend on the machine and its load.
 from __future__ import annotations
 
 from _bench import benchmark
-from _common import table
+from _common import COMMAND_LINE, SIMULATION, table
 
 CHEAP = False  # six 60 s runs, timed: the page names this command, the date and the machine
+MEASURES = (*SIMULATION, *COMMAND_LINE, "benchmarks/bench_recording.py", "scenarios/scenario1.yaml")
 
 
 def main() -> None:

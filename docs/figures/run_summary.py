@@ -11,11 +11,12 @@ import io
 import tempfile
 from pathlib import Path
 
-from _common import scenario
+from _common import COMMAND_LINE, SIMULATION, scenario
 
 from ppc_mj.cli import main as ppc_mj
 
 CHEAP = False  # a full 60 s run with its wall time: the page names this command, the date and the machine
+MEASURES = (*SIMULATION, *COMMAND_LINE, "scenarios/scenario1_1khz.yaml")
 
 
 def main() -> None:

@@ -11,11 +11,12 @@ import dataclasses
 import tempfile
 from pathlib import Path
 
-from _common import ROOT, table
+from _common import ROOT, SIMULATION, STUDIES, table
 
 from ppc_mj.studies.sweep import load_sweep, read_results, run_sweep
 
 CHEAP = False  # 400 runs: the page names this command, the date and the machine
+MEASURES = (*SIMULATION, *STUDIES, "scenarios/sweeps/certify_scenario2.yaml", "scenarios/scenario2_1khz.yaml")
 SWEEP = ROOT / "scenarios" / "sweeps" / "certify_scenario2.yaml"
 BACKENDS = [("local, 2 workers", "local"), ("ray (local, 2 CPUs)", "ray")]
 
