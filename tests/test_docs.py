@@ -27,7 +27,10 @@ README = ROOT / "README.md"
 LINKED = ("scenarios", "examples", "models")  # what the examples may name, relative to their folder
 
 MARK = re.compile(r"^<!-- run(?P<opts>[^>]*?)-->\s*$")
+NOT_RUN = re.compile(r"^<!-- not run: (?P<why>\S.*?) -->\s*$")  # a block that cannot run, and why
 FENCE = re.compile(r"^```(?P<lang>[\w-]*)")
+CODE = {"python", "pycon", "bash", "sh", "shell", "console", ""}  # fenced languages that run (text, yaml do not)
+COMMAND = re.compile(r"^ {4}(ppc-mj|python|pip|\$) ")  # an indented block of commands, which cannot carry a marker
 NUMBER = re.compile(r"[-−]?\d+(?:\.\d+)?(?:e[-+]?\d+|·10[⁻]?[⁰¹²³⁴⁵⁶⁷⁸⁹]+)?")
 
 
@@ -92,7 +95,7 @@ def cli(argv: list[str]) -> tuple[int, str]:
 def commands(block: Block) -> list[tuple[list[str], list[str]]]:
     """(argv after ppc-mj, the lines shown as its output) of each command of a console or bash block."""
     out: list[tuple[list[str], list[str]]] = []
-    lines = block.text.split("\n")
+    lines = block.text.replace("\\\n", " ").split("\n")  # a command continued with a backslash is one line
     prompt = block.lang == "console"
     for raw in lines:
         if prompt and not raw.startswith("$ "):
@@ -138,6 +141,35 @@ def test_examples_run(page, workdir, monkeypatch):
     monkeypatch.setitem(sys.modules, "__main__", module)
     for block in runnable_blocks(page):
         run_block(block, module.__dict__)
+
+
+def code_blocks(page: Path) -> list[tuple[int, str, str]]:
+    """(line of the fence, language, the line before it) of every fenced block of ``page``."""
+    lines = page.read_text(encoding="utf-8").split("\n")
+    out, i = [], 0
+    while i < len(lines):
+        if f := FENCE.match(lines[i]):
+            out.append((i + 1, f["lang"], lines[i - 1] if i else ""))
+            i = next(j for j in range(i + 1, len(lines)) if lines[j].startswith("```"))
+        i += 1
+    return out
+
+
+@pytest.mark.parametrize("page", [*PAGES, README], ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_code_block_runs_or_says_why(page):
+    """A fenced block of code (python, bash, console, unlabelled) follows a ``<!-- run ... -->`` line (it runs
+    in test_examples_run), a figure marker (its script prints it) or ``<!-- not run: why -->``; text and YAML
+    blocks are output, synopses and file contents. Commands are never in indented blocks, which cannot carry
+    a marker."""
+    where = page.relative_to(ROOT)
+    for line, lang, before in code_blocks(page):
+        if lang in CODE:
+            assert MARK.match(before) or NOT_RUN.match(before) or FIGURE_CHECK.FIGURE.match(before), \
+                f"{where}:{line}: a ```{lang} block without <!-- run --> or <!-- not run: why --> before it"
+    lines = page.read_text(encoding="utf-8").split("\n")
+    for k, text in enumerate(lines):
+        if COMMAND.match(text) and k and not lines[k - 1].strip():
+            raise AssertionError(f"{where}:{k + 1}: an indented command; fence it (```bash) and mark it")
 
 
 def test_every_page_has_its_examples_marked():
