@@ -9,7 +9,9 @@ commit=HASH -->`` and ``<!-- /figure -->``: the commit is the code it was measur
 script itself is always one of them, and a script that declares none measures the whole package, its models
 and scenarios. A figure is stale when ``git diff`` finds a change in those paths between its commit and the
 checkout (uncommitted changes included). Figures the tests rerun (``CHEAP = True``) are checked by every
-test run instead, and are never listed. ``tests/test_docs.py`` runs this and shows the list as a warning.
+test run instead, and are never listed; a table assembled from a benchmark's report names the benchmark
+(``benchmarks/NAME.py``, never rerun by the tests). ``tests/test_docs.py`` runs this and shows the list as a
+warning.
 """
 
 from __future__ import annotations
@@ -118,7 +120,7 @@ def stale() -> list[Stale]:
     out = []
     for page in PAGES:
         for f in figures(page):
-            if script(f.script).CHEAP:
+            if getattr(script(f.script), "CHEAP", False):  # a benchmark's report in a table is never rerun
                 continue
             commit = f.opts.get("commit")
             if not commit:

@@ -204,7 +204,7 @@ def test_figures(figure, capsys):
     match the page's to the precision printed; an expensive one names its command, date, machine and the
     commit it was measured at, and what it measures exists."""
     module, opts, text, where = _script(figure.script), figure.opts, figure.text, str(figure)
-    if not module.CHEAP:
+    if not getattr(module, "CHEAP", False):  # a benchmark (benchmarks/) is never rerun here
         assert re.fullmatch(r"\d{4}-\d{2}-\d{2}", opts.get("measured", "")), f"{where}: give measured=YYYY-MM-DD"
         assert opts.get("machine"), f"{where}: give machine=... (what it was measured on)"
         assert re.fullmatch(r"[0-9a-f]{7,40}", opts.get("commit", "")), f"{where}: give commit=HASH (the code measured)"
