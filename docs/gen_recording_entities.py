@@ -69,15 +69,9 @@ def generate() -> str:
 
 
 def main(argv: list[str]) -> int:
-    text = generate()
-    if "--check" in argv:
-        if PAGE.read_text(encoding="utf-8") != text:
-            print(f"{PAGE} is stale: run python docs/gen_recording_entities.py", file=sys.stderr)
-            return 1
-        return 0
-    PAGE.write_text(text, encoding="utf-8")
-    print(f"wrote {PAGE}")
-    return 0
+    from gen_scenario_reference import write_or_check  # its sibling in docs/
+
+    return write_or_check(PAGE, generate(), argv, "python docs/gen_recording_entities.py")
 
 
 if __name__ == "__main__":

@@ -218,16 +218,20 @@ def generate() -> str:
     return reference_page(json.loads(scenario_schema(False)), json.loads(scenario_schema(True)))
 
 
-def main(argv: list[str]) -> int:
-    text = generate()
+def write_or_check(page: Path, text: str, argv: list[str], command: str) -> int:
+    """Write ``text`` to ``page``, or with ``--check`` in ``argv`` exit 1 if the committed page differs."""
     if "--check" in argv:
-        if PAGE.read_text(encoding="utf-8") != text:
-            print(f"{PAGE} is stale: run python docs/gen_scenario_reference.py", file=sys.stderr)
+        if page.read_text(encoding="utf-8") != text:
+            print(f"{page} is stale: run {command}", file=sys.stderr)
             return 1
         return 0
-    PAGE.write_text(text, encoding="utf-8")
-    print(f"wrote {PAGE}")
+    page.write_text(text, encoding="utf-8")
+    print(f"wrote {page}")
     return 0
+
+
+def main(argv: list[str]) -> int:
+    return write_or_check(PAGE, generate(), argv, "python docs/gen_scenario_reference.py")
 
 
 if __name__ == "__main__":

@@ -74,17 +74,20 @@ PLACEHOLDERS = {"k": "a spacecraft's number, 1 to N", "axis": "x, y or z",
                 "p": "an inertia parameter: " + ", ".join(THETA_NAMES),
                 "geom": "a visual geom of models/spacecraft.xml", "series": "one of the series in the rows after it",
                 "m": "the series' component, from 0"}
+def _body(path: str, what: str, geoms: str) -> tuple[Entity, Entity, Entity]:
+    """A body of the 3D scene: its pose, and beneath it its geoms and body axes (static)."""
+    return (Entity(path, what), Entity(f"{path}/{{geom}}", geoms),
+            Entity(f"{path}/axes", "its body axes: x red, y green, z blue (static)"))
+
+
 WORLD = Entity("world", "the 3D scene's frame: right-handed, z up (static)")
-SPACECRAFT = Entity("world/sc{k}", "spacecraft k's attitude, at its place on the viewing ring")
-SPACECRAFT_GEOM = Entity("world/sc{k}/{geom}", "its MJCF visual geoms (static)")
-SPACECRAFT_AXES = Entity("world/sc{k}/axes", "its body axes: x red, y green, z blue (static)")
-LEADER = Entity("world/leader", "the leader's attitude: a translucent green spacecraft 1.5 m above the ring centre")
-LEADER_GEOM = Entity("world/leader/{geom}", "its geoms, translucent green (static)")
-LEADER_AXES = Entity("world/leader/axes", "its body axes (static)")
-TARGET = Entity("world/target{k}", "spacecraft k's target attitude x₀ − c_k (eq. 5): a translucent amber spacecraft "
-                "1.5 m above it (the leader's attitude when there are no offsets)")
-TARGET_GEOM = Entity("world/target{k}/{geom}", "its geoms, translucent amber (static)")
-TARGET_AXES = Entity("world/target{k}/axes", "its body axes (static)")
+SPACECRAFT, SPACECRAFT_GEOM, SPACECRAFT_AXES = _body("world/sc{k}", "spacecraft k's attitude, at its place on the "
+                                                     "viewing ring", "its MJCF visual geoms (static)")
+LEADER, LEADER_GEOM, LEADER_AXES = _body("world/leader", "the leader's attitude: a translucent green spacecraft "
+                                         "1.5 m above the ring centre", "its geoms, translucent green (static)")
+TARGET, TARGET_GEOM, TARGET_AXES = _body("world/target{k}", "spacecraft k's target attitude x₀ − c_k (eq. 5): a "
+                                         "translucent amber spacecraft 1.5 m above it (the leader's attitude when "
+                                         "there are no offsets)", "its geoms, translucent amber (static)")
 ERROR = Entity("agents/sc{k}/error/{axis}", "neighbourhood error e_i, the referee's (from the true state)")
 ENVELOPE = Entity("agents/sc{k}/envelope/{axis}{sign}", "±ρ_i, the scenario's envelope")
 THETA_HAT = Entity("agents/sc{k}/theta_hat/{p}", "estimates θ̂_i as the controller reports them (NaN where it "
