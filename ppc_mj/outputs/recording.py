@@ -74,6 +74,8 @@ PLACEHOLDERS = {"k": "a spacecraft's number, 1 to N", "axis": "x, y or z",
                 "p": "an inertia parameter: " + ", ".join(THETA_NAMES),
                 "geom": "a visual geom of models/spacecraft.xml", "series": "one of the series in the rows after it",
                 "m": "the series' component, from 0"}
+
+
 def _body(path: str, what: str, geoms: str) -> tuple[Entity, Entity, Entity]:
     """A body of the 3D scene: its pose, and beneath it its geoms and body axes (static)."""
     return (Entity(path, what), Entity(f"{path}/{{geom}}", geoms),
