@@ -287,6 +287,22 @@ def test_scenario_reference_lists_every_key():
             assert all(not r.rstrip().endswith("|  |") for r in rows), f"{name}.{key} has no description"
 
 
+def test_cli_page_lists_every_exit_code():
+    """docs/cli.md's table has a row for every exit code the package defines, and names --require-envelope
+    on each command that takes it."""
+    from ppc_mj import errors
+    from ppc_mj.cli import JUDGED_COMMANDS, build_parser
+
+    page = (DOCS / "cli.md").read_text(encoding="utf-8")
+    rows = {int(code) for code in re.findall(r"^\| (\d+) \|", page, re.MULTILINE)}
+    assert {v for k, v in vars(errors).items() if k.startswith("EXIT_")} <= rows
+    commands = build_parser()._subparsers._group_actions[0].choices
+    for name in JUDGED_COMMANDS:
+        assert "--require-envelope" in commands[name].format_usage()
+        synopsis = rf"^ppc-mj {name} (?:.*\n {{4,}})*.*\[--require-envelope\]"  # continued on indented lines
+        assert re.search(synopsis, page, re.MULTILINE), f"docs/cli.md: ppc-mj {name}'s synopsis lacks the flag"
+
+
 def test_readme_is_a_front_door():
     """README: under ~150 lines, the two commands .ci/run and the hooks rely on, links that resolve."""
     text = README.read_text(encoding="utf-8")
