@@ -41,11 +41,12 @@ def main() -> None:
         if m["status"] == "completed":
             rows.append([label, control, f"{scn.controller.performance.rho_inf:g}", "completed",
                          f"{m['max_abs_xi']:.3f}", sci(m["final_max_abs_error"]), f"{m['max_abs_u_B']:.1f}",
-                         f"{m['wall_time_s']:.2g} s", f"{m['real_time_factor']:.2g}"])
+                         f"{m['wall_time_s']:.2g} s" if m["wall_time_s"] < 10 else f"{m['wall_time_s']:.0f} s",
+                         f"{m['real_time_factor']:.2g}"])
         else:
             rows.append([label, control, f"{scn.controller.performance.rho_inf:g}",
                          f"{m['status']} at {m['end_time']:.1f} s (predicted {f.predicted_failure_time:.1f} s)",
-                         "—", "—", f"{m['max_abs_u_B']:.0e} before the breach", "", ""])
+                         "—", "—", f"{m['max_abs_u_B']:.0e} before it stopped", "", ""])
     print(table(["scenario", "control", "ρ_∞", "status", "max \\|ξ\\|", "final max \\|e\\|", "max \\|u\\| [N m]",
                  "wall", "real-time factor"], rows))
 
