@@ -6,6 +6,8 @@ strict: true
 exclude_docs: |
   figures/*.py
   gen_scenario_reference.py
+  gen_recording_entities.py
+  stale_figures.py
   runnable.py
 
 theme:

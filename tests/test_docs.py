@@ -14,6 +14,7 @@ import shlex
 import subprocess
 import sys
 import types
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,8 +27,10 @@ README = ROOT / "README.md"
 LINKED = ("scenarios", "examples", "models")  # what the examples may name, relative to their folder
 
 MARK = re.compile(r"^<!-- run(?P<opts>[^>]*?)-->\s*$")
+NOT_RUN = re.compile(r"^<!-- not run: (?P<why>\S.*?) -->\s*$")  # a block that cannot run, and why
 FENCE = re.compile(r"^```(?P<lang>[\w-]*)")
-FIGURE = re.compile(r"^<!-- figure: (?P<script>\S+)(?P<opts>[^>]*?)-->\s*$")
+CODE = {"python", "pycon", "bash", "sh", "shell", "console", ""}  # fenced languages that run (text, yaml do not)
+COMMAND = re.compile(r"^ {4}(ppc-mj|python|pip|\$) ")  # an indented block of commands, which cannot carry a marker
 NUMBER = re.compile(r"[-−]?\d+(?:\.\d+)?(?:e[-+]?\d+|·10[⁻]?[⁰¹²³⁴⁵⁶⁷⁸⁹]+)?")
 
 
@@ -43,12 +46,16 @@ class Block:
         return f"{self.page.relative_to(ROOT)}:{self.line}"
 
 
-def _opts(text: str) -> dict[str, str]:
-    out = {}
-    for word in shlex.split(text):
-        key, _, value = word.partition("=")
-        out[key] = value
-    return out
+def _load(path: Path) -> types.ModuleType:
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    module = sys.modules[path.stem] = importlib.util.module_from_spec(spec)  # its dataclasses look it up there
+    spec.loader.exec_module(module)
+    return module
+
+
+# The figure markers, their scripts and what each measures (the check of stale figures, which the tests run).
+FIGURE_CHECK = _load(DOCS / "stale_figures.py")
+_opts, _script = FIGURE_CHECK.marker_options, FIGURE_CHECK.script
 
 
 def runnable_blocks(page: Path) -> list[Block]:
@@ -63,17 +70,6 @@ def runnable_blocks(page: Path) -> list[Block]:
             i = end
         i += 1
     return blocks
-
-
-def figures(page: Path) -> list[tuple[int, str, dict[str, str], str]]:
-    """(line, script, options, the page's text) of each ``<!-- figure: ... -->`` ... ``<!-- /figure -->``."""
-    lines = page.read_text(encoding="utf-8").split("\n")
-    out = []
-    for i, line in enumerate(lines):
-        if m := FIGURE.match(line):
-            end = next(j for j in range(i + 1, len(lines)) if lines[j].strip() == "<!-- /figure -->")
-            out.append((i + 1, m["script"], _opts(m["opts"]), "\n".join(lines[i + 1:end]).strip("\n")))
-    return out
 
 
 @pytest.fixture
@@ -99,7 +95,7 @@ def cli(argv: list[str]) -> tuple[int, str]:
 def commands(block: Block) -> list[tuple[list[str], list[str]]]:
     """(argv after ppc-mj, the lines shown as its output) of each command of a console or bash block."""
     out: list[tuple[list[str], list[str]]] = []
-    lines = block.text.split("\n")
+    lines = block.text.replace("\\\n", " ").split("\n")  # a command continued with a backslash is one line
     prompt = block.lang == "console"
     for raw in lines:
         if prompt and not raw.startswith("$ "):
@@ -147,21 +143,39 @@ def test_examples_run(page, workdir, monkeypatch):
         run_block(block, module.__dict__)
 
 
+def code_blocks(page: Path) -> list[tuple[int, str, str]]:
+    """(line of the fence, language, the line before it) of every fenced block of ``page``."""
+    lines = page.read_text(encoding="utf-8").split("\n")
+    out, i = [], 0
+    while i < len(lines):
+        if f := FENCE.match(lines[i]):
+            out.append((i + 1, f["lang"], lines[i - 1] if i else ""))
+            i = next(j for j in range(i + 1, len(lines)) if lines[j].startswith("```"))
+        i += 1
+    return out
+
+
+@pytest.mark.parametrize("page", [*PAGES, README], ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_code_block_runs_or_says_why(page):
+    """A fenced block of code (python, bash, console, unlabelled) follows a ``<!-- run ... -->`` line (it runs
+    in test_examples_run), a figure marker (its script prints it) or ``<!-- not run: why -->``; text and YAML
+    blocks are output, synopses and file contents. Commands are never in indented blocks, which cannot carry
+    a marker."""
+    where = page.relative_to(ROOT)
+    for line, lang, before in code_blocks(page):
+        if lang in CODE:
+            assert MARK.match(before) or NOT_RUN.match(before) or FIGURE_CHECK.FIGURE.match(before), \
+                f"{where}:{line}: a ```{lang} block without <!-- run --> or <!-- not run: why --> before it"
+    lines = page.read_text(encoding="utf-8").split("\n")
+    for k, text in enumerate(lines):
+        if COMMAND.match(text) and k and not lines[k - 1].strip():
+            raise AssertionError(f"{where}:{k + 1}: an indented command; fence it (```bash) and mark it")
+
+
 def test_every_page_has_its_examples_marked():
     """A page of the site shows commands of ppc_mj; at least the tutorial pages run theirs."""
     for name in ("getting-started.md", "controller.md", "python-api.md"):
         assert runnable_blocks(DOCS / name), f"docs/{name} has no example marked <!-- run -->"
-
-
-def _script(path: str):
-    spec = importlib.util.spec_from_file_location(Path(path).stem, ROOT / path)
-    module = importlib.util.module_from_spec(spec)
-    sys.path.insert(0, str((ROOT / path).parent))
-    try:
-        spec.loader.exec_module(module)
-    finally:
-        sys.path.remove(str((ROOT / path).parent))
-    return module
 
 
 def _numbers(text: str) -> list[str]:
@@ -181,19 +195,21 @@ def _value(token: str) -> tuple[float, float]:
     return float(mantissa) * 10.0**exp, 0.5 * 10.0 ** (exp - decimals)
 
 
-ALL_FIGURES = [(p, *f) for p in [*PAGES, README] for f in figures(p)]
+ALL_FIGURES = [f for p in [*PAGES, README] for f in FIGURE_CHECK.figures(p)]
 
 
-@pytest.mark.parametrize("page,line,script,opts,text", ALL_FIGURES,
-                         ids=[f"{p.relative_to(ROOT)}:{f[0]}" for p, *f in ALL_FIGURES])
-def test_figures(page, line, script, opts, text, capsys):
+@pytest.mark.parametrize("figure", ALL_FIGURES, ids=[str(f) for f in ALL_FIGURES])
+def test_figures(figure, capsys):
     """A figure names the committed script that prints it; a cheap one is rerun here and its numbers must
-    match the page's to the precision printed; an expensive one names its command, date and machine."""
-    module = _script(script)
-    where = f"{page.relative_to(ROOT)}:{line}"
-    if not module.CHEAP:
+    match the page's to the precision printed; an expensive one names its command, date, machine and the
+    commit it was measured at, and what it measures exists."""
+    module, opts, text, where = _script(figure.script), figure.opts, figure.text, str(figure)
+    if not getattr(module, "CHEAP", False):  # a benchmark (benchmarks/) is never rerun here
         assert re.fullmatch(r"\d{4}-\d{2}-\d{2}", opts.get("measured", "")), f"{where}: give measured=YYYY-MM-DD"
         assert opts.get("machine"), f"{where}: give machine=... (what it was measured on)"
+        assert re.fullmatch(r"[0-9a-f]{7,40}", opts.get("commit", "")), f"{where}: give commit=HASH (the code measured)"
+        missing = [p for p in FIGURE_CHECK.measures(figure.script) if not (ROOT / p).exists()]
+        assert not missing, f"{where}: {figure.script} measures {missing}, which do not exist"
         return
     capsys.readouterr()
     module.main()
@@ -225,10 +241,35 @@ def test_every_figure_script_is_on_a_page():
         assert isinstance(_script(name).CHEAP, bool), f"{name}: give CHEAP = True or False"
 
 
+def test_stale_figures_are_listed():
+    """``python docs/stale_figures.py`` lists the measured figures whose measured code changed since their
+    commit: shown here as a warning on every test run. The comparison it rests on: a file is changed since the
+    parent of the commit that last changed it, and not since that commit."""
+    if not FIGURE_CHECK.known("HEAD"):
+        pytest.skip("not a git checkout")
+    path = "pyproject.toml"
+    last = subprocess.run(["git", "log", "-1", "--format=%H", "--", path], cwd=ROOT, capture_output=True,
+                          text=True, check=True).stdout.strip()
+    if not FIGURE_CHECK.known(f"{last}~1"):
+        pytest.skip("a shallow clone: the history of the measured files is not here")
+    assert FIGURE_CHECK.changed_since(last, (path,), to="HEAD") == []
+    assert FIGURE_CHECK.changed_since(f"{last}~1", (path,), to="HEAD") == [path]
+    found = FIGURE_CHECK.stale()
+    if found:
+        warnings.warn("stale figures (python docs/stale_figures.py):\n" + "\n".join(map(str, found)), stacklevel=1)
+
+
 def test_scenario_reference_is_generated():
     """docs/scenario-reference.md is what docs/gen_scenario_reference.py writes from the schema."""
     gen = _script("docs/gen_scenario_reference.py")
     assert gen.PAGE.read_text(encoding="utf-8") == gen.generate(), "run python docs/gen_scenario_reference.py"
+
+
+def test_recording_entities_are_generated():
+    """docs/recordings.md's entity table is what docs/gen_recording_entities.py writes from the recording's
+    declared entities (tests/test_recording.py checks that a run writes exactly those)."""
+    gen = _script("docs/gen_recording_entities.py")
+    assert gen.PAGE.read_text(encoding="utf-8") == gen.generate(), "run python docs/gen_recording_entities.py"
 
 
 def test_scenario_reference_lists_every_key():
@@ -244,6 +285,22 @@ def test_scenario_reference_lists_every_key():
             rows = [r for r in page.split("\n") if r.startswith(f"| `{key}` |")]
             assert rows, f"{name}.{key} is missing from the scenario reference"
             assert all(not r.rstrip().endswith("|  |") for r in rows), f"{name}.{key} has no description"
+
+
+def test_cli_page_lists_every_exit_code():
+    """docs/cli.md's table has a row for every exit code the package defines, and names --require-envelope
+    on each command that takes it."""
+    from ppc_mj import errors
+    from ppc_mj.cli import JUDGED_COMMANDS, build_parser
+
+    page = (DOCS / "cli.md").read_text(encoding="utf-8")
+    rows = {int(code) for code in re.findall(r"^\| (\d+) \|", page, re.MULTILINE)}
+    assert {v for k, v in vars(errors).items() if k.startswith("EXIT_")} <= rows
+    commands = build_parser()._subparsers._group_actions[0].choices
+    for name in JUDGED_COMMANDS:
+        assert "--require-envelope" in commands[name].format_usage()
+        synopsis = rf"^ppc-mj {name} (?:.*\n {{4,}})*.*\[--require-envelope\]"  # continued on indented lines
+        assert re.search(synopsis, page, re.MULTILINE), f"docs/cli.md: ppc-mj {name}'s synopsis lacks the flag"
 
 
 def test_readme_is_a_front_door():

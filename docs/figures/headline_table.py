@@ -7,11 +7,13 @@
 
 from __future__ import annotations
 
-from _common import scenario, table
+from _common import SIMULATION, scenario, table
 
 import ppc_mj
 
 CHEAP = False  # full horizons: the page names this command, the date and the machine
+MEASURES = (*SIMULATION, *(f"scenarios/{name}" for name in ("scenario1.yaml", "scenario2.yaml", "scenario1_1khz.yaml",
+                                                           "scenario2_1khz.yaml")))
 ONE_KHZ = ["timestep=0.001", "control_rate=1000", "integrator=RK4"]
 CASES = [  # (label, control, scenario, overrides)
     ("`scenario1.yaml`", "200 kHz (5 µs, Euler)", "scenario1.yaml", []),
@@ -39,11 +41,12 @@ def main() -> None:
         if m["status"] == "completed":
             rows.append([label, control, f"{scn.controller.performance.rho_inf:g}", "completed",
                          f"{m['max_abs_xi']:.3f}", sci(m["final_max_abs_error"]), f"{m['max_abs_u_B']:.1f}",
-                         f"{m['wall_time_s']:.2g} s", f"{m['real_time_factor']:.2g}"])
+                         f"{m['wall_time_s']:.2g} s" if m["wall_time_s"] < 10 else f"{m['wall_time_s']:.0f} s",
+                         f"{m['real_time_factor']:.2g}"])
         else:
             rows.append([label, control, f"{scn.controller.performance.rho_inf:g}",
                          f"{m['status']} at {m['end_time']:.1f} s (predicted {f.predicted_failure_time:.1f} s)",
-                         "—", "—", f"{m['max_abs_u_B']:.0e} before the breach", "", ""])
+                         "—", "—", f"{m['max_abs_u_B']:.0e} before it stopped", "", ""])
     print(table(["scenario", "control", "ρ_∞", "status", "max \\|ξ\\|", "final max \\|e\\|", "max \\|u\\| [N m]",
                  "wall", "real-time factor"], rows))
 
