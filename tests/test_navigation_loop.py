@@ -1,5 +1,6 @@
 """The navigation block in the closed loop: the same compiled functions on both loop paths, the
-estimator's series logged, the referee judging the truth, and the run without sensors unchanged."""
+estimator's series logged, the referee judging the truth, noise-free sensors leaving no estimation error on
+the physics engine's motion, and the run without sensors unchanged."""
 
 from __future__ import annotations
 
@@ -30,7 +31,7 @@ def test_both_loop_paths_navigate_alike_and_log_the_estimate():
     for name in ("q", "omega", "u", *NAV_SERIES):
         np.testing.assert_array_equal(native_run.series[name], python_run.series[name], err_msg=name)
     s = native_run.series
-    assert s["nav_attitude_error"].shape == (len(s["t"]), scn.n, 3) and s["nav_3sigma"].shape[2] == 6
+    assert s["nav_attitude_error"].shape == (len(s["t"]), scn.n, 3) and s["nav_3sigma"].shape[2] == 9
     err, three = np.abs(s["nav_attitude_error"]), s["nav_3sigma"][:, :, :3]
     assert 0.0 < err.max() < 200 * ARCSEC
     assert np.mean(err < three) > 0.95
@@ -39,6 +40,23 @@ def test_both_loop_paths_navigate_alike_and_log_the_estimate():
     sig = s["nav_3sigma"][:, 0, 0]
     assert sig[np.searchsorted(t, 0.49)] > 1.5 * sig[np.searchsorted(t, 0.29)]
     assert sig[-1] < sig[np.searchsorted(t, 0.49)]
+
+
+def test_noise_free_sensors_leave_no_estimation_error():
+    """A noise-free gyro (no random walks, bias or scale-factor error) and star tracker on spacecraft that
+    MuJoCo turns at up to 0.2 rad/s under the controller's torques: the estimate misses the truth by less than
+    1e-9 rad (the gyro's reading is its mean rate over the control period, not the rate at its end), and the
+    controller's neighbourhood error equals the referee's to round-off."""
+    exact = {"spacecraft.sensors": {"star_tracker": {"noise_arcsec": 0.0, "latency": 0.02},
+                                    "gyro": {"angle_random_walk": 0.0, "rate_random_walk": 0.0, "initial_bias": 0.0,
+                                             "scale_factor_ppm": 0.0}},
+             "navigation.estimator": "mekf", "controller.backend": "fast", "controller.performance.rho_inf": 0.2}
+    run = simulate(scenario_from_dict(paper_raw(1, {"duration": 2.0, **exact})))
+    s = run.series
+    assert run.status == "completed"
+    assert np.abs(s["omega"]).max() > 0.2 and np.abs(np.diff(s["omega"], axis=0)).max() > 0.01
+    assert np.abs(s["nav_attitude_error"]).max() < 1e-9
+    np.testing.assert_allclose(s["reported_e"], s["e"], rtol=0, atol=1e-9)
 
 
 def test_the_learning_environment_refuses_a_scenario_with_sensors():

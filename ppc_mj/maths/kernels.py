@@ -1,5 +1,6 @@
 """Scalar compiled attitude maths shared by the loop's blocks and the compiled controllers: Z(q) of
-eq. (19), quaternion to MRP on the continuous branch, and a small rotation applied to a quaternion.
+eq. (19), quaternion to MRP on the continuous branch, a small rotation applied to a quaternion and the
+rotation between two.
 They follow ``attitude.py`` (the NumPy reference that the tests compare against) term by term. And the
 buffers compiled code shares with Python: ``Layout`` declares one by name, ``flat``/``grid`` view its
 regions."""
@@ -63,6 +64,22 @@ def rotate_small(qw: float, qx: float, qy: float, qz: float, r0: float, r1: floa
             qw * b0 + bw * qx + (qy * b2 - qz * b1),
             qw * b1 + bw * qy + (qz * b0 - qx * b2),
             qw * b2 + bw * qz + (qx * b1 - qy * b0))
+
+
+@numba.njit(inline="always", **JIT)
+def rotation_between(aw: float, ax: float, ay: float, az: float, bw: float, bx: float, by: float,
+                     bz: float) -> tuple:
+    """The rotation vector of a^-1 (x) b (quaternions wxyz): the shortest rotation taking attitude a to b,
+    in a's body frame."""
+    ew = aw * bw + (ax * bx + ay * by + az * bz)
+    ex = aw * bx - bw * ax - (ay * bz - az * by)
+    ey = aw * by - bw * ay - (az * bx - ax * bz)
+    ez = aw * bz - bw * az - (ax * by - ay * bx)
+    if ew < 0.0:
+        ew, ex, ey, ez = -ew, -ex, -ey, -ez
+    vn = math.sqrt(ex * ex + ey * ey + ez * ez)
+    f = 2.0 * math.atan2(vn, ew) / vn if vn > 1e-300 else 2.0
+    return f * ex, f * ey, f * ez
 
 
 @intrinsic

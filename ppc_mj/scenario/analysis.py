@@ -5,9 +5,22 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
+from ..maths.attitude import Array, mrp_to_quat
 from ..maths.feasibility import Feasibility, assess, kappa
-from ..maths.navigation import NOISE_FLOOR_SIGMAS, envelope_noise_floor, steady_attitude_sigma
+from ..maths.formation import target_attitude
+from ..maths.navigation import (
+    FW,
+    NOISE_FLOOR_SIGMAS,
+    SCRATCH,
+    attitude_covariance_along,
+    estimation_floor,
+    mapped_variance,
+    steady_attitude_variance,
+)
 from .build import Scenario, initial_envelope
+from .sensors import navigation_params, sample_taken
 
 
 def feasibility(scn: Scenario) -> Feasibility:
@@ -17,38 +30,83 @@ def feasibility(scn: Scenario) -> Feasibility:
     return assess(scn.graph, initial_envelope(scn), kp, kap, scn.control_period, scn.duration)
 
 
+CHUNK = 20_000  # control instants per pass of the covariance along the trajectory (bounded memory)
+AXES = "xyz"
+
+
 @dataclass(frozen=True)
 class NoiseFloor:
-    """The smallest rho_inf the estimation error allows: 1-sigma attitude error [rad], the floor, rho_inf."""
+    """The smallest envelope the estimation error allows: ``NOISE_FLOOR_SIGMAS`` standard deviations of the
+    neighbourhood error's estimation part, worst agent and component, the filter's attitude covariance mapped
+    to the MRP through Z(x) along the leader's trajectory (less the formation offsets). ``t`` (W,): the end of
+    each star-tracker sample period, ``in_run`` (W,): the floor over each period (the RMS of the covariance
+    the filter will hold, from its initial uncertainty, as it propagates and updates along the motion),
+    ``late``: the in-run floor's RMS over the run's second half, ``steady``: the floor at the filter's
+    steady state (Farrenkopf's, bias and scale factor known), ``below``: the first (t, agent, axis, rho,
+    floor) at which some rho_ij(t) is under the in-run floor of its agent and component (None: never)."""
 
-    sigma_attitude: float
-    floor: float
+    t: Array
+    in_run: Array
+    late: float
+    steady: float
     rho_inf: float
+    below: tuple[float, int, str, float, float] | None
 
     @property
     def holds(self) -> bool:
-        """Whether the envelope's steady state is above the floor."""
-        return self.rho_inf >= self.floor
+        """Whether the envelope stays above the in-run floor throughout."""
+        return self.below is None
 
     def message(self) -> str:
         """One line for validate and the run's pre-flight (a warning below the floor)."""
-        text = (f"noise floor rho_inf >= {self.floor:.3g}: {NOISE_FLOOR_SIGMAS:g} sigma of the neighbourhood "
-                f"error's estimation part (steady-state attitude error {self.sigma_attitude / 4.8481368e-6:.3g} "
-                f"arcsec 1-sigma on the worst axis, as old as an estimate gets)")
+        top = int(np.argmax(self.in_run))
+        text = (f"noise floor: {NOISE_FLOOR_SIGMAS:g} sigma of the neighbourhood error's estimation part (the "
+                f"filter's covariance through Z(x) along the leader, worst agent and axis) is "
+                f"{self.in_run[top]:.3g} at its largest (t = {self.t[top]:.3g} s), {self.late:.3g} over the run's "
+                f"second half, {self.in_run[-1]:.3g} at its end; steady state {self.steady:.3g}")
         if self.holds:
-            return f"{text}; rho_inf = {self.rho_inf:g} is above it"
-        return (f"warning: controller.performance.rho_inf = {self.rho_inf:g} is below the {text}; the referee, "
-                "judging the truth, will likely see the envelope left")
+            return f"{text}; the envelope stays above it (rho_inf = {self.rho_inf:g})"
+        t, i, axis, rho, floor = self.below
+        return (f"warning: the envelope falls below the in-run noise floor at t = {t:.3g} s (agent {i}, axis "
+                f"{axis}: rho = {rho:.3g} < {floor:.3g}; controller.performance.rho_inf = {self.rho_inf:g}); {text}; "
+                "the referee, judging the truth, will likely see the envelope left")
 
 
 def noise_floor(scn: Scenario) -> NoiseFloor | None:
-    """The noise floor of a scenario with navigation (None without)."""
+    """The noise floor of a scenario with navigation (None without), its filter's covariance run along the
+    leader's motion with the scenario's sample times and outages (``attitude_covariance_along``)."""
     nav = scn.navigation
     if nav is None:
         return None
+    n, m, dt = scn.n, nav.sample_periods, nav.control_period
+    steps = int(round(scn.duration / dt)) + 1  # control instants 0 .. duration
+    params, offsets = navigation_params(nav), scn.graph.formation_offsets()
     g, st = nav.gyro, nav.star_tracker
-    stale = (nav.sample_periods - 1 + nav.latency_periods) * nav.control_period
-    sigma = float(steady_attitude_sigma(st.sigma, g.sigma_v, g.sigma_u, nav.sample_periods * nav.control_period,
-                                        stale).max())
-    floor = envelope_noise_floor(sigma, scn.graph.adjacency, scn.graph.a0, NOISE_FLOOR_SIGMAS)
-    return NoiseFloor(sigma, floor, scn.controller.performance.rho_inf)
+    ages = (nav.latency_periods + np.arange(m)) * dt
+    steady = np.diag(steady_attitude_variance(st.sigma, g.sigma_v, g.sigma_u, m * dt, ages))
+    ring, scratch = np.zeros((nav.latency_periods + 1, n, FW)), np.zeros(SCRATCH)
+    var, var_ss, last = [], [], None
+    for k0 in range(0, steps, CHUNK):
+        k = np.arange(k0, min(k0 + CHUNK, steps))
+        t = k * dt
+        x = target_attitude(scn.leader.evaluate(t)[0], offsets)  # (C, N, 3)
+        quat = mrp_to_quat(x)
+        P = np.empty((len(k), n, 3, 3))
+        attitude_covariance_along(k0, np.concatenate([quat[:1] if last is None else last, quat]),
+                                  sample_taken(nav, t, k, n), params, ring, scratch, P)
+        last = quat[-1:]
+        var.append(mapped_variance(x, P))
+        var_ss.append(mapped_variance(x, steady))
+    starts = np.arange(0, steps, m)  # the star tracker's sample periods
+    floor = estimation_floor(np.add.reduceat(np.concatenate(var), starts) / np.diff([*starts, steps])[:, None, None],
+                             scn.graph.adjacency, scn.graph.a0)
+    floor_ss = estimation_floor(np.concatenate(var_ss), scn.graph.adjacency, scn.graph.a0)
+    t_end = (np.minimum(starts + m, steps) - 1) * dt
+    rho = initial_envelope(scn).rho(t_end)
+    below = None
+    if np.any(under := rho < floor):
+        w, i, c = np.argwhere(under)[0]
+        below = (float(t_end[w]), int(i) + 1, AXES[c], float(rho[w, i, c]), float(floor[w, i, c]))
+    late = t_end >= 0.5 * scn.duration
+    return NoiseFloor(t_end, floor.max(axis=(1, 2)), float(np.sqrt(np.mean(floor[late] ** 2, axis=0)).max()),
+                      float(floor_ss.max()), scn.controller.performance.rho_inf, below)

@@ -185,9 +185,11 @@ def _navigation(doc: schema.Scenario, raw: dict, dt: float, sensor_noise: bool) 
     sensor values (defaults filled in) are written back into ``raw``."""
     sensors = doc.spacecraft.sensors
     if sensors is None:
-        return build_navigation(None, None, doc.navigation.estimator, dt, sensor_noise)
+        return build_navigation(None, None, doc.navigation.estimator, dt, sensor_noise,
+                                scale_factor=doc.navigation.scale_factor)
     star, gyro = to_params(sensors.star_tracker), to_params(sensors.gyro)
-    nav = build_navigation(star, gyro, doc.navigation.estimator, dt, sensor_noise, doc.spacecraft.count)
+    nav = build_navigation(star, gyro, doc.navigation.estimator, dt, sensor_noise, doc.spacecraft.count,
+                           doc.navigation.scale_factor)
     section = raw["spacecraft"].get("sensors")
     if not isinstance(section, dict):
         section = raw["spacecraft"]["sensors"] = {}

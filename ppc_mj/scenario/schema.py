@@ -33,7 +33,7 @@ from .fields import (
     short,
     tagged,
 )
-from .sensors import ESTIMATORS, GyroSpec, StarTrackerSpec
+from .sensors import ESTIMATORS, SCALE_FACTOR_MODES, GyroSpec, StarTrackerSpec
 
 INTEGRATOR_NAMES = tuple(INTEGRATORS)
 LEADER_ACCESS = ("graph", "all")  # what the scenario grants a controller of the leader; default first
@@ -148,6 +148,9 @@ class Navigation(Section):
     estimator: Choice(ESTIMATORS) = Field(ESTIMATORS[0], description=(
         "'none': the controller reads the true state (or faults.sensor_noise's); 'mekf': a multiplicative "
         "extended Kalman filter per agent on spacecraft.sensors"))
+    scale_factor: Choice(SCALE_FACTOR_MODES) = Field(SCALE_FACTOR_MODES[0], description=(
+        "The gyro's scale factor in the mekf: 'estimate' it (a state per axis), or 'consider' it (not "
+        "estimated; its uncertainty, spacecraft.sensors.gyro.scale_factor_ppm, carried in the covariance)"))
 
 
 class Spacecraft(Section):

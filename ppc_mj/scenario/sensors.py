@@ -24,6 +24,7 @@ import numpy as np
 
 from ..errors import ScenarioError
 from ..maths.attitude import Array
+from ..maths.navigation import NP, P_CONSIDER, P_DT, P_VAR_B0, P_VAR_N, P_VAR_S0, P_VAR_U, P_VAR_V, SCALE_FACTOR_MODES
 
 ESTIMATORS = ("none", "mekf")
 ARCSEC = math.pi / (180.0 * 3600.0)  # [rad]
@@ -89,11 +90,17 @@ class GyroSpec:
         """1-sigma initial bias [rad/s]."""
         return self.initial_bias * DEG_PER_HOUR
 
+    @property
+    def sigma_scale(self) -> float:
+        """1-sigma scale-factor error [-]."""
+        return self.scale_factor_ppm * 1e-6
+
 
 @dataclass(frozen=True)
 class NavigationSpec:
     """The sensors and the estimator of a scenario, with their timing in control periods: the star
-    tracker samples every ``sample_periods`` and its samples arrive ``latency_periods`` late."""
+    tracker samples every ``sample_periods`` and its samples arrive ``latency_periods`` late; the filter
+    estimates the gyro's scale factor or considers it (``scale_factor``, SCALE_FACTOR_MODES)."""
 
     star_tracker: StarTrackerSpec
     gyro: GyroSpec
@@ -101,6 +108,7 @@ class NavigationSpec:
     control_period: float
     sample_periods: int
     latency_periods: int
+    scale_factor: str = SCALE_FACTOR_MODES[0]
 
 
 def _whole_periods(value: float, dt: float, key: str, what: str, minimum: int) -> int:
@@ -112,10 +120,14 @@ def _whole_periods(value: float, dt: float, key: str, what: str, minimum: int) -
 
 
 def build_navigation(star: StarTrackerSpec | None, gyro: GyroSpec | None, estimator: str, dt: float,
-                     sensor_noise: bool, n: int | None = None) -> NavigationSpec | None:
+                     sensor_noise: bool, n: int | None = None,
+                     scale_factor: str = SCALE_FACTOR_MODES[0]) -> NavigationSpec | None:
     """The navigation of a scenario from its validated ``spacecraft.sensors`` (None: absent) and
-    ``navigation.estimator``, checked against the control period dt (and the outages' agents against the
-    spacecraft count n, if given); None without sensors."""
+    ``navigation.estimator`` (and ``navigation.scale_factor``), checked against the control period dt (and
+    the outages' agents against the spacecraft count n, if given); None without sensors."""
+    if scale_factor != SCALE_FACTOR_MODES[0] and estimator != "mekf":
+        raise ScenarioError(f"navigation.scale_factor: '{scale_factor}' is an option of navigation.estimator: mekf "
+                            f"(it is '{estimator}'); remove it or set the estimator")
     if star is None:
         if estimator != "none":
             raise ScenarioError(f"navigation.estimator: '{estimator}' needs spacecraft.sensors (a star tracker and a "
@@ -137,7 +149,7 @@ def build_navigation(star: StarTrackerSpec | None, gyro: GyroSpec | None, estima
             raise ScenarioError(f"{key}.outages.{k}.end: must be after start ({w.start:g} s)")
         if n is not None and any(a > n for a in w.agents):
             raise ScenarioError(f"{key}.outages.{k}.agents: {list(w.agents)} names a spacecraft beyond the {n}")
-    return NavigationSpec(star, gyro, estimator, dt, m, d)
+    return NavigationSpec(star, gyro, estimator, dt, m, d, scale_factor)
 
 
 class SensorTables:
@@ -151,7 +163,7 @@ class SensorTables:
         self.nav, self.n, self.block = nav, n, block
         self.rng = np.random.default_rng([seed, 0x57A7])
         g, st = nav.gyro, nav.star_tracker
-        self.scale = 1.0 + 1e-6 * g.scale_factor_ppm * self.rng.normal(size=(n, 3))
+        self.scale = 1.0 + g.sigma_scale * self.rng.normal(size=(n, 3))
         self.beta = g.sigma_bias0 * self.rng.normal(size=(n, 3))  # the bias at the last instant drawn
         self.init_error = st.sigma * self.rng.normal(size=(n, 3))
         self.gyro, self.bias, self.star = np.zeros((0, n, 3)), np.zeros((0, n, 3)), np.zeros((0, n, 4))
@@ -179,11 +191,19 @@ class SensorTables:
         self.star[:, :, 3] = sample_taken(nav, np.asarray(t), k, n)
 
     def params(self) -> Array:
-        """The static values the navigation block reads (``loop.navigation`` P_* order)."""
-        nav = self.nav
-        g = nav.gyro
-        return np.array([g.sigma_v**2, g.sigma_u**2, nav.control_period, *nav.star_tracker.sigma**2,
-                         g.sigma_bias0**2])
+        """The static values the filter reads (``navigation_params``)."""
+        return navigation_params(self.nav)
+
+
+def navigation_params(nav: NavigationSpec) -> Array:
+    """The static values a filter of ``nav`` reads, in ``maths.navigation``'s P_* order."""
+    g = nav.gyro
+    out = np.zeros(NP)
+    out[P_VAR_V], out[P_VAR_U], out[P_DT] = g.sigma_v**2, g.sigma_u**2, nav.control_period
+    out[P_VAR_N:P_VAR_N + 3] = nav.star_tracker.sigma**2
+    out[P_VAR_B0], out[P_VAR_S0] = g.sigma_bias0**2, g.sigma_scale**2
+    out[P_CONSIDER] = float(nav.scale_factor == "consider")
+    return out
 
 
 def sample_taken(nav: NavigationSpec, t: Array, k: Array, n: int) -> Array:
