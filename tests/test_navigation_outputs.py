@@ -1,6 +1,7 @@
 """The navigation's series where a user reads them: ``ppc-mj plot`` of a run with navigation draws its
-navigation figure (and one without draws none), and the recording carries every navigation series, one
-row per logged sample, equal to the run's own, in tabs of the default blueprint."""
+navigation figures, attitude, gyro bias and scale factor each within its 3-sigma (and one without draws
+none), and the recording carries every navigation series, one row per logged sample, equal to the run's own,
+in tabs of the default blueprint."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from test_recording import Run, _blueprint
 
 from ppc_mj.cli import EXIT_OK, main
 from ppc_mj.loop.navigation import NAV_SERIES
-from ppc_mj.outputs.figures import FIGURES
+from ppc_mj.outputs.figures import FIGURES, NAVIGATION_FIGURES
 
 mpl_image = pytest.importorskip("matplotlib.image")
 
@@ -29,17 +30,19 @@ def navigated(tmp_path_factory) -> Run:
     return Run(out, code)
 
 
-def test_plot_of_a_navigation_run_writes_its_navigation_figure(navigated):
+def test_plot_of_a_navigation_run_writes_its_navigation_figures(navigated):
     assert navigated.code == EXIT_OK
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
         code = main(["plot", str(navigated.out)])
     printed = buf.getvalue().split()
     assert code == EXIT_OK
-    assert printed == [str(navigated.out / "figures" / f"{name}.png") for name in (*FIGURES, "navigation")]
-    img = mpl_image.imread(printed[-1])
-    assert img.ndim == 3 and img.shape[0] > 200 and img.shape[1] > 400
-    assert img[..., :3].std() > 0.01  # something is drawn on the white canvas
+    assert list(NAVIGATION_FIGURES) == ["navigation", "navigation_bias", "navigation_scale"]
+    assert printed == [str(navigated.out / "figures" / f"{name}.png") for name in (*FIGURES, *NAVIGATION_FIGURES)]
+    for path in printed[-3:]:
+        img = mpl_image.imread(path)
+        assert img.ndim == 3 and img.shape[0] > 200 and img.shape[1] > 400
+        assert img[..., :3].std() > 0.01  # something is drawn on the white canvas
 
 
 def test_the_recording_carries_every_navigation_series(navigated):

@@ -6,6 +6,8 @@ estimate_norms.png   |theta_hat_i| per agent against |theta| (Fig. 3)
 torques.png    control torques u_i, one panel per agent (Figs. 4, 13)
 estimates.png  each estimated parameter per agent against its true value, dotted (Figs. 14, 15)
 attitudes.png  each spacecraft's attitude x_i (MRP) beside its target x0 - c_i of eq. (5), dashed
+navigation.png, navigation_bias.png, navigation_scale.png   with navigation: the estimator's attitude, gyro
+               bias and scale-factor errors per agent within the filter's dashed ±3 sigma
 A run that ended early has its end marked in every panel.
 """
 
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -160,16 +163,27 @@ def attitudes_figure(s: dict[str, Array], metrics: dict[str, Any]) -> Any:
     return fig
 
 
-def navigation_figure(s: dict[str, Array], metrics: dict[str, Any]) -> Any:
-    """The estimator's attitude error per agent [arcsec] (solid) within its filter's +-3 sigma (dashed)."""
-    arcsec = 180.0 * 3600.0 / np.pi
-    view = {"t": s["t"], "err": np.asarray(s["nav_attitude_error"]) * arcsec}
-    three = np.asarray(s["nav_3sigma"])[:, :, :3] * arcsec
-    fig = _per_agent(view, metrics, "err", "δθ", envelope=False, dashed=three, dashed_label="3σ")
+ARCSEC_PER_RAD = 180.0 * 3600.0 / np.pi
+# A navigation figure per estimated quantity: its series, its columns of nav_3sigma, the unit it is drawn in
+# (per SI unit; 1 deg/h is 1 arcsec/s), its symbol and what it shows.
+NAVIGATION_FIGURES = {
+    "navigation": ("nav_attitude_error", slice(0, 3), ARCSEC_PER_RAD, "δθ", "attitude estimation error [arcsec]"),
+    "navigation_bias": ("nav_bias_error", slice(3, 6), ARCSEC_PER_RAD, "δβ", "gyro bias estimation error [deg/h]"),
+    "navigation_scale": ("nav_scale_error", slice(6, 9), 1e6, "δs", "gyro scale-factor estimation error [ppm]"),
+}
+
+
+def navigation_figure(s: dict[str, Array], metrics: dict[str, Any], name: str = "navigation") -> Any:
+    """An estimator's error per agent (solid; estimate - truth, body axes) within its filter's +-3 sigma
+    (dashed): the attitude's (``name`` navigation), the gyro bias's or its scale factor's (NAVIGATION_FIGURES)."""
+    key, columns, unit, symbol, what = NAVIGATION_FIGURES[name]
+    view = {"t": s["t"], "err": np.asarray(s[key]) * unit}
+    three = np.asarray(s["nav_3sigma"])[:, :, columns] * unit
+    fig = _per_agent(view, metrics, "err", symbol, envelope=False, dashed=three, dashed_label="3σ")
     for ax in fig.axes:
         for line in [ln for ln in ax.get_lines() if ln.get_linestyle() == "--"]:
             ax.plot(line.get_xdata(), -line.get_ydata(), color=line.get_color(), lw=1.0, ls="--")
-    _title(fig, metrics, "attitude estimation error [arcsec] (estimate - truth, body axes) and the filter's ±3σ")
+    _title(fig, metrics, f"{what} (estimate - truth, body axes) and the filter's ±3σ")
     return fig
 
 
@@ -193,7 +207,8 @@ def plot_run(run_dir: Path, out_dir: Path | None = None) -> list[Path]:
     out_dir = out_dir if out_dir is not None else run_dir / FIGURES_DIR
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
-    figures = {**FIGURES, **({"navigation": navigation_figure} if "nav_attitude_error" in series else {})}
+    navigation = [name for name, (key, *_) in NAVIGATION_FIGURES.items() if key in series]
+    figures = {**FIGURES, **{name: partial(navigation_figure, name=name) for name in navigation}}
     for name, make in figures.items():
         path = out_dir / f"{name}.png"
         make(series, metrics).savefig(path, dpi=DPI)

@@ -169,7 +169,10 @@ HARDWARE_TITLES = {"wheel_speed": "wheel speeds [rad/s]", "wheel_torque": "wheel
                    "panel_deflection": "panel deflections [rad]",
                    "angular_momentum": "total angular momentum, world frame [N m s]",
                    "nav_attitude_error": "estimated - true attitude [rad]",
-                   "nav_bias_error": "estimated - true gyro bias [rad/s]", "nav_3sigma": "filter 3-sigma"}
+                   "nav_bias_error": "estimated - true gyro bias [rad/s]",
+                   "nav_scale_error": "estimated - true gyro scale factor [-]",
+                   "nav_3sigma": "filter 3-sigma (attitude, bias, scale factor)",
+                   "nav_nees": "NEES, 9 states (9 on average when consistent)"}
 
 
 def _with_hardware(torques: Any, n: int, hardware: Sequence[str], legend: Any) -> Any:
