@@ -41,16 +41,22 @@ class NoiseFloor:
     to the MRP through Z(x) along the leader's trajectory (less the formation offsets). ``t`` (W,): the end of
     each star-tracker sample period, ``in_run`` (W,): the floor over each period (the RMS of the covariance
     the filter will hold, from its initial uncertainty, as it propagates and updates along the motion),
-    ``late``: the in-run floor's RMS over the run's second half, ``steady``: the floor at the filter's
-    steady state (Farrenkopf's, bias and scale factor known), ``below``: the first (t, agent, axis, rho,
-    floor) at which some rho_ij(t) is under the in-run floor of its agent and component (None: never)."""
+    ``late_by_agent`` (N, 3): the in-run floor's RMS over the run's second half per agent and component,
+    ``steady``: the floor at the filter's steady state (Farrenkopf's, bias and scale factor known; at its
+    largest along the trajectory), ``below``: the first (t, agent, axis, rho, floor) at which some rho_ij(t)
+    is under the in-run floor of its agent and component (None: never)."""
 
     t: Array
     in_run: Array
-    late: float
+    late_by_agent: Array
     steady: float
     rho_inf: float
     below: tuple[float, int, str, float, float] | None
+
+    @property
+    def late(self) -> float:
+        """The in-run floor's RMS over the run's second half, worst agent and component."""
+        return float(self.late_by_agent.max())
 
     @property
     def holds(self) -> bool:
@@ -108,5 +114,5 @@ def noise_floor(scn: Scenario) -> NoiseFloor | None:
         w, i, c = np.argwhere(under)[0]
         below = (float(t_end[w]), int(i) + 1, AXES[c], float(rho[w, i, c]), float(floor[w, i, c]))
     late = t_end >= 0.5 * scn.duration
-    return NoiseFloor(t_end, floor.max(axis=(1, 2)), float(np.sqrt(np.mean(floor[late] ** 2, axis=0)).max()),
-                      float(floor_ss.max()), scn.controller.performance.rho_inf, below)
+    return NoiseFloor(t_end, floor.max(axis=(1, 2)), np.sqrt(np.mean(floor[late] ** 2, axis=0)), float(floor_ss.max()),
+                      scn.controller.performance.rho_inf, below)
