@@ -2,12 +2,13 @@
 # The case in which navigation, not the control rate, bounds the envelope: scenario 1 at 1 kHz with
 # representative low-grade sensors, a coarse star tracker (100/100/600 arcsec 1-sigma, 1 Hz, 0.2 s latency)
 # and a low-cost MEMS gyro (0.6 deg/sqrt(h), 20 deg/h/sqrt(h), 20 deg/h initial bias, 2000 ppm), fused by
-# an MEKF; K_p lowered to 1e-5 so that the control-rate rule (rho_inf >= 5.1e-4) sits below the noise floor
-# (rho_inf >= 1.94e-3), both printed by `ppc-mj validate`. So weak a gain cannot follow the paper's cone
-# leader (the tracking lag ends a run there at 9.2 s, rho = 0.014): the leader holds an attitude, the
-# followers start within 0.2 deg of it and the envelope closes from 0.05 at 0.5 1/s, so rho_inf is reached
-# within a short run and what the truth does near it is the estimator's error. rho_inf = 2e-3, at the
-# floor, is the smallest that held for each of seeds 1-3; docs/navigation.md has the sweep around it.
+# an MEKF; K_p lowered to 1e-5 so that the control-rate rule (rho_inf >= 5.1e-4) sits below the noise floor,
+# both printed by `ppc-mj validate`. So weak a gain cannot follow the paper's cone leader (the tracking lag
+# ends a run there at 9.2 s, rho = 0.014): the leader holds an attitude, the followers start within 0.2 deg
+# of it and the envelope closes from 0.05 at 0.5 1/s, so rho_inf is reached within a short run and what the
+# truth does near it is the estimator's error. The in-run floor is 2.6e-3 over 10-20 s (the initial bias is
+# learnt slowly; the steady state is 1.9e-3), so `validate` warns that rho_inf = 2e-3 is below it from
+# t = 9 s; of seeds 1-30, 21 held it, 29 held 3e-3 and all 30 held 4e-3 (docs/navigation.md has the sweep).
 name: scenario1_1khz_lowgrade
 duration: 20.0
 timestep: 0.001

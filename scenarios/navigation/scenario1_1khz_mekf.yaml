@@ -1,8 +1,10 @@
 # yaml-language-server: $schema=../../ppc_mj/schemas/scenario.schema.json
 # Scenario 1 at 1 kHz with the attitude as flown: a CubeSat-class star tracker (6/6/40 arcsec 1-sigma,
-# 5 Hz, 50 ms latency) and a STIM300-class MEMS gyro, fused per spacecraft by an MEKF; the controller acts
-# on the estimate, the referee judges the truth. `ppc-mj validate` prints the noise floor beside the
-# control-rate rule (docs/navigation.md has the measured table).
+# 5 Hz, 50 ms latency) and a STIM300-class MEMS gyro (500 ppm scale factor), fused per spacecraft by a
+# 9-state MEKF (attitude, bias, scale factor); the controller acts on the estimate, the referee judges the
+# truth. `ppc-mj validate` prints the noise floor (3e-4, the filter's covariance through Z(x) along the
+# leader) beside the control-rate rule; docs/navigation.md has the filter's consistency over 30 seeds and
+# the floor against the runs.
 name: scenario1_1khz_mekf
 duration: 60.0
 timestep: 0.001

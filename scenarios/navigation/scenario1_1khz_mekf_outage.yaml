@@ -1,8 +1,10 @@
 # yaml-language-server: $schema=../../ppc_mj/schemas/scenario.schema.json
 # Scenario 1 at 1 kHz with the attitude as flown, the star tracker blinded from 10 s to 14 s (6/6/40
-# arcsec 1-sigma, 5 Hz, 50 ms latency) beside a STIM300-class MEMS gyro, fused per spacecraft by an
-# MEKF; the controller acts on the estimate, the referee judges the truth. `ppc-mj validate` prints the noise floor beside the
-# control-rate rule (docs/navigation.md has the measured table).
+# arcsec 1-sigma, 5 Hz, 50 ms latency) beside a STIM300-class MEMS gyro (500 ppm scale factor), fused per
+# spacecraft by a 9-state MEKF (attitude, bias, scale factor); the controller acts on the estimate, the
+# referee judges the truth. `ppc-mj validate` prints the noise floor (3e-4, the filter's covariance through
+# Z(x) along the leader, 6.6e-4 in the outage) beside the control-rate rule; docs/navigation.md has the
+# filter's consistency over 30 seeds, in the outage too.
 name: scenario1_1khz_mekf_outage
 duration: 60.0
 timestep: 0.001
