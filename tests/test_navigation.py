@@ -498,28 +498,31 @@ def test_the_attitude_error_maps_to_the_mrp_through_Z():
     np.testing.assert_allclose(estimation_floor(var, np.zeros((1, 1)), np.array([2.0]))[0], 3 * 2 * np.sqrt(var[0]))
 
 
-def independent_attitude_variance(nav: NavigationSpec, steps: int) -> np.ndarray:
+def independent_attitude_variance(nav: NavigationSpec, steps: int, blind: tuple[float, float] | None = None
+                                  ) -> np.ndarray:
     """Per body axis, the attitude variance (steps, 3) a filter at rest holds: at zero rate the 9-state filter
     splits into three 2-state ones (attitude, bias; the scale factor unseen), here in NumPy, with the samples'
     latency handled by re-running from the covariance after the last sample whose time of validity is d
-    instants old."""
+    instants old, and no samples taken in the window ``blind`` [s)."""
     g, st, dt, m, d = nav.gyro, nav.star_tracker, nav.control_period, nav.sample_periods, nav.latency_periods
     Phi = np.array([[1.0, -dt], [0.0, 1.0]])
     Q = np.array([[g.sigma_v**2 * dt + g.sigma_u**2 * dt**3 / 3, -g.sigma_u**2 * dt**2 / 2],
                   [-g.sigma_u**2 * dt**2 / 2, g.sigma_u**2 * dt]])
+    taken = (np.arange(steps) % m == 0) & ~((blind is not None) & (np.arange(steps) * dt >= (blind or (0, 0))[0])
+                                            & (np.arange(steps) * dt < (blind or (0, 0))[1]))
     out = np.empty((steps, 3))
     for c, sn in enumerate(st.sigma):
         P, prompt = np.diag([sn**2, g.sigma_bias0**2]), []
         for k in range(steps):  # the latency-free filter, after any update at k
             P = P if k == 0 else Phi @ P @ Phi.T + Q
-            if k % m == 0:
+            if taken[k]:
                 P = P - np.outer(P[:, 0], P[0]) / (P[0, 0] + sn**2)
             prompt.append(P)
         P = np.diag([sn**2, g.sigma_bias0**2])
         for k in range(steps):
             if k > 0:
                 P = Phi @ P @ Phi.T + Q
-            if k >= d and (k - d) % m == 0:  # the sample of k - d arrives: that filter's, d steps on
+            if k >= d and taken[k - d]:  # the sample of k - d arrives: that filter's, d steps on
                 P = prompt[k - d]
                 for _ in range(d):
                     P = Phi @ P @ Phi.T + Q
@@ -528,22 +531,33 @@ def independent_attitude_variance(nav: NavigationSpec, steps: int) -> np.ndarray
 
 
 def test_noise_floor_in_run_against_an_independent_covariance_recursion():
-    """On the low-grade scenario (a leader at rest, 1 Hz samples 0.2 s late, a 20 deg/h initial bias), the
-    in-run floor that ``noise_floor`` gets from the filter's own steps along the trajectory equals the one
-    from independent_attitude_variance mapped through Z(x0) and the graph; the steady state equals SciPy's
-    discrete Riccati solution at the sample period, averaged over the ages an estimate has; and the floor
-    binds: rho(t) falls under it, where the run's envelope is first below it."""
-    scn = load_scenario(LOWGRADE, ["duration=12"])
+    """On the low-grade scenario (a leader at rest, 1 Hz samples 0.2 s late, a 20 deg/h initial bias), given
+    formation offsets and a star-tracker outage on agent 2, the in-run floor that ``noise_floor`` gets from
+    the filter's own steps along the trajectory equals the one from independent_attitude_variance mapped
+    through each agent's Z(x0 - c_i) and the graph; the steady state equals SciPy's discrete Riccati solution
+    at the sample period, averaged over the ages an estimate has; and the floor binds: rho(t) falls under it,
+    where the run's envelope is first below it."""
+    c = np.array([[0.2, 0.0, 0.0], [0.0, 0.2, 0.0], [0.0, 0.0, 0.2], [-0.2, 0.0, 0.0], [0.0, -0.2, 0.0],
+                  [0.1, 0.1, -0.1]])
+    held = ["duration=12", "graph.offsets=null", "controller.performance.rho0=auto", "controller.performance.decay=1",
+            f"graph.formation={ {i + 1: list(v) for i, v in enumerate(c.tolist())} }"]
+    scn = load_scenario(LOWGRADE, [*held, "spacecraft.sensors.star_tracker.outages=[{start: 3, end: 7, agents: [2]}]"])
     nav, graph = scn.navigation, scn.graph
     nf = noise_floor(scn)
     steps, m = 12_001, nav.sample_periods
-    var = independent_attitude_variance(nav, steps)
-    x0 = scn.leader.evaluate(0.0)[0]
-    var_x = (Z(x0) ** 2 @ var.T).T  # diag(Z diag(var) Z^T)
-    windows = [var_x[a:a + m].mean(axis=0) for a in range(0, steps, m)]
-    d2 = (graph.adjacency.sum(axis=1) + graph.a0) ** 2 + (graph.adjacency**2).sum(axis=1)
-    expected = 3.0 * np.sqrt(np.max(d2)) * np.sqrt(np.max(windows, axis=1))
-    np.testing.assert_allclose(nf.in_run, expected, rtol=1e-9)
+    seen, blind = independent_attitude_variance(nav, steps), independent_attitude_variance(nav, steps, (3.0, 7.0))
+    x = scn.leader.evaluate(0.0)[0] - c  # where each agent is held
+    var = np.stack([seen if i != 1 else blind for i in range(scn.n)], axis=1)  # (steps, N, 3) body axes
+    var_x = np.einsum("irb,kib->kir", Z(x) ** 2, var)  # diag(Z diag(var) Z^T)
+    windows = np.stack([var_x[a:a + m].mean(axis=0) for a in range(0, steps, m)])  # (W, N, 3)
+    A, d = graph.adjacency, graph.adjacency.sum(axis=1) + graph.a0
+    expected = 3.0 * np.sqrt(d[:, None] ** 2 * windows + np.einsum("ij,wjc->wic", A**2, windows))
+    np.testing.assert_allclose(nf.in_run, expected.max(axis=(1, 2)), rtol=1e-9)
+    late = nf.t >= 6.0
+    np.testing.assert_allclose(nf.late_by_agent, np.sqrt(np.mean(expected[late] ** 2, axis=0)), rtol=1e-9)
+    seeing = noise_floor(load_scenario(LOWGRADE, held))
+    assert nf.late_by_agent[1].max() > 1.1 * seeing.late_by_agent[1].max()  # agent 2's outage, in its floor
+    np.testing.assert_allclose(nf.late_by_agent[3:], seeing.late_by_agent[3:])  # not in those without 2 as neighbour
     g, st, T = nav.gyro, nav.star_tracker, m * nav.control_period
     ages = (nav.latency_periods + np.arange(m)) * nav.control_period
     steady = []
@@ -555,7 +569,8 @@ def test_noise_floor_in_run_against_an_independent_covariance_recursion():
         post = pre - np.outer(pre[:, 0], pre[0]) / (pre[0, 0] + sn**2)
         steady.append(np.mean([post[0, 0] - 2 * a * post[0, 1] + a * a * post[1, 1] + g.sigma_v**2 * a
                                + g.sigma_u**2 * a**3 / 3 for a in ages]))
-    assert nf.steady == pytest.approx(3.0 * np.sqrt(np.max(d2) * np.max(Z(x0) ** 2 @ np.array(steady))), rel=1e-6)
+    ss = (Z(x) ** 2) @ np.array(steady)  # (N, 3)
+    assert nf.steady == pytest.approx((3.0 * np.sqrt(d[:, None] ** 2 * ss + A**2 @ ss)).max(), rel=1e-6)
     assert nf.in_run[-1] > 1.3 * nf.steady  # the bias is still being learnt at 12 s
     t, i, axis, rho, floor = nf.below
     env = initial_envelope(scn)

@@ -80,39 +80,42 @@ class NoiseFloor:
 
 def noise_floor(scn: Scenario) -> NoiseFloor | None:
     """The noise floor of a scenario with navigation (None without), its filter's covariance run along the
-    leader's motion with the scenario's sample times and outages (``attitude_covariance_along``)."""
+    leader's motion with the scenario's sample times and outages (``attitude_covariance_along``), once per
+    group of agents with the same formation offset and the same outages (their covariances are the same)."""
     nav = scn.navigation
     if nav is None:
         return None
     n, m, dt = scn.n, nav.sample_periods, nav.control_period
     steps = int(round(scn.duration / dt)) + 1  # control instants 0 .. duration
-    params, offsets = navigation_params(nav), scn.graph.formation_offsets()
-    g, st = nav.gyro, nav.star_tracker
+    offsets = scn.graph.formation_offsets()
+    blind = [[not w.agents or i + 1 in w.agents for w in nav.star_tracker.outages] for i in range(n)]
+    _, first, group = np.unique(np.hstack([offsets, np.array(blind, dtype=float).reshape(n, -1)]), axis=0,
+                                return_index=True, return_inverse=True)
+    params, g, st = navigation_params(nav), nav.gyro, nav.star_tracker
     ages = (nav.latency_periods + np.arange(m)) * dt
     steady = np.diag(steady_attitude_variance(st.sigma, g.sigma_v, g.sigma_u, m * dt, ages))
-    ring, scratch = np.zeros((nav.latency_periods + 1, n, FW)), np.zeros(SCRATCH)
-    var, var_ss, last = [], [], None
-    for k0 in range(0, steps, CHUNK):
-        k = np.arange(k0, min(k0 + CHUNK, steps))
-        t = k * dt
-        x = target_attitude(scn.leader.evaluate(t)[0], offsets)  # (C, N, 3)
+    ring, scratch = np.zeros((nav.latency_periods + 1, len(first), FW)), np.zeros(SCRATCH)
+    var, floor_ss, last = [], 0.0, None
+    chunk = m * max(1, CHUNK // m)  # whole sample periods: each chunk averages its own
+    for k0 in range(0, steps, chunk):
+        k = np.arange(k0, min(k0 + chunk, steps))
+        x = target_attitude(scn.leader.evaluate(k * dt)[0], offsets[first])  # (C, groups, 3)
         quat = mrp_to_quat(x)
-        P = np.empty((len(k), n, 3, 3))
+        P = np.empty((len(k), len(first), 3, 3))
         attitude_covariance_along(k0, np.concatenate([quat[:1] if last is None else last, quat]),
-                                  sample_taken(nav, t, k, n), params, ring, scratch, P)
+                                  sample_taken(nav, k * dt, k, n)[:, first], params, ring, scratch, P)
         last = quat[-1:]
-        var.append(mapped_variance(x, P))
-        var_ss.append(mapped_variance(x, steady))
-    starts = np.arange(0, steps, m)  # the star tracker's sample periods
-    floor = estimation_floor(np.add.reduceat(np.concatenate(var), starts) / np.diff([*starts, steps])[:, None, None],
-                             scn.graph.adjacency, scn.graph.a0)
-    floor_ss = estimation_floor(np.concatenate(var_ss), scn.graph.adjacency, scn.graph.a0)
-    t_end = (np.minimum(starts + m, steps) - 1) * dt
+        starts = np.arange(0, len(k), m)
+        var.append(np.add.reduceat(mapped_variance(x, P), starts) / np.diff([*starts, len(k)])[:, None, None])
+        floor_ss = max(floor_ss, float(estimation_floor(mapped_variance(x, steady)[:, group], scn.graph.adjacency,
+                                                        scn.graph.a0).max()))
+    floor = estimation_floor(np.concatenate(var)[:, group], scn.graph.adjacency, scn.graph.a0)  # (W, N, 3)
+    t_end = (np.minimum(np.arange(len(floor)) * m + m, steps) - 1) * dt  # each sample period's last instant
     rho = initial_envelope(scn).rho(t_end)
     below = None
     if np.any(under := rho < floor):
         w, i, c = np.argwhere(under)[0]
         below = (float(t_end[w]), int(i) + 1, AXES[c], float(rho[w, i, c]), float(floor[w, i, c]))
     late = t_end >= 0.5 * scn.duration
-    return NoiseFloor(t_end, floor.max(axis=(1, 2)), np.sqrt(np.mean(floor[late] ** 2, axis=0)), float(floor_ss.max()),
+    return NoiseFloor(t_end, floor.max(axis=(1, 2)), np.sqrt(np.mean(floor[late] ** 2, axis=0)), floor_ss,
                       scn.controller.performance.rho_inf, below)
