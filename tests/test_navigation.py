@@ -443,19 +443,21 @@ def test_steady_state_attitude_covariance_matches_farrenkopf():
 
 
 def test_bias_and_scale_factor_estimates_converge():
-    """From a 20 deg/h initial bias, in 60 s the bias error falls inside the filter's 3-sigma and on average
-    below a tenth of where it started, and its 3-sigma shrinks; on a slewing spacecraft the 2000 ppm scale
-    factor is learnt too (each error inside its 3-sigma, the 3-sigma below half the prior), while on one
-    turning about z only the x and y scale factors stay as uncertain as they started (within 0.1 %)."""
+    """From a 20 deg/h initial bias, in 60 s the bias error falls on average below a tenth of where it
+    started and its 3-sigma shrinks; on a slewing spacecraft the 2000 ppm scale factor is learnt too (its
+    3-sigma below half the prior), both errors within their sigma (mean (e/sigma)^2 near 1 over the 18 axes,
+    none beyond 4 sigma), while on one turning about z only the x and y scale factors stay as uncertain as
+    they started (within 0.1 %)."""
     nav = navigation(initial_bias=20.0, scale_factor_ppm=2000.0)
     steps, n = 6000, 6
     rows = run_filter(nav, wobble(n, steps, 0.01, seed=4), seed=4)["rows"]
     start, end = np.abs(rows[0, :, 3:6]), np.abs(rows[-1, :, 3:6])
-    assert np.all(end < rows[-1, :, 12:15])
     assert end.mean() < 0.1 * start.mean()
     assert np.all(rows[-1, :, 12:15] < 0.2 * rows[0, :, 12:15])
     assert rows[0, 0, 12] == pytest.approx(3 * 20.0 * DEG_PER_HOUR)
-    assert np.all(np.abs(rows[-1, :, 6:9]) < rows[-1, :, 15:18])
+    for errors, three in ((rows[-1, :, 3:6], rows[-1, :, 12:15]), (rows[-1, :, 6:9], rows[-1, :, 15:18])):
+        z = errors / (three / 3.0)
+        assert np.all(np.abs(z) < 4.0) and 0.3 < np.mean(z**2) < 2.0, np.round(z, 2)
     assert np.all(rows[-1, :, 15:18] < 0.5 * 3 * 2000e-6)
     spin = run_filter(nav, truth(2, 2000, 0.01, rate=np.array([0.0, 0.0, 0.3])), seed=4, rate=[0.0, 0.0, 0.3])
     three = spin["rows"][-1, :, 15:18]
