@@ -17,12 +17,13 @@ import platform
 import sys
 
 import numpy as np
-from _common import ROOT, scenario, table
+from _common import ROOT, SIMULATION, scenario, table
 from scipy import stats
 
 import ppc_mj
 from ppc_mj.scenario.analysis import noise_floor
 
+MEASURES = (*SIMULATION, "scenarios/navigation")
 CHEAP = False  # 60 runs of 60 s: the page names this command, the date and the machine
 SEEDS = range(1, 31)
 CASES = {"nominal": "navigation/scenario1_1khz_mekf.yaml", "outage": "navigation/scenario1_1khz_mekf_outage.yaml"}

@@ -15,11 +15,12 @@ import platform
 import sys
 
 import numpy as np
-from _common import scenario, table
+from _common import SIMULATION, scenario, table
 
 import ppc_mj
 from ppc_mj.scenario.analysis import noise_floor
 
+MEASURES = (*SIMULATION, "scenarios/navigation")
 CHEAP = False  # 150 runs of 20 s: the page names this command, the date and the machine
 PATH = "navigation/scenario1_1khz_lowgrade.yaml"
 SEEDS = range(1, 31)
