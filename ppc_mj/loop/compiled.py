@@ -133,6 +133,7 @@ class CompiledPeriod:
             h[Loop[key]] = value
         LOOP.view(L, "x", (n, 3))[:] = x_init  # the sensors' first branch reference
         LOOP.view(L, "ones", max(n, ne))[:] = 1.0
+        LOOP.view(L, "age", ne)[:] = np.inf  # no row delivered yet
         LOOP.view(L, "sees", n)[:] = sees
         LOOP.view(L, "effort", lay.NE + 1)[lay.NE] = dt
         LOOP.view(L, "clock", lay.CLOCK)[:] = clock(dt, plant.model.opt.timestep)
@@ -221,6 +222,16 @@ class CompiledPeriod:
     def effort(self) -> dict[str, float]:
         """The running figures of the commanded torque (EFFORT names)."""
         return dict(zip(EFFORT, (float(v) for v in LOOP.view(self.L, "effort", lay.NE)), strict=True))
+
+    def sees(self) -> Array:
+        """(N,) bool: the agents granted the leader."""
+        return LOOP.view(self.L, "sees", self.plant.n) > 0.0
+
+    def nonfinite_senders(self) -> list[tuple[int, str]]:
+        """The agents whose last broadcast row was not finite, each with what it sent."""
+        send = LOOP.view(self.L, "send", (self.plant.n, int(self.L.view(np.int64)[Loop.bw])))
+        return [(int(i), f"its broadcast holds {send[i][~np.isfinite(send[i])][0]}")
+                for i in np.flatnonzero(~np.isfinite(send).all(axis=1))]
 
     def commanded(self) -> Array:
         """The last commanded body torques u_B (N, 3) (a copy)."""

@@ -57,6 +57,7 @@ LOOP = Layout("Loop", ("n", "ne", "bw", "delay", "impaired", "count", "chunk0", 
     "send": lambda d: d.n * d.bw,  # this period's broadcasts (N, BW)
     "history": lambda d: (d.delay + 1) * d.n * d.bw,  # the network's broadcasts in flight (D + 1, N, BW)
     "inbox": lambda d: d.ne * d.bw,  # the delivered rows, one per edge (E, BW)
+    "age": lambda d: d.ne,  # control periods since each edge's row was delivered (inf: never)
     "ones": lambda d: max(d.n, d.ne),  # weights and live flags without faults
     "leader_x": lambda d: 3 * d.n,  # the leader's rows per agent (NaN without access)
     "leader_x_dot": lambda d: 3 * d.n,

@@ -74,9 +74,9 @@ def period(F: Array, L: Array, R: Array, quat: Array, omega: Array, speed: Array
     c = h[Loop.count]
     h[Loop.count] = c + 1
     D = h[Loop.delay]
-    deliver_into(flat(L, Loop.history, (D + 1) * n * bw).reshape((D + 1, n, bw)), c, send,
-                 h[h[Loop.src]:h[Loop.src] + ne], inbox)
     weight = flat(L, Loop.edge_weight, ne, j) if impaired else flat(L, Loop.ones, ne)
+    deliver_into(flat(L, Loop.history, (D + 1) * n * bw).reshape((D + 1, n, bw)), c, send,
+                 h[h[Loop.src]:h[Loop.src] + ne], weight, inbox, flat(L, Loop.age, ne))
     # The leader's rows, for the agents the scenario grants it only (NaN for the others).
     x0, x0_dot, sees = grid(L, Loop.leader_x, n, 3), grid(L, Loop.leader_x_dot, n, 3), flat(L, Loop.sees, n)
     for i in range(n):
