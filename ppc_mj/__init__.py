@@ -42,7 +42,7 @@ _API = {"load_scenario": "api", "scenario_from_dict": "api", "simulate": "api", 
         "controller_setup": "api",
         "RunResult": "api", "Controller": "controllers.base", "Command": "controllers.base",
         "ControllerSetup": "controllers.base", "Measurement": "controllers.base", "Inbox": "controllers.base",
-        "LeaderView": "controllers.base"}
+        "LeaderView": "controllers.base", "AgentController": "controllers.agent", "AgentSetup": "controllers.agent"}
 
 
 def __getattr__(name: str) -> Any:

@@ -27,7 +27,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from .controllers import check_controller, controller_class, controller_setup
+from .controllers import check_controller, controller_class, controller_setup, declared
 from .controllers.base import Controller
 from .loop.log import Log, diagnostic_layout
 from .loop.runner import BUFFER_ROWS, RunResult, SeriesSink, log_rows, run, run_name
@@ -63,7 +63,7 @@ def simulate(scenario: Scenario, controller: Controller | None = None, quiet: bo
     recording) take every block of rows as the run goes; ``buffer_rows`` is the log buffer's size;
     ``feas`` is the scenario's feasibility estimate where the caller already has it."""
     rows = max(1, min(buffer_rows, log_rows(scenario)))
-    cls = controller_class(scenario.controller) if controller is None else type(controller)
+    cls = controller_class(scenario.controller) if controller is None else declared(controller)
     layout = diagnostic_layout(cls.diagnostics, f"controller.type '{run_name(scenario, controller)}'")
     store = None if out is None else SeriesFile(Path(out) / SERIES_FILE, scenario, rows, layout)
     try:

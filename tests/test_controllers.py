@@ -88,7 +88,7 @@ def test_example_from_an_entry_point(tmp_path: Path, example_entry_point: str):
 BROKEN = {
     "no-file": ("nowhere.py:X", "controller.type: no file 'nowhere.py'"),
     "no-class": ("{file}:Missing", "has no class 'Missing'"),
-    "not-a-controller": ("{file}:NotOne", "is not a ppc_mj.Controller subclass"),
+    "not-a-controller": ("{file}:NotOne", "is not a ppc_mj.AgentController or ppc_mj.Controller subclass"),
     "abstract": ("{file}:NoCommand", "does not implement ['command']"),
     "unknown-gain": ("{file}:Fine", "controller.gains.kq: not a"),
 }

@@ -63,7 +63,8 @@ def test_a_failed_import_is_not_cached(tmp_path: Path):
 
 @pytest.mark.parametrize(("ref", "message"), [
     ("{file}:Missing", "controller.type: '{file}' has no class 'Missing'"),
-    ("{file}:not_a_class", "controller.type: '{file}:not_a_class' is not a ppc_mj.Controller subclass"),
+    ("{file}:not_a_class", "controller.type: '{file}:not_a_class' is not a ppc_mj.AgentController or "
+                           "ppc_mj.Controller subclass"),
     ("{file}:Half", "controller.type: '{file}:Half' does not implement ['command'] of ppc_mj.Controller"),
     ("{folder}/absent.py:X", "controller.type: no file '{folder}/absent.py'"),
     ("no_such_package_zz.mod:X", "controller.type: cannot import module 'no_such_package_zz.mod' "
@@ -104,7 +105,7 @@ def test_entry_points(tmp_path: Path, monkeypatch):
     assert seen == [ENTRY_POINT_GROUP]
     with pytest.raises(ControllerError, match=r"entry point 'broken' failed to load \(ModuleNotFoundError"):
         load_external("broken")
-    with pytest.raises(ControllerError, match=r"'plain' is not a ppc_mj\.Controller subclass"):
+    with pytest.raises(ControllerError, match=r"'plain' is not a ppc_mj\.AgentController or ppc_mj\.Controller"):
         load_external("plain")
 
 
@@ -115,5 +116,5 @@ def test_check_class():
 
     assert check_class(Good, "x") is Good
     for bad in (Good(None), object, "Good", None):
-        with pytest.raises(ControllerError, match=r"is not a ppc_mj\.Controller subclass"):
+        with pytest.raises(ControllerError, match=r"is not a ppc_mj\.AgentController or ppc_mj\.Controller subclass"):
             check_class(bad, "x")

@@ -41,7 +41,8 @@ def test_gains_are_read_as_declared():
 
 
 @pytest.mark.parametrize(("gains", "message"), [
-    ({"kpp": 1}, "controller.gains.kpp: not a toy gain (its gains: ['kp', 'Gamma']); did you mean 'kp'?"),
+    ({"kpp": 1}, "controller.gains.kpp: not a toy gain (its gains: ['kp', 'Gamma']; write those, or "
+                 "controller.gains: {} for its defaults); did you mean 'kp'?"),
     ({"kp": [1, 2]}, "controller.gains.kp: expected a number, got a list [1, 2]"),
     ({"Gamma": [1, 2]}, f"controller.gains.Gamma: expected one number or {len(THETA_NAMES)}, one per"),
 ])

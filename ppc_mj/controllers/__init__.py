@@ -1,5 +1,6 @@
-"""Distributed controllers behind one interface (``base.Controller``). None of them imports MuJoCo: they
-see their own sensor readings, their neighbours' broadcasts and the leader where they have access.
+"""Distributed controllers behind one interface (``base.Controller``, or one agent's law,
+``agent.AgentController``). None of them imports MuJoCo: they see their own sensor readings, their
+neighbours' broadcasts and the leader where they have access.
 
 Built-in types register themselves in ``CONTROLLERS`` when their module is imported; every module of this
 package is imported on first use, so a new built-in controller is one new file. Anything else a scenario
@@ -20,15 +21,26 @@ from ..maths.envelope import Envelope
 from ..maths.model import AttitudeModel
 from ..scenario.build import initial_envelope
 from ..scenario.fields import Section
-from ..scenario.schema import LEADER_ACCESS
-from .base import CONTROLLERS, NOMINAL_THETA, Controller, ControllerSetup, default_backend
+from ..scenario.schema import LEADER_ACCESS, MAX_ROUNDS
+from .agent import AgentController, AgentGroup
+from .base import (
+    CONTROLLERS,
+    NOMINAL_THETA,
+    Controller,
+    ControllerSetup,
+    Declared,
+    default_backend,
+    frozen_copy,
+    read_only,
+)
 from .external import class_reference, load_external
 from .sections import check_section, schema_text, section_model
 
-_SKIP = {"base", "external", "sections"}
+_SKIP = {"agent", "base", "external", "sections"}
+PACKAGE = __name__  # a class defined in this package's modules is a built-in
 
 
-def registered() -> dict[str, dict[str, type[Controller]]]:
+def registered() -> dict[str, dict[str, type[Declared]]]:
     """Every built-in controller type and its backends (importing the package's modules once)."""
     if not getattr(registered, "done", False):
         for info in pkgutil.iter_modules(__path__):
@@ -38,7 +50,7 @@ def registered() -> dict[str, dict[str, type[Controller]]]:
     return dict(CONTROLLERS.items())
 
 
-def controller_class(spec: Any) -> type[Controller]:
+def controller_class(spec: Any) -> type[Declared]:
     """The class a controller section names, with its backend; ScenarioError/ControllerError name the key."""
     types = registered()
     if spec.type in types:
@@ -50,13 +62,15 @@ def controller_class(spec: Any) -> type[Controller]:
         return backends[backend]
     # A controller from outside the package is its own (single) backend: controller.backend chooses among a
     # registered type's backends only, so a scenario's backend key does not stand in the way of a swap.
-    return load_external(spec.type)
+    return load_external(spec.type, list(types))
 
 
-def check_controller(spec: Any) -> tuple[type[Controller], Any, dict[str, Any]]:
+def check_controller(spec: Any) -> tuple[type[Declared], Any, dict[str, Any]]:
     """Validate a controller section without building anything: (class, gains, options). A law that needs
-    more of the leader than the scenario grants is refused, naming the key that grants it."""
+    more of the leader, or more exchange rounds, than the scenario grants is refused, naming the key that
+    grants it."""
     cls = controller_class(spec)
+    check_rounds(cls, spec)
     types = registered()
     backends = tuple(types[spec.type]) if spec.type in types else ()
     gains, options = check_section(cls, spec, spec.type if backends else None, backends)
@@ -70,7 +84,7 @@ def check_controller(spec: Any) -> tuple[type[Controller], Any, dict[str, Any]]:
     return cls, gains, options
 
 
-def required_leader_access(cls: type[Controller], options: dict[str, Any], name: str) -> str:
+def required_leader_access(cls: type[Declared], options: dict[str, Any], name: str) -> str:
     """What ``cls`` declares it needs of the leader ("graph" or "all"); a declaration of another form is a
     ControllerError naming controller.type."""
     try:
@@ -82,6 +96,57 @@ def required_leader_access(cls: type[Controller], options: dict[str, Any], name:
                               f"{list(LEADER_ACCESS)} (what the law needs; the scenario grants it with "
                               f"controller.leader_access), got {needs!r}")
     return needs
+
+
+def declared_rounds(cls: type[Declared], name: str) -> int:
+    """The exchange rounds per period ``cls`` declares; a declaration that is not a whole number >= 1 is a
+    ControllerError naming controller.type."""
+    rounds = getattr(cls, "rounds", None)
+    if isinstance(rounds, bool) or not isinstance(rounds, int | np.integer) or not 1 <= rounds <= MAX_ROUNDS:
+        raise ControllerError(f"controller.type '{name}': rounds must be a whole number of exchange rounds per "
+                              f"control period from 1 to {MAX_ROUNDS} (a class attribute, e.g. rounds = 2), got "
+                              f"{rounds!r}")
+    return int(rounds)
+
+
+def granted_rounds(spec: Any, cls: type[Declared]) -> int:
+    """The exchange rounds per period the scenario grants: controller.exchange_rounds as written, else 1,
+    or, for a registered type (whose multi-round law is part of its published definition and is tested
+    within those rounds), the rounds it declares (chung2009: 2)."""
+    if spec.exchange_rounds is not None:
+        return int(spec.exchange_rounds)
+    return declared_rounds(cls, spec.type) if is_builtin(cls) else 1
+
+
+def check_rounds(cls: type[Declared], spec: Any) -> int:
+    """The rounds ``cls`` declares, refused (a ScenarioError naming controller.exchange_rounds) when the
+    scenario grants fewer."""
+    needs, grant = declared_rounds(cls, spec.type), granted_rounds(spec, cls)
+    if needs > grant:
+        raise ScenarioError(f"controller.exchange_rounds: controller.type '{spec.type}' declares {needs} exchange "
+                            f"rounds per control period, and the scenario grants {grant}; grant them with "
+                            f"controller.exchange_rounds: {needs}, or declare rounds = {grant} in the class")
+    return needs
+
+
+def is_builtin(cls: type) -> bool:
+    """Whether ``cls`` is one of the package's registered controllers (their locality is tested)."""
+    reg = CONTROLLERS.items()
+    return cls.__module__.startswith(f"{PACKAGE}.") and any(cls in backends.values() for _, backends in reg)
+
+
+def declared(controller: Any) -> type[Declared]:
+    """The class whose declarations (gains, rounds, diagnostics, leader access) an object the loop talks to
+    carries: the agent class of an ``AgentGroup``, else the controller's own class."""
+    return controller.agent_class if isinstance(controller, AgentGroup) else type(controller)
+
+
+def instantiate(cls: type[Declared], setup: ControllerSetup) -> Controller:
+    """The object the loop talks to for controller class ``cls`` built from ``setup``: an ``AgentGroup`` of
+    one ``cls`` per agent for a per-agent law, else ``cls(setup)``."""
+    if isinstance(cls, type) and issubclass(cls, AgentController):
+        return AgentGroup(cls, setup, class_reference(cls))
+    return cls(setup)
 
 
 def leader_sees(scn: Any) -> Array:
@@ -110,16 +175,18 @@ def controller_setup(scn: Any, envelope: Envelope | None = None) -> ControllerSe
     ``ppc_mj.simulate(scn, controller=...)``."""
     _, gains, options = check_controller(scn.controller)
     envelope = initial_envelope(scn) if envelope is None else envelope
-    return ControllerSetup(scn.n, scn.graph, leader_sees(scn), scn.control_period, gains, options,
-                           AttitudeModel(NOMINAL_THETA), scn.controller.theta_hat0, envelope)
+    # The controller's own copies, read-only: nothing it is handed is what the referee or the loop reads.
+    return ControllerSetup(scn.n, frozen_copy(scn.graph), read_only(leader_sees(scn)), scn.control_period, gains,
+                           dict(options), AttitudeModel(NOMINAL_THETA), read_only(scn.controller.theta_hat0, float),
+                           frozen_copy(envelope))
 
 
 def build_controller(scn: Any, envelope: Envelope | None = None) -> Controller:
-    """The controller a scenario asks for, built from its setup."""
-    return controller_class(scn.controller)(controller_setup(scn, envelope))
+    """The controller a scenario asks for, built from its setup (``instantiate``)."""
+    return instantiate(controller_class(scn.controller), controller_setup(scn, envelope))
 
 
-def controller_reference(cls: type[Controller]) -> tuple[str, bool]:
+def controller_reference(cls: type[Declared]) -> tuple[str, bool]:
     """How a scenario names ``cls`` (a registered type's name, 'path/file.py:Class' for a class loaded from
     a file, else 'module:Class') and whether that name finds it again (not for a class of ``__main__`` or
     one defined inside a function)."""
@@ -128,12 +195,13 @@ def controller_reference(cls: type[Controller]) -> tuple[str, bool]:
     return class_reference(cls), cls.__module__ != "__main__" and "<locals>" not in cls.__qualname__
 
 
-def controller_type(name: str, where: str = "controller.type") -> type[Controller]:
+def controller_type(name: str, where: str = "controller.type") -> type[Declared]:
     """The class of a controller type by name (its default backend) or file/module reference."""
     types = registered()
     if name in types:
         return types[name][default_backend(types[name])]
     try:
-        return load_external(name)
+        return load_external(name, list(types))
     except Exception as exc:
-        raise ScenarioError(f"{where}: {exc}") from None
+        text = str(exc)
+        raise ScenarioError(text if text.startswith(f"{where}:") else f"{where}: {text}") from None

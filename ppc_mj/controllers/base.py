@@ -1,13 +1,22 @@
-"""The distributed-controller interface: what a controller is built from, what it receives every control
-period and what it returns. The loop talks to controllers only through this; no controller sees MuJoCo,
+"""The distributed-controller interfaces: what a controller is built from, what it receives every control
+period and what it returns. The loop talks to controllers only through these; no controller sees MuJoCo,
 the true state or the loop's bookkeeping.
+
+Two ways to write a law. ``controllers.agent.AgentController`` (exported as ``ppc_mj.AgentController``) is
+one agent's law: the testbed builds one instance per agent and calls each with that agent's measurement,
+the inbox rows of its in-edges, its leader view where granted and its own slice of the setup, so the law is
+local by construction. ``Controller`` below is the vectorised form, for all N agents at once: the compiled
+built-ins use it, and a user may opt in (the loop then probes the law's locality during the run,
+``loop.probe.LocalityProbe``).
 
 Every period, for all N agents at once (rows are agents, vectorise across them):
 
 1. ``broadcast(round, t, measurement, inbox, leader)`` for each exchange round (``rounds``, usually one):
    what each agent sends its out-neighbours, from its own measurement and state (and, from round 1 on,
    what earlier rounds delivered). The network delivers it, with its delay and link losses, into the
-   inbox: one row per graph edge ``k``, sent by ``setup.graph.src[k]`` to ``setup.graph.dst[k]``.
+   inbox: one row per graph edge ``k``, sent by ``setup.graph.src[k]`` to ``setup.graph.dst[k]``. A link
+   that is down delivers nothing: its row keeps the last value delivered before the loss, and
+   ``inbox.age`` says how many control periods ago that was.
 2. ``command(t, measurement, inbox, leader)`` returns the body torque per agent and, optionally,
    diagnostics for the log: the standard ones (e, rho, xi, tau, theta_hat) and those the class declares
    in ``diagnostics`` (name -> values per agent). They are what the controller believes: the testbed judges
@@ -17,14 +26,17 @@ Every period, for all N agents at once (rows are agents, vectorise across them):
 ``leader`` holds x0, x0_dot, x0_ddot only in the rows of agents with leader access; the other rows are NaN.
 Access is the scenario's to grant: the agents with a_i0 > 0, or every agent where the scenario says
 ``controller.leader_access: all``; a controller whose law needs every agent to know the leader declares it
-(``leader_access``) and is refused where the scenario does not grant it.
-Locality (agent i's command depends only on its own measurement and the inbox rows of edges into i) is
-each controller's contract; ``ppc-mj check-controller`` checks it, and the tests check it for every
-registered controller.
+(``leader_access``) and is refused where the scenario does not grant it. So are exchange rounds: a class
+declaring more ``rounds`` than ``controller.exchange_rounds`` grants is refused before it runs.
+
+Everything a controller is handed is its own: the setup is a frozen copy whose arrays are read-only, and
+each period's measurement, inbox and leader view are fresh read-only arrays. The loop never reads back
+anything it handed out, so writing into them (or setting ``self.rounds``) changes nothing the loop does.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -63,10 +75,14 @@ class Measurement:
 
 @dataclass(frozen=True)
 class Inbox:
-    """What the in-neighbours' broadcasts delivered, one row per graph edge."""
+    """What the in-neighbours' broadcasts delivered, one row per graph edge. A link that is down delivers
+    nothing: its row keeps the last value delivered before the loss (zeros if none was), its weight is 0,
+    and its age counts the control periods since that delivery."""
 
     weight: Array  # (E,) a_ij of the edge, 0 while the link is down
     fields: Mapping[str, Array] = field(default_factory=dict)  # broadcast name -> (E, k)
+    # (E,) control periods since the row was delivered: 0 this period, inf if never; None when built by hand
+    age: Array | None = None
 
     def __getitem__(self, name: str) -> Array:
         return self.fields[name]
@@ -112,9 +128,10 @@ class NoGains:
     """A controller without gains."""
 
 
-class Controller(ABC):
-    """Base class of a distributed controller; subclass it, set the class attributes and define
-    ``command`` (and ``broadcast`` if the agents send more than their attitude and rate)."""
+class Declared:
+    """What a controller class declares, the same for both interfaces (``Controller`` and
+    ``agent.AgentController``): they are its section of the scenario schema, and what the scenario must
+    grant it (leader access, exchange rounds)."""
 
     name: ClassVar[str] = ""  # the controller.type a scenario gives
     Gains: ClassVar[type] = NoGains  # frozen dataclass of float fields (or float | tuple for per-parameter)
@@ -123,11 +140,8 @@ class Controller(ABC):
     search_ranges: ClassVar[Mapping[str, tuple[float, float]]] = {}  # log-uniform ranges for ``tune``
     backend: ClassVar[str] = "reference"
     preferred: ClassVar[bool] = False  # the type's default backend
-    rounds: ClassVar[int] = 1  # exchange rounds per period
+    rounds: ClassVar[int] = 1  # exchange rounds per period (granted by controller.exchange_rounds)
     diagnostics: ClassVar[Mapping[str, int]] = {}  # the controller's own logged series: name -> values per agent
-
-    def __init__(self, setup: ControllerSetup) -> None:
-        self.setup = setup
 
     def option(self, key: str) -> str:
         """The value of ``controller.<key>``: as written, else the first of its declared values."""
@@ -144,6 +158,15 @@ class Controller(ABC):
         instance it is given). Override it where ``__init__`` does more than set up state from ``setup``."""
         type(self).__init__(self, self.setup)
 
+
+class Controller(Declared, ABC):
+    """Base class of a vectorised distributed controller (all agents at once); subclass it, set the class
+    attributes and define ``command`` (and ``broadcast`` if the agents send more than their attitude and
+    rate). ``agent.AgentController`` is the per-agent form, local by construction."""
+
+    def __init__(self, setup: ControllerSetup) -> None:
+        self.setup = setup
+
     def broadcast(self, round: int, t: float, meas: Measurement, inbox: Inbox,
                   leader: LeaderView) -> Mapping[str, Array]:
         """What each agent sends in exchange round ``round``: by default its own x and x_dot."""
@@ -154,10 +177,23 @@ class Controller(ABC):
         """Body torques u_B (N, 3) for this period, from local information only."""
 
 
-CONTROLLERS: Registry[dict[str, type[Controller]]] = Registry("controller type")
+def read_only(a: Any, dtype: Any = None) -> Array:
+    """A copy of ``a`` that cannot be written (what the loop hands a controller: its own, and read-only)."""
+    out = np.array(a, dtype=dtype)
+    out.flags.writeable = False
+    return out
 
 
-def register(cls: type[Controller]) -> type[Controller]:
+def frozen_copy(obj: Any) -> Any:
+    """A frozen dataclass (a Graph, an Envelope) with every array field replaced by a read-only copy."""
+    return dataclasses.replace(obj, **{f.name: read_only(getattr(obj, f.name)) for f in dataclasses.fields(obj)
+                                       if isinstance(getattr(obj, f.name), np.ndarray)})
+
+
+CONTROLLERS: Registry[dict[str, type[Declared]]] = Registry("controller type")
+
+
+def register(cls: type[Declared]) -> type[Declared]:
     """Class decorator: declare ``cls`` as backend ``cls.backend`` of controller type ``cls.name``."""
     if cls.name not in CONTROLLERS:
         CONTROLLERS.add(cls.name, {})

@@ -9,12 +9,16 @@ import hashlib
 import importlib
 import importlib.util
 import inspect
+import pkgutil
 import sys
+from collections.abc import Sequence
 from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any
 
 from ..errors import ControllerLoadError
+from ..registry import did_you_mean
+from .agent import AgentController
 from .base import Controller
 
 ENTRY_POINT_GROUP = "ppc_mj.controllers"
@@ -29,18 +33,27 @@ def class_reference(cls: type) -> str:
     return f"{cls.__module__}:{cls.__qualname__}"
 
 
-def load_external(type_name: str) -> type[Controller]:
-    """The controller class a non-registered controller.type names."""
+def load_external(type_name: str, registered: Sequence[str] = ()) -> type[Controller]:
+    """The controller class a non-registered controller.type names (``registered``: the registered types'
+    names, suggested for a near miss)."""
     module, sep, cls_name = type_name.rpartition(":")
     if sep:
-        obj = getattr(_import(module), cls_name, None)
+        mod = _import(module)
+        obj = getattr(mod, cls_name, None)
         if obj is None:
-            raise ControllerLoadError(f"{KEY}: '{module}' has no class '{cls_name}'")
+            bases = (Controller, AgentController)
+            classes = [k for k, v in vars(mod).items()
+                       if inspect.isclass(v) and issubclass(v, bases) and v not in bases]
+            raise ControllerLoadError(f"{KEY}: '{module}' has no class '{cls_name}'"
+                                      f"{did_you_mean(cls_name, classes or list(vars(mod)))}")
         return check_class(obj, type_name)
-    found = [ep for ep in entry_points(group=ENTRY_POINT_GROUP) if ep.name == type_name]
+    points = entry_points(group=ENTRY_POINT_GROUP)
+    found = [ep for ep in points if ep.name == type_name]
     if not found:
+        known = [*registered, *(ep.name for ep in points)]
         raise ControllerLoadError(f"{KEY}: '{type_name}' is not a registered controller, an entry point of "
-                              f"'{ENTRY_POINT_GROUP}', or 'path/to/file.py:ClassName' / 'package.module:ClassName'")
+                                  f"'{ENTRY_POINT_GROUP}', or 'path/to/file.py:ClassName' / 'package.module:ClassName'"
+                                  f"{did_you_mean(type_name, known)}")
     try:
         obj = found[0].load()
     except Exception as exc:
@@ -53,8 +66,9 @@ def _import(module: str) -> Any:
     if module.endswith(".py"):
         path = Path(module)
         if not path.is_file():
+            near = [str(path.parent / p.name) for p in path.parent.glob("*.py")] if path.parent.is_dir() else []
             raise ControllerLoadError(f"{KEY}: no file '{module}' (a relative path starts at the scenario file's "
-                                      "folder, else the working directory)")
+                                      f"folder, else the working directory){did_you_mean(module, near)}")
         name = f"{USER_MODULE_PREFIX}{path.stem}_{hashlib.sha1(str(path).encode()).hexdigest()[:8]}"
         if name in sys.modules:
             return sys.modules[name]
@@ -70,15 +84,33 @@ def _import(module: str) -> Any:
     try:
         return importlib.import_module(module)
     except Exception as exc:
-        raise ControllerLoadError(f"{KEY}: cannot import module '{module}' ({type(exc).__name__}: {exc})") from None
+        why = f"{type(exc).__name__}: {exc}"
+        hint = _module_hint(module, exc)
+        raise ControllerLoadError(f"{KEY}: cannot import module '{module}' ({why}){hint}") from None
+
+
+def _module_hint(module: str, exc: Exception) -> str:
+    """'; did you mean ...' for a module name whose missing part is a near miss of one that exists."""
+    missing = getattr(exc, "name", None)
+    if not isinstance(exc, ModuleNotFoundError) or not missing or not module.startswith(missing):
+        return ""
+    parent = missing.rpartition(".")[0]
+    try:
+        where = importlib.import_module(parent).__path__ if parent else None
+    except Exception:
+        return ""
+    rest = module[len(missing):]  # the submodules after the missing part, kept in the suggestion
+    return did_you_mean(module, [f"{parent}.{m.name}{rest}" if parent else f"{m.name}{rest}"
+                                 for m in pkgutil.iter_modules(where)])
 
 
 def check_class(obj: Any, type_name: str) -> type[Controller]:
     """``obj`` if it implements the interface, else a ControllerLoadError saying what is missing."""
-    if not (inspect.isclass(obj) and issubclass(obj, Controller)):
-        raise ControllerLoadError(f"{KEY}: '{type_name}' is not a ppc_mj.Controller subclass; subclass "
-                              "ppc_mj.Controller and define command()")
+    if not (inspect.isclass(obj) and issubclass(obj, Controller | AgentController)):
+        raise ControllerLoadError(f"{KEY}: '{type_name}' is not a ppc_mj.AgentController or ppc_mj.Controller "
+                                  "subclass; subclass ppc_mj.AgentController (one agent's law) and define command()")
     if inspect.isabstract(obj):
         missing = sorted(obj.__abstractmethods__)
-        raise ControllerLoadError(f"{KEY}: '{type_name}' does not implement {missing} of ppc_mj.Controller")
+        base = "AgentController" if issubclass(obj, AgentController) else "Controller"
+        raise ControllerLoadError(f"{KEY}: '{type_name}' does not implement {missing} of ppc_mj.{base}")
     return obj

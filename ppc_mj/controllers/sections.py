@@ -31,7 +31,8 @@ def section_model(cls: type[Controller], name: str | None, backends: tuple[str, 
         title = name.title().replace("_", "") if name else cls.__name__
         base = params_model(cls.Gains, per_parameter=THETA_NAMES)
         gains = section(f"{title}Gains", cls.Gains.__doc__, {}, base=base,
-                        unknown=f"not a {label} gain (its gains: {list(base.model_fields)})")
+                        unknown=f"not a {label} gain (its gains: {list(base.model_fields)}; write those, or "
+                                "controller.gains: {} for its defaults)")
         fields: dict[str, tuple[Any, Any]] = {
             "gains": (gains, Field(default={}, validate_default=True)),
             **{k: (Choice(values), Field(values[0], description=cls.option_docs.get(k)))

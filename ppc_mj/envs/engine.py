@@ -182,7 +182,7 @@ class Engine:
         self.terminate_on_exit = terminate_on_exit
         self.batch = replicate([scn] * copies)
         self.held = Held(controller_setup(self.batch))
-        self.plant = loop_parts(self.batch, self.held)[0]
+        self.plant = loop_parts(self.batch)[0]
         self.layout = Layout.of(self.batch.graph)
         self.spc, self.steps, self.dt = scn.steps_per_control, scn.steps, scn.control_period
         self.per_log = scn.steps_per_log // scn.steps_per_control

@@ -18,7 +18,7 @@ import math
 import numba
 import numpy as np
 
-from ..controllers.base import Measurement
+from ..controllers.base import Measurement, read_only
 from ..maths.attitude import Array
 from ..maths.kernels import JIT, Z_entries, mrp_near, rotate_small
 from ..maths.navigation import NX, mekf_propagate, mekf_update
@@ -129,8 +129,8 @@ class Navigator:
         self.row = np.zeros((n, NW))
 
     def read(self, k: int, j: int, quat: Array, omega: Array) -> Measurement:
-        """Control instant k (instant j of the chunk's tables): the measurement (copies)."""
+        """Control instant k (instant j of the chunk's tables): the measurement (read-only copies)."""
         t = self.tables
         navigate_into(k, quat, omega, t.gyro[j], t.bias[j], t.star[j], t.scale, t.init_error, self.params, self.ring,
                       self.scratch, self.x, self.x_dot, self.omega_B, self.row)
-        return Measurement(self.x.copy(), self.x_dot.copy(), self.omega_B.copy())
+        return Measurement(read_only(self.x), read_only(self.x_dot), read_only(self.omega_B))

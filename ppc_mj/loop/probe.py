@@ -1,27 +1,48 @@
-"""One control period of a controller on a given state, without the physics: the loop's own sensor and
-network blocks (noiseless, lossless, no delay) and the leader view, with NaN in the rows of agents without
-leader access. ``ppc-mj check-controller`` (``studies.contract``) probes controllers with it.
+"""Control periods of a controller without the physics: the loop's own sensor and network blocks
+(noiseless, lossless, no delay) and the leader view, with NaN in the rows of agents without leader access.
+``ppc-mj check-controller`` (``studies.contract``) probes controllers with it, and the loop probes a
+vectorised user controller's locality during a run with it (``LocalityProbe``).
+
+The locality probe moves one agent's measurement and runs copies of the controller, in the state it had,
+for a few periods: agent i's command may change at the p-th period only if the moved agent can reach i
+within p times the controller's exchange rounds (a law that keeps a global mean in its state at one period
+and uses it at the next is caught at the second).
 
 Whatever the controller raises comes back as a ``ControllerRaised`` naming the phase (constructor,
-broadcast round r, command, reset) and the line of the controller's own code it came from; a command or
-broadcast of the wrong form is a ``ControllerError`` saying what was expected.
+broadcast round r, command, reset), the agent (of a per-agent law) and the line of the controller's own
+code it came from; a command or broadcast of the wrong form is a ``ControllerError`` saying what was
+expected.
 """
 
 from __future__ import annotations
 
+import copy
 import inspect
 import sysconfig
 import traceback
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
 
-from ..controllers.base import Command, Controller, ControllerSetup, Inbox, LeaderView, Measurement
+from ..controllers import declared, instantiate
+from ..controllers.agent import AGENT_ATTRIBUTE
+from ..controllers.base import (
+    DIAGNOSTICS,
+    Command,
+    Controller,
+    ControllerSetup,
+    Declared,
+    Inbox,
+    LeaderView,
+    Measurement,
+    read_only,
+)
 from ..errors import ControllerError, PPCError
 from ..maths.attitude import Array
+from ..maths.graph import Graph
 from ..scenario.build import Scenario
 from .network import Network
 from .sensors import Sensors
@@ -85,12 +106,23 @@ def guarded(phase: str, cls: type, call: Callable[..., T], *args: Any, name: str
     except PPCError:
         raise
     except Exception as exc:
-        raise ControllerRaised(phase, exc, user_line(exc, cls), name, t) from exc
+        agent = getattr(exc, AGENT_ATTRIBUTE, None)
+        where = phase if agent is None else f"{phase} of agent {agent + 1}"
+        raise ControllerRaised(where, exc, user_line(exc, cls), name, t) from exc
 
 
-def build(cls: type[Controller], setup: ControllerSetup) -> Controller:
-    """``cls(setup)``, with an exception from the constructor named as such."""
-    return guarded("the constructor", cls, cls, setup)
+def build(cls: type[Declared], setup: ControllerSetup, name: str | None = None) -> Controller:
+    """The object the loop talks to for ``cls`` (``controllers.instantiate``), with an exception from the
+    constructor named as such."""
+    return guarded("the constructor", cls, instantiate, cls, setup, name=name)
+
+
+def undeclared_message(name: str, undeclared: list[str]) -> str:
+    """Why a command whose diagnostics the class does not declare is refused (the loop and check-controller
+    say the same)."""
+    return (f"controller.type '{name}': Command.diagnostics has {undeclared}, which the controller does not "
+            f"declare (standard: {list(DIAGNOSTICS)}); declare its own as a class attribute, "
+            f"diagnostics = {{{undeclared[0]!r}: values per agent}}")
 
 
 def command_torque(cmd: Any, n: int, name: str) -> Array:
@@ -108,26 +140,196 @@ def command_torque(cmd: Any, n: int, name: str) -> Array:
 
 def leader_view(sees: Array, row: Array) -> LeaderView:
     """The leader's x0, x0_dot, x0_ddot (``row``, nine numbers) in the rows of agents that see it (``sees``,
-    (N,) bool), NaN in the others."""
+    (N,) bool), NaN in the others; every array the controller's own read-only copy."""
     mask = sees[:, None]
-    return LeaderView(np.where(mask, row[0:3], np.nan), np.where(mask, row[3:6], np.nan),
-                      np.where(mask, row[6:9], np.nan), sees)
+    return LeaderView(read_only(np.where(mask, row[0:3], np.nan)), read_only(np.where(mask, row[3:6], np.nan)),
+                      read_only(np.where(mask, row[6:9], np.nan)), read_only(sees, bool))
+
+
+def no_leader_note(sees: Array, agents: Array, access: str) -> str:
+    """Why ``agents`` may have read NaN: those without leader access see NaN leader rows ('' if all see it)."""
+    blind = [int(a) for a in agents if not sees[a]]
+    if not blind:
+        return ""
+    given = [int(a) + 1 for a in np.flatnonzero(sees)]
+    return (f"; agent(s) {', '.join(str(a + 1) for a in blind)} have no leader access, so their leader rows are "
+            f"NaN (controller.leader_access: {access} grants the leader to agents {given}): a law that reads "
+            "leader.x0 there gets NaN; read it only where leader.sees, or grant every agent the leader with "
+            "controller.leader_access: all")
 
 
 def probe_period(controller: Controller, scn: Scenario, quat: Array, omega: Array, t: float = 0.0) -> Period:
     """One control period of ``controller`` at time ``t`` on attitudes ``quat`` (N, 4, wxyz) and body rates
     ``omega`` (N, 3): sensors (MRP branch nearest scn.x_init), every exchange round through the network,
     then the command. The controller's state advances as in the loop; the physics is not stepped."""
-    cls, n = type(controller), scn.n
+    cls = declared(controller)
     meas = Sensors(scn.x_init).read(np.ascontiguousarray(quat, dtype=float), np.ascontiguousarray(omega, dtype=float))
     leader = leader_view(np.asarray(controller.setup.leader_access, dtype=bool),
                          np.concatenate(scn.leader.evaluate(t)))
-    network = Network(scn.graph, name=scn.controller.type)
+    return period_of(controller, cls, scn.graph, cls.rounds, meas, leader, t, scn.controller.type)
+
+
+def period_of(controller: Controller, cls: type[Declared], graph: Graph, rounds: int, meas: Measurement,
+              leader: LeaderView, t: float, name: str, network: Network | None = None) -> Period:
+    """One period of ``controller`` on ``meas`` and ``leader`` at time ``t``: every exchange round through
+    ``network`` (default: a new lossless one without delay), then the command."""
+    network = Network(graph, name=name) if network is None else network
     inbox = Inbox(network.ones)
     broadcasts = []
-    for r in range(controller.rounds):
+    for r in range(rounds):
         sent = guarded(f"broadcast round {r}", cls, controller.broadcast, r, t, meas, inbox, leader)
         broadcasts.append(network.rows(r, sent))
         inbox = network.exchange(r, broadcasts[-1], None, inbox)
     cmd = guarded("command", cls, controller.command, t, meas, inbox, leader)
-    return Period(meas, broadcasts, cmd, command_torque(cmd, n, scn.controller.type))
+    return Period(meas, broadcasts, cmd, command_torque(cmd, graph.n, name))
+
+
+# --- locality ---------------------------------------------------------------------------------------
+PROBE_PERIODS = 3  # periods each copy runs after the move: state carried from one period to the next counts
+PROBE_INSTANTS = 8  # instants of a run at which the loop probes a vectorised user controller
+PROBE_NUDGE = 1e-3  # added to the moved agent's MRP, MRP rate and body rate in the loop's probe
+
+
+def reachable(graph: Graph, rounds: int) -> Array:
+    """(N, N) bool: [i, m] where agent m's broadcasts can reach agent i within ``rounds`` exchange rounds
+    (m = i included)."""
+    step = np.eye(graph.n, dtype=int)
+    step[graph.dst, graph.src] = 1
+    reach = np.eye(graph.n, dtype=int)
+    for _ in range(rounds):
+        reach = np.minimum(reach @ step, 1)
+    return reach > 0
+
+
+def same_bits(a: Array, b: Array) -> Array:
+    """Per row (agent), whether two float arrays are bit-identical (NaN included; no row is if the shapes
+    differ)."""
+    a, b = np.ascontiguousarray(a, dtype=float), np.ascontiguousarray(b, dtype=float)
+    if a.shape != b.shape:
+        return np.zeros(len(a), dtype=bool)
+    return np.all((a.view(np.int64) == b.view(np.int64)).reshape(len(a), -1), axis=1)
+
+
+def moved(meas: Measurement, m: int, nudge: float) -> Measurement:
+    """``meas`` with agent m's MRP, MRP rate and body rate nudged (the other rows bit-identical)."""
+    parts = []
+    for a in (meas.x, meas.x_dot, meas.omega_B):
+        b = np.array(a, dtype=float)
+        b[m] += nudge
+        parts.append(read_only(b))
+    return Measurement(*parts)
+
+
+@dataclass(frozen=True)
+class Locality:
+    """What one locality probe found: ``leaks`` (i, m, p), agent i's command changed at period p (0-based)
+    after agent m moved though m cannot reach i within (p + 1) rounds; ``pairs`` such (i, m, p) looked at;
+    ``felt`` (N,) whether moving one of agent i's in-neighbours changed its first command; ``skipped`` why
+    the probe could not judge (then nothing else is set)."""
+
+    leaks: list[tuple[int, int, int]] = field(default_factory=list)
+    pairs: int = 0
+    felt: Array | None = None
+    skipped: str | None = None
+
+
+def locality(copies: Callable[[], Controller], cls: type[Declared], graph: Graph, rounds: int, meas: Measurement,
+             leader: LeaderView, t: float, dt: float, name: str, nudge: float,
+             periods: int = PROBE_PERIODS) -> Locality:
+    """Probe the locality of the controller ``copies()`` returns a fresh copy of (in the state to probe):
+    each copy runs ``periods`` periods from time ``t`` on ``meas`` held fixed, one with nobody moved (twice:
+    copies that disagree cannot be judged) and one per agent m with m's measurement moved by ``nudge``.
+    Exceptions from the controller propagate (as ``guarded`` names them)."""
+    def run(m: Measurement) -> Array:
+        network, controller = Network(graph, name=name), copies()
+        return np.stack([period_of(controller, cls, graph, rounds, m, leader, t + p * dt, name, network).u_B
+                         for p in range(periods)])
+
+    base = run(meas)
+    if not all(same_bits(a, b).all() for a, b in zip(base, run(meas), strict=True)):
+        return Locality(skipped="two copies in the same state, given the same inputs, gave different commands (the "
+                                "controller is not deterministic)")
+    reach = [reachable(graph, (p + 1) * rounds) for p in range(periods)]
+    hears = np.zeros((graph.n, graph.n), dtype=bool)
+    hears[graph.dst, graph.src] = True
+    leaks, felt, pairs = [], np.zeros(graph.n, dtype=bool), 0
+    for m in range(graph.n):
+        got = run(moved(meas, m, nudge))
+        for p in range(periods):
+            changed = ~same_bits(got[p], base[p])
+            far = ~reach[p][:, m]
+            pairs += int(far.sum())
+            leaks += [(int(i), m, p) for i in np.flatnonzero(changed & far)]
+            if p == 0:
+                felt |= changed & hears[:, m]
+    return Locality(sorted(leaks, key=lambda k: (k[2], k[0], k[1])), pairs, felt)
+
+
+def leak_text(found: Locality, rounds: int) -> str:
+    """The first leak of a probe, in words, with how many more there were."""
+    i, m, p = found.leaks[0]
+    more = f" (and {len(found.leaks) - 1} more such case(s))" if len(found.leaks) > 1 else ""
+    if p == 0:
+        return (f"agent {i + 1}'s command changed when agent {m + 1} moved, though agent {m + 1} cannot reach agent "
+                f"{i + 1} within {rounds} exchange round(s){more}")
+    return (f"agent {i + 1}'s command changed {p} period(s) after agent {m + 1} moved, though agent {m + 1} cannot "
+            f"reach agent {i + 1} within {(p + 1) * rounds} exchange rounds ({rounds} per period){more}")
+
+
+def probe_instants(controls: int, seed: int, count: int = PROBE_INSTANTS) -> list[int]:
+    """The control instants at which the loop probes a run of ``controls`` instants: the first, then one in
+    each further 1/count of the run at a seeded random place (so that a law cannot time a change between
+    evenly spaced probes)."""
+    rng = np.random.default_rng([seed, 0x10CA1])
+    ks = {0} | {int((j + rng.uniform()) * controls / count) for j in range(1, count)}
+    return sorted(k for k in ks if 0 <= k < controls)
+
+
+class LocalityProbe:
+    """The loop's in-run locality probe of a vectorised user controller: at each of ``instants`` a copy of the
+    controller is taken before the period (``snapshot``) and probed after it (``check``), never disturbing
+    the run; a leak ends the run (ControllerError naming the agent pair)."""
+
+    def __init__(self, graph: Graph, cls: type[Declared], rounds: int, dt: float, instants: list[int],
+                 name: str) -> None:
+        self.graph, self.cls, self.rounds, self.dt, self.name = graph, cls, rounds, dt, name
+        self.instants = set(instants)
+        self.times: list[float] = []
+        self.not_probed: list[str] = []
+
+    def snapshot(self, controller: Controller, k: int) -> Controller | None:
+        """A copy of ``controller`` before period k when k is a probe instant (else None)."""
+        if k not in self.instants:
+            return None
+        try:
+            return copy.deepcopy(controller)
+        except Exception as exc:
+            self.instants = set()
+            self.not_probed.append(f"the controller cannot be copied ({type(exc).__name__}: {exc})")
+            return None
+
+    def check(self, snap: Controller, meas: Measurement, leader: LeaderView, t: float) -> None:
+        """Probe the copy taken before this period; raises ControllerError on a leak."""
+        try:
+            found = locality(lambda: copy.deepcopy(snap), self.cls, self.graph, self.rounds, meas, leader, t, self.dt,
+                             self.name, PROBE_NUDGE)
+        except PPCError as exc:
+            self.not_probed.append(f"t = {t:.6f} s: {exc}")
+            return
+        if found.skipped:
+            self.not_probed.append(f"t = {t:.6f} s: {found.skipped}")
+            return
+        if found.leaks:
+            raise ControllerError(f"controller.type '{self.name}': locality probe at t = {t:.6f} s: "
+                                  f"{leak_text(found, self.rounds)}; a vectorised controller must compute agent i's "
+                                  "command from agent i's own measurement and the inbox rows of the edges into i "
+                                  "only (write the law as a ppc_mj.AgentController to have that by construction)")
+        self.times.append(t)
+
+    def record(self) -> dict[str, Any]:
+        """How locality was assured, for metrics.json."""
+        out: dict[str, Any] = {"assured_by": "probed", "instants": len(self.times), "times_s": self.times,
+                               "periods_per_probe": PROBE_PERIODS}
+        if self.not_probed:
+            out["not_probed"] = self.not_probed[:10]
+        return out

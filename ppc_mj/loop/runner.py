@@ -13,6 +13,7 @@ that goes wrong ends with a status, never an exception.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -21,8 +22,19 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from ..controllers import controller_class, controller_reference, controller_setup, leader_sees
-from ..controllers.base import DIAGNOSTICS, Controller, Inbox, LeaderView, Measurement
+from ..controllers import (
+    check_rounds,
+    controller_class,
+    controller_reference,
+    controller_setup,
+    declared,
+    declared_rounds,
+    granted_rounds,
+    is_builtin,
+    leader_sees,
+)
+from ..controllers.agent import AgentController
+from ..controllers.base import Controller, Inbox, LeaderView, Measurement, read_only
 from ..errors import ControllerError, Diverged, EnvelopeBreach, interrupt_message
 from ..maths.attitude import Array
 from ..maths.envelope import Envelope
@@ -57,7 +69,16 @@ from .log import (
 )
 from .navigation import Navigator
 from .network import Network
-from .probe import command_torque, guarded, leader_view
+from .probe import (
+    LocalityProbe,
+    build,
+    command_torque,
+    guarded,
+    leader_view,
+    no_leader_note,
+    probe_instants,
+    undeclared_message,
+)
 from .progress import Progress
 from .referee import TW, Referee, compare_reported, judge, truth_row_into
 from .sensors import Sensors
@@ -104,18 +125,24 @@ def hardware_blocks(plant: Plant, scn: Scenario) -> HardwareBlocks:
 
 class PythonPeriod:
     """One control period in Python around any ``Controller``, with the shared compiled blocks; ``name``
-    is the controller as the user wrote it (controller.type, or the instance's module:Class)."""
+    is the controller as the user wrote it (controller.type, or the instance's module:Class). The exchange
+    rounds and the leader mask are the loop's, fixed here from the class's declaration and the scenario."""
 
     def __init__(self, controller: Controller, scn: Scenario, referee: Referee, sees: Array, imp: Impairments,
-                 plant: Plant, log: Log, name: str, tables: SensorTables | None = None) -> None:
-        """``tables``: the sensors' tables of a scenario with navigation (None: the sensor block)."""
+                 plant: Plant, log: Log, name: str, tables: SensorTables | None = None,
+                 probe: LocalityProbe | None = None) -> None:
+        """``tables``: the sensors' tables of a scenario with navigation (None: the sensor block); ``probe``:
+        the in-run locality probe of a vectorised user controller."""
         self.c, self.scn, self.imp, self.plant, self.log, self.name = controller, scn, imp, plant, log, name
+        self.cls, self.probe = declared(controller), probe
+        self.rounds = declared_rounds(self.cls, name)
         n = scn.n
         self.sensors = Sensors(scn.x_init)
         self.nav = None if tables is None else Navigator(tables, scn.x_init)
         self.network = Network(scn.graph, imp.delay_controls, name)
         self.referee = referee
-        self.sees = np.asarray(sees, dtype=bool)
+        self.sees = np.array(sees, dtype=bool)
+        self.access = scn.controller.leader_access
         self.acc, self.u_prev = np.zeros(len(EFFORT)), np.zeros((n, 3))
         self.diag = np.full((n, sum(log.diagnostics.values())), np.nan)
         self.truth = np.zeros((n, TW))
@@ -131,9 +158,12 @@ class PythonPeriod:
     def step(self, k: int, t: float, log_now: bool) -> None:
         """One period; raises EnvelopeBreach, Diverged or ControllerError for the loop to end the run."""
         c = self.c
+        snap = None if self.probe is None else self.probe.snapshot(c, k)  # the state before this period
         meas, inbox, leader = self.sense(k, t)
-        u_B = self._checked(guarded("command", type(c), c.command, t, meas, inbox, leader, name=self.name, t=t), t)
+        u_B = self._checked(guarded("command", self.cls, c.command, t, meas, inbox, leader, name=self.name, t=t), t)
         self.actuate(k, t, u_B, log_now)
+        if snap is not None:
+            self.probe.check(snap, meas, leader, t)
 
     def sense(self, k: int, t: float) -> tuple[Measurement, Inbox, LeaderView]:
         """The first half of a period: the disturbance block, the sensors, the referee's judgement of the
@@ -155,9 +185,10 @@ class PythonPeriod:
         judge(self.referee.R, plant.quat, plant.omega, self.sensors.x, self.sensors.x_dot, row, t)
         leader = leader_view(self.sees, row)
         weight = imp.edge_weight[j] if active else None
-        inbox = Inbox(self.network.ones if weight is None else weight)
-        for r in range(c.rounds):
-            sent = guarded(f"broadcast round {r}", type(c), c.broadcast, r, t, meas, inbox, leader, name=self.name, t=t)
+        inbox = Inbox(read_only(self.network.ones if weight is None else weight))
+        for r in range(self.rounds):
+            sent = guarded(f"broadcast round {r}", self.cls, c.broadcast, r, t, meas, inbox, leader, name=self.name,
+                           t=t)
             inbox = self.network.exchange(r, sent, weight, inbox)
         return meas, inbox, leader
 
@@ -176,7 +207,8 @@ class PythonPeriod:
         else:
             ok = actuate_into(u_B, alive, active, plant.torque)
         if not ok:
-            raise Diverged(nonfinite_message(u_B, t, self.name))
+            raise Diverged(nonfinite_message(u_B, t, self.name, self.sees, self.access,
+                                             self.network.nonfinite_senders()))
         accumulate_into(self.acc, u_B, self.u_prev, self.scn.control_period, self.count == 0)
         self.count += 1
         if log_now:
@@ -199,9 +231,7 @@ class PythonPeriod:
         u_B = command_torque(cmd, n, name)
         undeclared = sorted(set(cmd.diagnostics) - set(layout))
         if undeclared:
-            raise ControllerError(f"controller.type '{name}': Command.diagnostics has {undeclared}, which the "
-                                  f"controller does not declare (standard: {list(DIAGNOSTICS)}); declare its own as "
-                                  f"a class attribute, diagnostics = {{{undeclared[0]!r}: values per agent}}")
+            raise ControllerError(undeclared_message(name, undeclared))
         col = 0
         for key, width in layout.items():
             value = cmd.diagnostics.get(key)
@@ -217,29 +247,39 @@ class PythonPeriod:
         return u_B
 
 
-def nonfinite_message(u_B: Array, t: float, name: str) -> str:
-    """Which agent and axis of a commanded torque are not finite."""
+def nonfinite_message(u_B: Array, t: float, name: str, sees: Array | None = None, access: str = "graph",
+                      senders: Sequence[tuple[int, str]] = ()) -> str:
+    """Which agent and axis of a commanded torque are not finite, and where that came from: the agents whose
+    broadcast this period was not finite (``senders``: agent, what), or, for agents without leader access
+    (``sees``), that their leader rows are NaN."""
     bad = np.argwhere(~np.isfinite(u_B))
     i, c = (int(v) for v in bad[0]) if len(bad) else (0, 0)
-    return (f"non-finite torque at t = {t:.6f} s: agent {i + 1} axis {'xyz'[c]} is {u_B[i, c]} "
+    text = (f"non-finite torque at t = {t:.6f} s: agent {i + 1} axis {'xyz'[c]} is {u_B[i, c]} "
             f"(controller.type '{name}')")
+    if senders:
+        who = sorted({a for a, _ in senders})
+        return (f"{text}; the first non-finite value of the period was broadcast by agent(s) "
+                f"{', '.join(str(a + 1) for a in who)} ({senders[0][1]} of agent {senders[0][0] + 1})")
+    if sees is not None and len(bad):
+        return text + no_leader_note(sees, np.unique(bad[:, 0]), access)
+    return text
 
 
-def loop_parts(scn: Scenario, controller: Controller | None = None,
-               hardware: bool = True) -> tuple[Plant, Envelope, Controller, Array]:
+def loop_parts(scn: Scenario, hardware: bool = True) -> tuple[Plant, Envelope, Array]:
     """The plant on the scenario's initial state (``hardware``: with its wheels, panels and torque limit,
-    else the rigid body), the initial envelope, the controller (built unless given; a constructor's
-    exception is a ControllerError naming the user's file and line) and who the scenario grants the leader."""
+    else the rigid body), the initial envelope and who the scenario grants the leader: the testbed's own,
+    built before any user code runs."""
     parts = dict(torque_limit=scn.faults.torque_limit, wheels=scn.hardware.wheels, panels=scn.hardware.panels,
                  momentum=scn.hardware.momentum_width > 0) if hardware else {}
     plant = Plant.build(scn.n, scn.theta, scn.mass, timestep=scn.timestep, integrator=scn.integrator, **parts)
     plant.set_attitude(scn.x_init, scn.omega_init)
-    envelope = initial_envelope(scn)
-    if controller is None:
-        cls = controller_class(scn.controller)
-        setup = controller_setup(scn, envelope)
-        controller = guarded("the constructor", cls, cls, setup, name=scn.controller.type)
-    return plant, envelope, controller, leader_sees(scn)
+    return plant, initial_envelope(scn), leader_sees(scn)
+
+
+def scenario_controller(scn: Scenario, envelope: Envelope) -> Controller:
+    """The scenario's controller built from its own copy of the setup (a constructor's exception is a
+    ControllerError naming the user's file and line)."""
+    return build(controller_class(scn.controller), controller_setup(scn, envelope), scn.controller.type)
 
 
 def first_period(scn: Scenario) -> Array:
@@ -247,14 +287,16 @@ def first_period(scn: Scenario) -> Array:
     through the Python loop path with a fresh rigid plant (nothing stepped; the hardware does not change
     what the controller measures at t = 0). Raises what the run would end with (ControllerError naming
     the user's file and line, EnvelopeBreach, Diverged)."""
-    plant, envelope, ctrl, sees = loop_parts(scn, hardware=False)
+    plant, envelope, sees = loop_parts(scn, hardware=False)
     imp = Impairments(scn.faults, scn.graph, scn.n, scn.control_period, scn.seed)
     imp.chunk(np.zeros(1))
     tables = sensor_tables(scn)
     if tables is not None:
         tables.chunk(np.zeros(1))
-    log = Log.allocate(1, scn.n, diagnostics=diagnostic_layout(type(ctrl).diagnostics), navigation=tables is not None)
+    cls = controller_class(scn.controller)
+    log = Log.allocate(1, scn.n, diagnostics=diagnostic_layout(cls.diagnostics), navigation=tables is not None)
     referee = Referee(scn.graph, envelope, scn.x_init, imp.measured or tables is not None)
+    ctrl = scenario_controller(scn, envelope)  # user code runs from here on
     path = PythonPeriod(ctrl, scn, referee, sees, imp, plant, log, scn.controller.type, tables)
     path.load_chunk(0, leader_table(scn, np.zeros(1)))
     path.step(0, 0.0, False)
@@ -267,9 +309,24 @@ def sensor_tables(scn: Scenario, block: int | None = None) -> SensorTables | Non
     return None if scn.navigation is None else SensorTables(scn.navigation, scn.n, scn.seed, block)
 
 
+def locality_record(cls: type, compiled: bool) -> dict[str, Any] | None:
+    """How a run's controller is known to be local, for metrics.json (None: a vectorised user controller,
+    which the loop probes during the run)."""
+    if is_builtin(cls):
+        return {"assured_by": "built-in", "how": "tested: tests/test_contract.py runs the contract checks, "
+                "locality included, on every registered controller type"}
+    if isinstance(cls, type) and issubclass(cls, AgentController):
+        return {"assured_by": "construction", "how": "ppc_mj.AgentController: each agent's law is called with "
+                "that agent's own measurement, inbox rows and leader view only"}
+    if compiled:
+        return {"assured_by": "not probed", "how": "a user class with compiled kernels runs in the native "
+                "control period, which the probe does not reach; run ppc-mj check-controller on it"}
+    return None
+
+
 def run_name(scn: Scenario, controller: Controller | None) -> str:
     """The controller of a run as the user named it: controller.type, or an instance's reference."""
-    return scn.controller.type if controller is None else controller_reference(type(controller))[0]
+    return scn.controller.type if controller is None else controller_reference(declared(controller))[0]
 
 
 def leader_table(scn: Scenario, tk: Array) -> Array:
@@ -294,10 +351,11 @@ one log period each), before a drain.
     if buffer_rows < ROWS_PER_CHUNK:
         raise ValueError(f"buffer_rows must be at least {ROWS_PER_CHUNK} (one chunk's log rows), not {buffer_rows}")
     name = run_name(scn, controller)
-    if controller is not None:  # an instance runs from the state it was built with, every time
-        guarded("reset()", type(controller), controller.reset, name=name)
-    plant, envelope, controller, sees = loop_parts(scn, controller)
-    layout = diagnostic_layout(type(controller).diagnostics, f"controller.type '{name}'")
+    cls = controller_class(scn.controller) if controller is None else declared(controller)
+    rounds = check_rounds(cls, dataclasses.replace(scn.controller, type=name))  # refused before anything runs
+    # The truth, the referee's yardstick, the faults and the records: the testbed's own, before any user code.
+    plant, envelope, sees = loop_parts(scn)
+    layout = diagnostic_layout(cls.diagnostics, f"controller.type '{name}'")
     spc, spl = scn.steps_per_control, scn.steps_per_log
     control_per_log = spl // spc
     steps = scn.steps
@@ -311,6 +369,14 @@ one log period each), before a drain.
     imp = Impairments(scn.faults, scn.graph, scn.n, dt_c, scn.seed, block=control_per_log)
     referee = Referee(scn.graph, envelope, scn.x_init, sense=imp.measured or tables is not None)
     schedule = clock(dt_c, scn.timestep)
+    if controller is None:
+        controller = scenario_controller(scn, envelope)
+    else:  # an instance runs from the state it was built with, every time
+        guarded("reset()", cls, controller.reset, name=name)
+    compiled = hasattr(controller, "kernels")
+    probe, locality = None, locality_record(cls, compiled)
+    if locality is None:  # a vectorised user controller: probed during the run
+        probe = LocalityProbe(scn.graph, cls, rounds, dt_c, probe_instants(-(-steps // spc), scn.seed), name)
 
     def callback(_m: Any, d: Any) -> None:
         k = -1 if state.halted else next_instant(schedule, d.time)
@@ -332,12 +398,12 @@ one log period each), before a drain.
         if state.halted:
             plant.data.ctrl[:] = 0.0  # bus motors or wheel motors
 
-    if hasattr(controller, "kernels"):  # the native callback, no Python per call
+    if compiled:  # the native callback, no Python per call
         path: Any = CompiledPeriod(controller, plant, scn.graph, scn.x_init, sees, dt_c, imp, log, control_per_log,
                                    referee, hardware_blocks(plant, scn), tables)
         installed = path.installed()
     else:
-        path = PythonPeriod(controller, scn, referee, sees, imp, plant, log, name, tables)
+        path = PythonPeriod(controller, scn, referee, sees, imp, plant, log, name, tables, probe)
         installed = control_callback(callback)
     progress = Progress(scn.duration, quiet)
     targets: list[Any] = [store, *sinks]
@@ -388,7 +454,7 @@ one log period each), before a drain.
                 plant.step(chunk)
                 done += chunk
                 if isinstance(path, CompiledPeriod):
-                    _native_halt(state, controller, path, name, *path.sync())
+                    _native_halt(state, controller, path, name, scn.controller.leader_access, *path.sync())
                 if not state.halted and not np.all(np.isfinite(plant.data.qvel)):
                     _halt(state, "diverged", "non-finite state", done * scn.timestep)
                 if on_sample is not None:
@@ -416,14 +482,16 @@ one log period each), before a drain.
         figures, saturated = dict(zip(EFFORT, (float(v) for v in path.acc), strict=True)), path.hw.saturated_periods
     judged = referee.figures()
     figures.update(max_abs_xi=judged["max_abs_xi"], max_xi_disagreement=judged["max_xi_disagreement"])
-    reference, reproducible = controller_reference(type(controller)) if name != scn.controller.type else (name, True)
+    reference, reproducible = controller_reference(cls) if name != scn.controller.type else (name, True)
     # c_i of eq. (5): agent i's target attitude is x0 - c_i.
     series = store.finish({"theta": scn.theta.copy(), "theta_names": np.array(THETA_NAMES),
                            "formation": scn.graph.formation_offsets()})
     loop = {"figures": figures, "first_outside": judged["first_outside"], "steps": done, "wall_time_s": wall,
             "end_time": state.end_time, "controller": reference, "reproducible": reproducible,
-            "backend": controller.backend, "leader_access": scn.controller.leader_access,
-            "leader_agents": [int(i) + 1 for i in np.flatnonzero(sees)], "exchange_rounds": int(controller.rounds),
+            "backend": cls.backend, "leader_access": scn.controller.leader_access,
+            "leader_agents": [int(i) + 1 for i in np.flatnonzero(sees)], "exchange_rounds": rounds,
+            "exchange_rounds_granted": granted_rounds(scn.controller, cls),
+            "locality": locality if probe is None else probe.record(),
             "faults": imp.report(), "mujoco_warnings": mujoco_warnings[:10]}
     if plant.wheels is not None:  # control periods in which a wheel was at a limit / the torque off its command
         loop["wheel_saturation_s"] = {"torque": float(saturated[0]) * dt_c, "speed": float(saturated[1]) * dt_c,
@@ -432,13 +500,16 @@ one log period each), before a drain.
     return RunResult(state.status, state.message, series, loop)
 
 
-def _native_halt(state: LoopState, controller: Any, path: CompiledPeriod, name: str, code: int, t: float) -> None:
-    """The status of a halt the native callback recorded (code OK: none)."""
+def _native_halt(state: LoopState, controller: Any, path: CompiledPeriod, name: str, access: str, code: int,
+                 t: float) -> None:
+    """The status of a halt the native callback recorded (code OK: none); ``access`` is the scenario's
+    controller.leader_access."""
     if code == BREACH:
         exc = controller.breach(t)
         _halt(state, "breach", str(exc), exc.t)
     elif code == NONFINITE:
-        _halt(state, "diverged", nonfinite_message(path.commanded(), t, name), t)
+        _halt(state, "diverged", nonfinite_message(path.commanded(), t, name, path.sees(), access,
+                                                   path.nonfinite_senders()), t)
     elif code == LOG_FULL:
         _halt(state, "error", f"log buffer full at t = {t:.6f} s (it is drained before every chunk)", t)
     elif code == UNSCHEDULED:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from ..controllers.base import Measurement
+from ..controllers.base import Measurement, read_only
 from ..maths.attitude import Array
 from ..maths.kernels import JIT, Z_entries, mrp_near, rotate_small
 
@@ -41,8 +41,8 @@ class Sensors:
 
     def read(self, quat: Array, omega: Array, att_noise: Array | None = None,
              rate_noise: Array | None = None) -> Measurement:
-        """This period's measurement of every agent (copies: a controller may keep them)."""
+        """This period's measurement of every agent (read-only copies: a controller may keep them)."""
         noisy = att_noise is not None
         sense_into(quat, omega, att_noise if noisy else self._none, rate_noise if noisy else self._none, noisy,
                    self.x, self.x_dot, self.omega_B)
-        return Measurement(self.x.copy(), self.x_dot.copy(), self.omega_B.copy())
+        return Measurement(read_only(self.x), read_only(self.x_dot), read_only(self.omega_B))

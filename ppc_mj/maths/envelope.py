@@ -24,19 +24,22 @@ def envelope_rho(span: ArrayLike, rho_inf: float, f: ArrayLike) -> Array:
 class Envelope:
     """rho_ij(t) = (rho0_ij - rho_inf) exp(-l t) + rho_inf, per agent i and axis j."""
 
-    rho0: Array  # (N, 3)
+    rho0: Array  # (N, 3), or (3,) for one agent's rows
     rho_inf: float
     decay: float  # l [1/s]
 
+    def _decay(self, t: ArrayLike) -> Array:
+        """exp(-l t) shaped to broadcast against rho0: t.shape + (1,) * rho0.ndim."""
+        f = np.exp(-self.decay * np.asarray(t, dtype=float))
+        return f.reshape(f.shape + (1,) * np.ndim(self.rho0))
+
     def rho(self, t: ArrayLike) -> Array:
-        """rho(t), shape t.shape + (N, 3)."""
-        return envelope_rho(self.rho0 - self.rho_inf, self.rho_inf,
-                            np.exp(-self.decay * np.asarray(t, dtype=float))[..., None, None])
+        """rho(t), shape t.shape + rho0.shape."""
+        return envelope_rho(self.rho0 - self.rho_inf, self.rho_inf, self._decay(t))
 
     def rho_dot(self, t: ArrayLike) -> Array:
-        """d rho / dt, shape t.shape + (N, 3)."""
-        f = np.exp(-self.decay * np.asarray(t, dtype=float))[..., None, None]
-        return -self.decay * (self.rho0 - self.rho_inf) * f
+        """d rho / dt, shape t.shape + rho0.shape."""
+        return -self.decay * (self.rho0 - self.rho_inf) * self._decay(t)
 
 
 def initial_rho(

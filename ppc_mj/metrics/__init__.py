@@ -132,9 +132,17 @@ for _name, _fn in (("scenario", lambda r: r.scn.name), ("controller", lambda r: 
                    ("leader_access", lambda r: r.result.loop["leader_access"]),
                    ("leader_agents", lambda r: r.result.loop["leader_agents"]),
                    ("exchange_rounds", lambda r: r.result.loop["exchange_rounds"]),
+                   ("exchange_rounds_granted", lambda r: r.result.loop["exchange_rounds_granted"]),
                    ("duration", lambda r: r.scn.duration), ("steps", lambda r: r.result.loop["steps"]),
                    ("wall_time_s", lambda r: r.result.loop["wall_time_s"])):
     METRICS.add(_name, Metric(_name, "", "run", _name.replace("_", " "), _fn))
+
+
+@metric("locality", "", "run", "how the controller's locality was assured: 'built-in' (a registered type, tested), "
+        "'construction' (a ppc_mj.AgentController), 'probed' (a vectorised user controller, at the instants "
+        "listed) or 'not probed' (with why)")
+def _locality(r: Run) -> dict:
+    return r.result.loop["locality"]
 
 
 @metric("real_time_factor", "", "run", "simulated time / wall time of the stepping loop")

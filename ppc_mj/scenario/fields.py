@@ -573,7 +573,10 @@ def cut(text: str, width: int = 80) -> str:
 
 
 def set_path(raw: dict, assignment: str) -> None:
-    """Apply one ``key.path=value`` override (value parsed as YAML) to a raw scenario mapping."""
+    """Apply one ``key.path=value`` override (value parsed as YAML) to a raw scenario mapping. A scenario's
+    controller.gains and controller.backend are those of the controller.type beside them: an override that
+    changes the type starts the new one from its own defaults (gains set after it apply on top), as compare,
+    sweep --controllers and check-controller do."""
     if "=" not in assignment:
         raise ScenarioError(f"--set {cut(assignment)}: expected key.path=value")
     path, value = assignment.split("=", 1)
@@ -593,6 +596,9 @@ def set_path(raw: dict, assignment: str) -> None:
     parsed = parse_yaml(value, f"--set {cut(path.strip())}", value=True) if value.strip() else None
     if isinstance(parsed, str) and is_float(parsed):  # YAML 1.1 reads 1e-5 as text; a number is meant
         parsed = float(parsed)
+    if keys == ["controller", "type"] and isinstance(node, dict) and node.get("type") != parsed:
+        node.pop("gains", None)
+        node.pop("backend", None)
     node[last] = parsed
 
 

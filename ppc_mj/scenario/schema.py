@@ -37,6 +37,7 @@ from .sensors import ESTIMATORS, GyroSpec, StarTrackerSpec
 
 INTEGRATOR_NAMES = tuple(INTEGRATORS)
 LEADER_ACCESS = ("graph", "all")  # what the scenario grants a controller of the leader; default first
+MAX_ROUNDS = 64  # exchange rounds per control period (a strongly connected graph of N agents floods in N - 1)
 INERTIA_KEYS = ("xx", "yy", "zz", "xy", "xz", "yz")  # THETA_NAMES order
 # Allowed ranges of the scenario's physical quantities (errors give the key path and the range).
 MAX_SPACECRAFT = 1000  # the loop benchmark goes to 600
@@ -286,6 +287,10 @@ class Controller(Section):
     leader_access: Choice(LEADER_ACCESS) = Field(LEADER_ACCESS[0], description=(
         "Who knows the virtual leader: 'graph', the agents with a_i0 > 0, or 'all', every agent (granted "
         "to a controller whose law needs it, and recorded with the results)"))
+    exchange_rounds: Integer(min=1, max=MAX_ROUNDS) | None = Field(None, description=(
+        "Exchange rounds with the in-neighbours per control period granted to the controller (default 1; a "
+        "registered type is granted the rounds its published law uses, chung2009: 2); a controller declaring "
+        "more is refused"))
     performance: Performance = Performance()
     initial_estimate: InitialEstimate = InitialEstimate()
 

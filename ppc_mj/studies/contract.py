@@ -1,18 +1,26 @@
 """The controller contract as a command: ``ppc-mj check-controller TYPE [--scenario FILE]`` runs, on any
-controller a scenario can name, the checks the package applies to its own controllers, one control period
-at a time through ``loop.probe`` (the loop's sensors and network, no physics, no noise, delay or link loss):
+controller a scenario can name, the checks the package applies to its own controllers, control period by
+control period through ``loop.probe`` (the loop's sensors and network, no physics, no noise, delay or link
+loss), at several instants and states:
 
-shapes       command() returns a Command with u_B (N, 3); every broadcast value is (N, k); each declared
-             diagnostic (``controllers.base.DIAGNOSTICS`` and the class's ``diagnostics``) reshapes to (N, width)
+shapes       command() returns a Command with u_B (N, 3); every broadcast value is (N, k); each diagnostic is
+             declared (``controllers.base.DIAGNOSTICS`` or the class's ``diagnostics``, as ``run`` requires)
+             and reshapes to (N, width)
 finite       u_B and every broadcast are finite
 determinism  two fresh instances given the same inputs give bit-identical u_B and broadcasts
-locality     perturbing an agent that cannot reach agent i within the controller's exchange rounds (not an
-             in-neighbour, for one round) leaves u_B,i bit-identical; whether perturbing an in-neighbour
-             changes it is reported, as information
+locality     perturbing an agent that cannot reach agent i within p times the controller's exchange rounds
+             (not an in-neighbour, for one round and one period) leaves u_B,i bit-identical for p = 1, 2, 3
+             periods after the move, so that state carried from one period to the next is probed too;
+             whether perturbing an in-neighbour changes it is reported, as information
 reset        after one period and reset(), the same period gives a bit-identical command
 
-The state is the scenario's initial state plus a seeded random perturbation (so that no check runs at a
-degenerate zero state), the leader at t = 0 in the rows of the agents that see it and NaN in the others.
+The instants are t = 0, on the scenario's initial state plus a seeded random perturbation (so that no check
+runs at a degenerate zero state), and the middle and the end of the scenario's duration, on the formation's
+place x0(t) - c_i plus a perturbation within the envelope, after warm-up periods that carry the controller's
+state into the check. The leader is in the rows of the agents that see it and NaN in the others.
+
+Each check is printed once: PASS, FAIL, or NOT RUN where an earlier failure kept it from running (the
+failure itself is printed where it happened); the command exits 1 unless every check passed.
 """
 
 from __future__ import annotations
@@ -30,18 +38,34 @@ import numpy as np
 
 from ..api import load_scenario, scenario_from_dict
 from ..controllers import controller_class, controller_setup
-from ..controllers.base import DIAGNOSTICS, Controller, ControllerSetup
+from ..controllers.agent import AgentController
+from ..controllers.base import DIAGNOSTICS, Controller, ControllerSetup, Declared, LeaderView, Measurement
 from ..errors import EXIT_CHECK_FAILED, EXIT_OK, ControllerError
-from ..loop.probe import Period, build, guarded, probe_period
-from ..maths.attitude import Array, mrp_to_quat
-from ..maths.graph import Graph
-from ..scenario.build import Scenario, is_file_reference, resolve_file
+from ..loop.probe import (
+    PROBE_PERIODS,
+    Period,
+    build,
+    guarded,
+    leader_view,
+    leak_text,
+    locality,
+    no_leader_note,
+    period_of,
+    reachable,
+    same_bits,
+    undeclared_message,
+)
+from ..loop.sensors import Sensors
+from ..maths.attitude import Array, Z_inv, mrp_to_quat
+from ..scenario.build import Scenario, initial_envelope, is_file_reference, resolve_file
 from .compare import controller_variant
 
 SEED = 0
-SPREAD = {"attitude": 0.05, "rate": 0.05}  # std of the perturbation of each MRP and body rate [rad/s]
+SPREAD = {"attitude": 0.05, "rate": 0.05}  # std of the perturbation of each MRP and body rate at t = 0 [rad/s]
+LATE_SPREAD = 0.05  # std of the perturbation at later instants, as a fraction of min rho(t)
 NUDGE = 0.05  # added to each MRP component and body rate of the agent that moves in the locality check
-T_PROBE = 0.0
+WARMUP = 5  # control periods a controller runs on a later instant's state before it is checked there
+STATUS = ("PASS", "FAIL", "NOT RUN")
 # The default task: the paper's scenario 2 (scenarios/scenario2_1khz.yaml), whose directed ring leaves every
 # agent with agents it cannot hear from within two exchange rounds.
 DEFAULT_SCENARIO: dict[str, Any] = {
@@ -64,22 +88,32 @@ DEFAULT_SCENARIO: dict[str, Any] = {
 
 @dataclass(frozen=True)
 class Check:
-    """The result of one check; ``details`` holds its figures for programs (tests) to read."""
+    """The result of one check (``status``: PASS, FAIL or NOT RUN); ``details`` holds its figures for
+    programs (tests) to read."""
 
     name: str
-    passed: bool
+    status: str
     message: str
     details: Mapping[str, Any] = field(default_factory=dict)
 
+    @property
+    def passed(self) -> bool:
+        return self.status == "PASS"
+
     def line(self) -> str:
-        return f"{'PASS' if self.passed else 'FAIL'} {self.name}: {self.message}"
+        return f"{self.status} {self.name}: {self.message}"
+
+
+class NotRun(Exception):
+    """A check that cannot run, and why (not a failure of the controller)."""
 
 
 # --- the task -------------------------------------------------------------------------------------
 def contract_scenario(type_name: str, raw: Mapping[str, Any] | None = None,
                       source_dir: Path | None = None) -> Scenario:
     """The scenario ``raw`` (default DEFAULT_SCENARIO) run by controller ``type_name`` (a file path relative
-    to the working directory): its gains and options where it names that type, else the type's defaults."""
+    to the working directory): its gains and options where it names that type, else the type's defaults
+    (the rule of ``--set controller.type``, compare and sweep --controllers)."""
     if is_file_reference(type_name):
         type_name = resolve_file(type_name, None)
     return scenario_from_dict(controller_variant(copy.deepcopy(dict(raw or DEFAULT_SCENARIO)), type_name), source_dir)
@@ -93,60 +127,91 @@ def perturbed(scn: Scenario, seed: int = SEED) -> Scenario:
     return dataclasses.replace(scn, x_init=x, omega_init=omega)
 
 
-def reachable(graph: Graph, rounds: int) -> Array:
-    """(N, N) bool: [i, m] where agent m's broadcasts can reach agent i within ``rounds`` exchange rounds
-    (m = i included)."""
-    step = np.eye(graph.n, dtype=int)
-    step[graph.dst, graph.src] = 1
-    reach = np.eye(graph.n, dtype=int)
-    for _ in range(rounds):
-        reach = np.minimum(reach @ step, 1)
-    return reach > 0
-
-
-def same_bits(a: Array, b: Array) -> Array:
-    """Per row (agent), whether two float arrays are bit-identical (NaN included; no row is if the shapes
-    differ)."""
-    a, b = np.ascontiguousarray(a, dtype=float), np.ascontiguousarray(b, dtype=float)
-    if a.shape != b.shape:
-        return np.zeros(len(a), dtype=bool)
-    return np.all((a.view(np.int64) == b.view(np.int64)).reshape(len(a), -1), axis=1)
-
-
 def agents(rows: Array) -> str:
     """Agent numbers (1-based) of the True rows, comma-separated."""
     return ", ".join(str(i + 1) for i in np.flatnonzero(rows))
 
 
+@dataclass(frozen=True)
+class Point:
+    """One probed instant: time, the measurement every period there receives, and the warm-up periods a
+    controller runs on it first."""
+
+    t: float
+    meas: Measurement
+    warmup: int
+
+
+def probe_times(scn: Scenario) -> tuple[float, ...]:
+    """The instants probed: t = 0, the middle and the end of the duration (whole control periods)."""
+    dt = scn.control_period
+    return tuple(dict.fromkeys(round(f * scn.duration / dt) * dt for f in (0.0, 0.5, 1.0)))
+
+
+def probe_points(scn: Scenario, seed: int = SEED) -> list[Point]:
+    """The instants and states the checks run on: ``scn``'s (perturbed) initial state at t = 0, then at
+    each later instant the formation's place x0(t) - c_i moving with the leader, perturbed by LATE_SPREAD of
+    the envelope there."""
+    rng = np.random.default_rng([seed, 1])
+    env, c = initial_envelope(scn), scn.graph.formation_offsets()
+    points = []
+    for t in probe_times(scn):
+        if t == 0.0:
+            x, omega = scn.x_init, scn.omega_init
+        else:
+            x0, x0_dot, _ = scn.leader.evaluate(t)
+            spread = LATE_SPREAD * float(np.min(env.rho(t)))
+            x = x0[None, :] - c + spread * rng.normal(size=c.shape)
+            x_dot = np.broadcast_to(x0_dot, c.shape) + spread * rng.normal(size=c.shape)
+            omega = np.einsum("nij,nj->ni", Z_inv(x), x_dot)
+        meas = Sensors(x).read(mrp_to_quat(x), np.ascontiguousarray(omega, dtype=float))
+        points.append(Point(float(t), meas, 0 if t == 0.0 else WARMUP))
+    return points
+
+
 class Probe:
-    """Fresh instances of one controller probed on one state, the first period kept."""
+    """Fresh instances of one controller probed at each point, their periods kept."""
 
-    def __init__(self, scn: Scenario, cls: type[Controller], setup: ControllerSetup) -> None:
+    def __init__(self, scn: Scenario, cls: type[Declared], setup: ControllerSetup, seed: int = SEED) -> None:
         self.scn, self.cls, self.setup = scn, cls, setup
-        self.quat, self.omega = mrp_to_quat(scn.x_init), np.array(scn.omega_init, dtype=float)
+        self.points = probe_points(scn, seed)
+        self.sees = np.asarray(setup.leader_access, dtype=bool)
 
-    def fresh(self, quat: Array | None = None, omega: Array | None = None) -> Period:
-        """One period of a new instance on the state (or on ``quat``/``omega``)."""
-        return self.period(build(self.cls, self.setup), quat, omega)
+    def leader(self, t: float) -> LeaderView:
+        return leader_view(self.sees, np.concatenate(self.scn.leader.evaluate(t)))
 
-    def period(self, controller: Controller, quat: Array | None = None, omega: Array | None = None) -> Period:
-        return probe_period(controller, self.scn, self.quat if quat is None else quat,
-                            self.omega if omega is None else omega, T_PROBE)
+    def period(self, controller: Controller, point: Point, meas: Measurement | None = None,
+               t: float | None = None) -> Period:
+        t = point.t if t is None else t
+        return period_of(controller, self.cls, self.scn.graph, self.cls.rounds, point.meas if meas is None else meas,
+                         self.leader(t), t, self.scn.controller.type)
+
+    def warmed(self, point: Point) -> Controller:
+        """A new instance that has run the point's warm-up periods (its state carried into the point)."""
+        controller = build(self.cls, self.setup)
+        dt = self.scn.control_period
+        for w in range(point.warmup, 0, -1):
+            self.period(controller, point, t=point.t - w * dt)
+        return controller
+
+    def fresh(self, point: Point) -> Period:
+        """The point's period of a new, warmed-up instance."""
+        return self.period(self.warmed(point), point)
 
     @cached_property
-    def first(self) -> Period:
-        return self.fresh()
+    def first(self) -> list[Period]:
+        return [self.fresh(p) for p in self.points]
 
     @cached_property
-    def second(self) -> Period:
-        return self.fresh()
+    def second(self) -> list[Period]:
+        return [self.fresh(p) for p in self.points]
 
-    def moved(self, m: int) -> tuple[Array, Array]:
-        """The state with agent m's MRP and body rate nudged (the other rows bit-identical)."""
-        quat, omega = self.quat.copy(), self.omega.copy()
-        quat[m] = mrp_to_quat(self.scn.x_init[m] + NUDGE)
-        omega[m] += NUDGE
-        return quat, omega
+    def at(self, k: int) -> str:
+        return f"at t = {self.points[k].t:g} s: "
+
+    @property
+    def times(self) -> str:
+        return ", ".join(f"{p.t:g}" for p in self.points) + " s"
 
 
 # --- the checks -----------------------------------------------------------------------------------
@@ -156,90 +221,97 @@ def _outputs(period: Period) -> list[tuple[str, Array]]:
 
 
 def check_shapes(p: Probe) -> Check:
-    period, n = p.first, p.scn.n
+    n, widths = p.scn.n, {**DIAGNOSTICS, **p.cls.diagnostics}
+    for k, period in enumerate(p.first):
+        diag = period.command.diagnostics
+        if not isinstance(diag, Mapping):
+            return Check("shapes", "FAIL", f"{p.at(k)}Command.diagnostics is {type(diag).__name__}, not a mapping "
+                         "of name -> array")
+        undeclared = sorted(set(diag) - set(widths))
+        if undeclared:  # run refuses it: so does the check
+            return Check("shapes", "FAIL", p.at(k) + undeclared_message(p.scn.controller.type, undeclared))
+        bad = [f"diagnostic '{key}' has shape {list(np.shape(diag[key]))}, expected [{n}, {widths[key]}]"
+               for key in diag if np.size(diag[key]) != n * widths[key]]
+        if bad:
+            return Check("shapes", "FAIL", p.at(k) + "; ".join(bad))
+    first = p.first[0]
     sent = "; ".join(f"round {r}: " + (", ".join(f"{k} {tuple(v.shape)}" for k, v in s.items()) or "nothing")
-                     for r, s in enumerate(period.broadcasts)) or "none"
-    diag = period.command.diagnostics
-    if not isinstance(diag, Mapping):
-        return Check("shapes", False, f"Command.diagnostics is {type(diag).__name__}, not a mapping of name -> array")
-    widths = {**DIAGNOSTICS, **getattr(p.cls, "diagnostics", {})}
-    bad, ok = [], []
-    for key in (k for k in widths if k in diag):
-        try:
-            np.asarray(diag[key], dtype=float).reshape(n, widths[key])
-            ok.append(f"{key} ({n}, {widths[key]})")
-        except (TypeError, ValueError):
-            bad.append(f"diagnostic '{key}' has shape {list(np.shape(diag[key]))}, expected [{n}, {widths[key]}]")
-    if bad:
-        return Check("shapes", False, "; ".join(bad))
-    extra = [k for k in diag if k not in widths]
-    note = f"; not declared, so not logged: {', '.join(extra)}" if extra else ""
-    return Check("shapes", True, f"Command with u_B ({n}, 3); broadcasts {sent}; diagnostics "
-                 f"{', '.join(ok) or 'none'}{note}")
+                     for r, s in enumerate(first.broadcasts)) or "none"
+    given = [f"{key} ({n}, {widths[key]})" for key in widths if key in first.command.diagnostics]
+    return Check("shapes", "PASS", f"Command with u_B ({n}, 3); broadcasts {sent}; diagnostics "
+                 f"{', '.join(given) or 'none'}; at t = {p.times}")
 
 
 def check_finite(p: Probe) -> Check:
-    bad = [f"{name} of agent(s) {agents(~np.isfinite(v).reshape(len(v), -1).all(axis=1))}"
-           for name, v in _outputs(p.first) if not np.isfinite(v).all()]
-    if bad:
-        return Check("finite", False, "not finite: " + "; ".join(bad))
-    return Check("finite", True, f"u_B and every broadcast finite at t = {T_PROBE:g} s")
+    for k, period in enumerate(p.first):
+        bad = [(name, ~np.isfinite(v).reshape(len(v), -1).all(axis=1)) for name, v in _outputs(period)
+               if not np.isfinite(v).all()]
+        if bad:
+            text = "; ".join(f"{name} of agent(s) {agents(rows)}" for name, rows in bad)
+            rows = np.flatnonzero(np.any([r for _, r in bad], axis=0))
+            note = no_leader_note(p.sees, rows, p.scn.controller.leader_access)
+            return Check("finite", "FAIL", f"{p.at(k)}not finite: {text}{note}")
+    return Check("finite", "PASS", f"u_B and every broadcast finite at t = {p.times}")
 
 
 def check_determinism(p: Probe) -> Check:
-    first, second = dict(_outputs(p.first)), dict(_outputs(p.second))
-    if list(first) != list(second):
-        return Check("determinism", False, f"two fresh instances given the same inputs broadcast different fields: "
-                     f"{list(first)[1:]} and {list(second)[1:]}")
-    differ = [f"{name} of agent(s) {agents(~same_bits(a, second[name]))}" for name, a in first.items()
-              if not same_bits(a, second[name]).all()]
-    if differ:
-        return Check("determinism", False, "two fresh instances given the same inputs differ: " + "; ".join(differ))
-    return Check("determinism", True, "two fresh instances given the same inputs give bit-identical u_B and "
-                 "broadcasts")
+    for k, (a, b) in enumerate(zip(p.first, p.second, strict=True)):
+        first, second = dict(_outputs(a)), dict(_outputs(b))
+        if list(first) != list(second):
+            return Check("determinism", "FAIL", f"{p.at(k)}two fresh instances given the same inputs broadcast "
+                         f"different fields: {list(first)[1:]} and {list(second)[1:]}")
+        differ = [f"{name} of agent(s) {agents(~same_bits(v, second[name]))}" for name, v in first.items()
+                  if not same_bits(v, second[name]).all()]
+        if differ:
+            return Check("determinism", "FAIL", f"{p.at(k)}two fresh instances given the same inputs differ: "
+                         + "; ".join(differ))
+    return Check("determinism", "PASS", "two fresh instances given the same inputs give bit-identical u_B and "
+                 f"broadcasts at t = {p.times}")
 
 
 def check_locality(p: Probe) -> Check:
     graph, n, rounds = p.scn.graph, p.scn.n, p.cls.rounds
-    reach = reachable(graph, rounds)
     span = "an in-neighbour of" if rounds == 1 else f"within {rounds} exchange rounds of"
-    if reach.all():
-        return Check("locality", False, f"not checked: on this graph ({n} agents) every agent reaches every other "
-                     f"within {rounds} exchange round(s); give a sparser --scenario (the default, a directed ring, "
-                     "has far agents)")
-    if not same_bits(p.first.u_B, p.second.u_B).all():
-        return Check("locality", False, "not checked: two fresh instances disagree on the same state (see "
-                     "determinism)")
+    if reachable(graph, rounds).all():
+        raise NotRun(f"on this graph ({n} agents) every agent reaches every other within {rounds} exchange "
+                     "round(s); give a sparser --scenario (the default, a directed ring, has far agents)")
+    if not all(same_bits(a.u_B, b.u_B).all() for a, b in zip(p.first, p.second, strict=True)):
+        raise NotRun("two fresh instances disagree on the same state (see determinism)")
     hears = np.zeros((n, n), dtype=bool)
     hears[graph.dst, graph.src] = True
-    changed = np.stack([~same_bits(p.fresh(*p.moved(m)).u_B, p.first.u_B) for m in range(n)], axis=1)  # [i, m]
-    leaks = changed & ~reach
     listens = hears.any(axis=1)
-    felt = (changed & hears).any(axis=1)
-    details = {"pairs": int((~reach).sum()), "leaks": int(leaks.sum()), "in_neighbour_felt": int(felt.sum()),
-               "agents_with_in_neighbours": int(listens.sum())}
+    pairs, felt = 0, None
+    for k, point in enumerate(p.points):
+        found = locality(lambda point=point: p.warmed(point), p.cls, graph, rounds, point.meas,
+                         p.leader(point.t), point.t, p.scn.control_period, p.scn.controller.type, NUDGE)
+        if found.skipped:
+            raise NotRun(f"{p.at(k)}{found.skipped}")
+        felt = found.felt if felt is None else felt
+        details = {"pairs": pairs + found.pairs, "leaks": len(found.leaks), "in_neighbour_felt": int(felt.sum()),
+                   "agents_with_in_neighbours": int(listens.sum())}
+        if found.leaks:
+            return Check("locality", "FAIL", f"{p.at(k)}{leak_text(found, rounds)}", details)
+        pairs += found.pairs
     info = (f"perturbing an in-neighbour changed the command of {details['in_neighbour_felt']} of the "
             f"{details['agents_with_in_neighbours']} agents that have one (information)")
-    if leaks.any():
-        i, m = np.argwhere(leaks)[0]
-        more = f" (and {details['leaks'] - 1} more such pair(s))" if details["leaks"] > 1 else ""
-        return Check("locality", False, f"agent {i + 1}'s command changed when agent {m + 1} (not {span} agent "
-                     f"{i + 1}) moved{more}; {info}", details)
-    return Check("locality", True, f"u_B,i bit-identical whenever an agent not {span} agent i moves "
-                 f"({details['pairs']} pairs on {n} agents); {info}", details)
+    how = " (a per-agent law: local by construction, and probed)" if issubclass(p.cls, AgentController) else ""
+    return Check("locality", "PASS", f"u_B,i bit-identical whenever an agent moved that cannot reach agent i in the "
+                 f"time since (not {span} agent i, then {rounds} more exchange round(s) a period, for "
+                 f"{PROBE_PERIODS} periods) at t = {p.times}: {pairs} cases on {n} agents{how}; {info}", details)
 
 
 def check_reset(p: Probe) -> Check:
     controller = build(p.cls, p.setup)
-    first = p.period(controller)
+    point = p.points[0]
+    first = p.period(controller, point)
     if not callable(getattr(controller, "reset", None)):
-        return Check("reset", False, "no reset(): the controller cannot be restored to the state it was built with")
+        return Check("reset", "FAIL", "no reset(): the controller cannot be restored to the state it was built with")
     guarded("reset", p.cls, controller.reset)
-    again = p.period(controller)
+    again = p.period(controller, point)
     if not same_bits(first.u_B, again.u_B).all():
-        return Check("reset", False, "after one period and reset(), the same period's u_B differs for agent(s) "
+        return Check("reset", "FAIL", "after one period and reset(), the same period's u_B differs for agent(s) "
                      f"{agents(~same_bits(first.u_B, again.u_B))}")
-    return Check("reset", True, "after one period and reset(), the same period gives a bit-identical command")
+    return Check("reset", "PASS", "after one period and reset(), the same period gives a bit-identical command")
 
 
 CHECKS: dict[str, Callable[[Probe], Check]] = {"shapes": check_shapes, "finite": check_finite,
@@ -248,26 +320,38 @@ CHECKS: dict[str, Callable[[Probe], Check]] = {"shapes": check_shapes, "finite":
 
 
 def check_contract(scn: Scenario, seed: int = SEED) -> list[Check]:
-    """Every check of CHECKS on ``scn``'s controller at its initial state perturbed by ``seed``. An exception
-    in the controller fails the check it happened in, naming the phase and the controller's own line; a
-    scenario or controller section that cannot be used raises (bad input)."""
+    """Every check of CHECKS on ``scn``'s controller at the probe points of its initial state perturbed by
+    ``seed``. An exception in the controller fails the check it first happened in, naming the phase and
+    the controller's own line; a later check stopped by the same failure is NOT RUN; a scenario or
+    controller section that cannot be used raises (bad input)."""
     state = perturbed(scn, seed)
     cls, setup = controller_class(state.controller), controller_setup(state)
-    probe = Probe(state, cls, setup)
-    results = []
+    probe = Probe(state, cls, setup, seed)
+    results: list[Check] = []
+    failed: dict[str, str] = {}  # a failure's text -> the check it was printed under
     for name, check in CHECKS.items():
         try:
             results.append(check(probe))
+        except NotRun as why:
+            results.append(Check(name, "NOT RUN", str(why)))
         except ControllerError as exc:
-            results.append(Check(name, False, str(exc)))
+            text = str(exc)
+            if text in failed:
+                results.append(Check(name, "NOT RUN", f"stopped by the failure under {failed[text]}"))
+            else:
+                failed[text] = name
+                results.append(Check(name, "FAIL", text))
     return results
 
 
 def state_line(scn: Scenario, seed: int) -> str:
     """What the checks run on, for the report's head."""
-    return (f"state: {scn.name}'s initial state ({scn.n} agents) plus a seeded perturbation (seed {seed}, std "
-            f"{SPREAD['attitude']:g} per MRP component, {SPREAD['rate']:g} rad/s per body rate); leader at "
-            f"t = {T_PROBE:g} s, NaN in the rows of agents without access; no noise, delay or link loss")
+    later = [f"{t:g}" for t in probe_times(scn)[1:]]
+    then = (f"; at t = {', '.join(later)} s: the formation's place x0(t) - c_i plus a perturbation of std "
+            f"{LATE_SPREAD:g} rho(t), after {WARMUP} periods there carrying the controller's state") if later else ""
+    return (f"states: at t = 0 s: {scn.name}'s initial state ({scn.n} agents) plus a seeded perturbation (seed "
+            f"{seed}, std {SPREAD['attitude']:g} per MRP component, {SPREAD['rate']:g} rad/s per body rate){then}; "
+            "leader NaN in the rows of agents without access; no noise, delay or link loss")
 
 
 # --- command line ---------------------------------------------------------------------------------
@@ -278,7 +362,8 @@ def cmd_check_controller(args: argparse.Namespace) -> int:
         scn = contract_scenario(args.type, load_scenario(args.scenario).raw, args.scenario.resolve().parent)
     cls = controller_class(scn.controller)
     rounds = f"{cls.rounds} exchange round{'s' if cls.rounds != 1 else ''}"
-    print(f"checking {args.type} (class {cls.__qualname__}, backend {cls.backend}, {rounds}) on {scn.name}")
+    kind = "per-agent" if issubclass(cls, AgentController) else "vectorised"
+    print(f"checking {args.type} (class {cls.__qualname__}, {kind}, backend {cls.backend}, {rounds}) on {scn.name}")
     print(state_line(scn, args.seed))
     results = check_contract(scn, args.seed)
     for result in results:
@@ -288,11 +373,11 @@ def cmd_check_controller(args: argparse.Namespace) -> int:
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add ``ppc-mj check-controller``."""
-    p = sub.add_parser("check-controller", help="check a controller's contract: locality, shapes, finite output, "
-                       "determinism and reset() (exit 1 if a check fails)")
+    p = sub.add_parser("check-controller", help="check a controller's contract at several instants and states: "
+                       "locality, shapes, finite output, determinism and reset() (exit 1 unless every check passes)")
     p.add_argument("type", metavar="TYPE", help="a registered type (ppc, chung2009, smc), path/to/file.py:Class, "
                    "package.module:Class or an entry-point name")
     p.add_argument("--scenario", type=Path, help="scenario YAML file whose task (graph, spacecraft, leader) the "
                    "checks use (default: the paper's scenario 2, a directed ring of six)")
-    p.add_argument("--seed", type=int, default=SEED, help=f"seed of the state's perturbation (default {SEED})")
+    p.add_argument("--seed", type=int, default=SEED, help=f"seed of the states' perturbations (default {SEED})")
     p.set_defaults(func=cmd_check_controller)

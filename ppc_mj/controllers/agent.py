@@ -1,0 +1,238 @@
+"""One agent's law: the per-agent controller interface, local by construction, and the adapter that makes N
+of them the vectorised ``Controller`` the loop drives.
+
+A user writes ``AgentController.command`` for one agent. The testbed builds one instance per agent, each
+from that agent's own ``AgentSetup`` (its in-edges with their weights and offsets, c_i, a_i0, its leader
+access, its initial estimate row and its envelope rows), and calls each with that agent's own measurement,
+the inbox rows of its in-edges and its leader view (None where the scenario grants it none). Each array is
+the agent's own read-only copy; nothing it is given holds another agent's state, so no convention or check
+is needed for the law to be distributed. The shapes are one agent's:
+
+    meas.x, meas.x_dot, meas.omega_B      (3,)
+    inbox.weight, inbox.age               (D,)   D = the agent's in-degree, rows in ``setup.neighbors`` order
+    inbox["x"], ...                       (D, k)
+    leader.x0, leader.x0_dot, leader.x0_ddot   (3,), or leader None
+    broadcast returns {name: (k,)}, command returns Command(u_B (3,), {name: (width,)})
+
+``AgentGroup`` (built by ``controllers.instantiate``) cuts the views from the loop's arrays and stacks what
+the agents return; it is picklable whenever the agent class and its state are.
+"""
+
+from __future__ import annotations
+
+import copy
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..errors import ControllerError, PPCError
+from ..maths.attitude import Array
+from ..maths.envelope import Envelope
+from ..maths.formation import neighbourhood_error_into
+from ..maths.model import AttitudeModel
+from .base import (
+    NOMINAL_THETA,
+    Command,
+    Controller,
+    ControllerSetup,
+    Declared,
+    Inbox,
+    LeaderView,
+    Measurement,
+    read_only,
+)
+
+AGENT_ATTRIBUTE = "__ppc_agent__"  # set on an exception raised by agent i's code: the loop's message names it
+
+
+@dataclass(frozen=True)
+class AgentSetup:
+    """What one agent's controller is built from: its slice of the scenario, read-only. ``model`` is the
+    spacecraft's structure (Pinocchio-backed) with a nominal inertia, the agent's own instance."""
+
+    agent: int  # this agent's row, 0-based (agent ``agent + 1`` of the scenario file)
+    n: int  # agents in the formation
+    neighbors: Array  # (D,) int: the agents it hears from (0-based), in the order of its inbox rows
+    weights: Array  # (D,) a_ij of its in-edges as the graph writes them (a down link's inbox weight is 0)
+    offsets: Array  # (D, 3) c_ij of its in-edges
+    a0: float  # a_i0: 1 where the graph gives it the leader
+    offset0: Array  # (3,) c_i0
+    c: Array  # (3,) c_i of eq. (5): its place in the formation is x0 - c_i
+    leader_access: bool  # whether the scenario grants it the leader (its ``leader`` argument is None if not)
+    control_period: float  # [s]
+    gains: Any  # the controller type's Gains dataclass
+    options: Mapping[str, Any]
+    model: AttitudeModel
+    theta_hat0: Array  # (Q,) its initial estimate, THETA_NAMES order
+    envelope: Envelope  # its rows: rho0 (3,), rho_inf, decay; envelope.rho(t) is (3,)
+
+    def neighbourhood_error(self, meas: Measurement, inbox: Inbox,
+                            leader: LeaderView | None) -> tuple[Array, Array]:
+        """Eq. (3) e_i = sum_j a_ij (x_i - x_j + c_ij) + a_i0 (x_i - x0 + c_i0) and its rate, (3,) each, from
+        this agent's measurement, its inbox's x and x_dot rows (the default broadcast) and its leader view
+        (read only where a_i0 > 0)."""
+        d = len(self.neighbors)
+        nan = np.full((1, 3), np.nan)
+        x0 = nan if leader is None else np.array(leader.x0, dtype=float).reshape(1, 3)
+        x0_dot = nan if leader is None else np.array(leader.x0_dot, dtype=float).reshape(1, 3)
+        e, e_dot = np.empty((1, 3)), np.empty((1, 3))
+        neighbourhood_error_into(_row(meas.x), _row(meas.x_dot), _rows(inbox["x"], d), _rows(inbox["x_dot"], d),
+                                 np.array(inbox.weight, dtype=float), np.array([0, d], dtype=np.int64),
+                                 _rows(self.offsets, d), np.array([self.a0]), _row(self.offset0), x0, x0_dot, e,
+                                 e_dot)
+        return e[0], e_dot[0]
+
+
+def _row(a: Array) -> Array:
+    return np.array(a, dtype=float).reshape(1, 3)
+
+
+def _rows(a: Array, d: int) -> Array:
+    return np.array(a, dtype=float).reshape(d, 3)
+
+
+class AgentController(Declared, ABC):
+    """Base class of one agent's law; subclass it, set the class attributes (as for ``Controller``: ``Gains``,
+    ``options``, ``diagnostics``, ``rounds``, ...) and define ``command`` (and ``broadcast`` if the agent
+    sends more than its attitude and rate). ``self.setup`` is the agent's ``AgentSetup``."""
+
+    def __init__(self, setup: AgentSetup) -> None:
+        self.setup = setup
+
+    def broadcast(self, round: int, t: float, meas: Measurement, inbox: Inbox,
+                  leader: LeaderView | None) -> Mapping[str, Array]:
+        """What the agent sends its out-neighbours in exchange round ``round``: by default its x and x_dot."""
+        return {"x": meas.x, "x_dot": meas.x_dot}
+
+    @abstractmethod
+    def command(self, t: float, meas: Measurement, inbox: Inbox, leader: LeaderView | None) -> Command:
+        """The agent's body torque u_B (3,) for this period, with optional diagnostics {name: (width,)}."""
+
+
+def agent_setups(setup: ControllerSetup) -> list[AgentSetup]:
+    """Each agent's own slice of a controller setup (copies: no two agents share an array or a model)."""
+    g, env = setup.graph, setup.envelope
+    c = g.formation_offsets()
+    theta = np.asarray(setup.theta_hat0, dtype=float).reshape(setup.n, -1)
+    out = []
+    for i in range(setup.n):
+        a, b = int(g.ptr[i]), int(g.ptr[i + 1])
+        out.append(AgentSetup(i, setup.n, read_only(g.src[a:b], np.int64), read_only(np.ones(b - a)),
+                              read_only(g.offsets[a:b], float), float(g.a0[i]), read_only(g.offsets0[i], float),
+                              read_only(c[i]), bool(setup.leader_access[i]), setup.control_period,
+                              copy.deepcopy(setup.gains), dict(setup.options), AttitudeModel(NOMINAL_THETA),
+                              read_only(theta[i]), Envelope(read_only(env.rho0[i], float), env.rho_inf, env.decay)))
+    return out
+
+
+def _agent_call(i: int, call: Any, *args: Any) -> Any:
+    """Agent i's ``call(*args)``; an exception from the user's code is marked with the agent's row."""
+    try:
+        return call(*args)
+    except PPCError:
+        raise
+    except Exception as exc:
+        setattr(exc, AGENT_ATTRIBUTE, i)
+        raise
+
+
+def _stacked(values: list[Any], what: str, label: str, shape: tuple[int, ...] | None = None) -> Array:
+    """One row per agent from each agent's array (a number is one value); a ControllerError names the first
+    agent whose value has another shape than agent 1's (or than ``shape``)."""
+    rows = []
+    for i, v in enumerate(values):
+        try:
+            a = np.atleast_1d(np.asarray(v, dtype=float))
+        except (TypeError, ValueError) as exc:
+            raise ControllerError(f"controller.type '{label}': {what} of agent {i + 1} is not an array of numbers "
+                                  f"({exc})") from None
+        want = shape if shape is not None else (rows[0].shape if rows else None)
+        if a.ndim != 1 or (want is not None and a.shape != want):
+            expected = list(want) if want is not None else "[k]"
+            raise ControllerError(f"controller.type '{label}': {what} of agent {i + 1} has shape {list(a.shape)}, "
+                                  f"expected {expected} (one agent's values; every agent gives the same width)")
+        rows.append(a)
+    return np.stack(rows)
+
+
+class AgentGroup(Controller):
+    """N ``AgentController`` instances of one class as the vectorised ``Controller`` the loop drives: every
+    period each agent is called with its own views, cut here, and what they return is stacked (agent i's
+    row). The loop reads the declarations (gains, rounds, diagnostics, leader access) from ``agent_class``."""
+
+    def __init__(self, agent_class: type[AgentController], setup: ControllerSetup, label: str = "") -> None:
+        """``label``: the controller as messages name it (default: module:Class)."""
+        super().__init__(setup)
+        self.agent_class = agent_class
+        self.label = label or f"{agent_class.__module__}:{agent_class.__qualname__}"
+        self.agents = [agent_class(s) for s in agent_setups(setup)]
+        self.ptr = np.asarray(setup.graph.ptr, dtype=np.int64)
+        self._views: tuple[Any, list[Measurement], list[LeaderView | None]] | None = None
+
+    def reset(self) -> None:
+        """Every agent restored to the state it was built with."""
+        for i, agent in enumerate(self.agents):
+            _agent_call(i, agent.reset)
+        self._views = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {**self.__dict__, "_views": None}  # a period's views are rebuilt from its own arguments
+
+    def _own(self, meas: Measurement, leader: LeaderView) -> tuple[list[Measurement], list[LeaderView | None]]:
+        """Each agent's measurement and leader view this period (cut once per period, on first use)."""
+        if self._views is None or self._views[0] is not meas:
+            own = [Measurement(*(read_only(a[i], float) for a in (meas.x, meas.x_dot, meas.omega_B)))
+                   for i in range(self.setup.n)]
+            sees = np.asarray(leader.sees, dtype=bool)
+            lead = [LeaderView(read_only(leader.x0[i], float), read_only(leader.x0_dot[i], float),
+                               read_only(leader.x0_ddot[i], float), read_only(True)) if sees[i] else None
+                    for i in range(self.setup.n)]
+            self._views = (meas, own, lead)
+        return self._views[1], self._views[2]
+
+    def _inbox(self, inbox: Inbox, i: int) -> Inbox:
+        """Agent i's rows of the inbox: those of the edges into it."""
+        a, b = self.ptr[i], self.ptr[i + 1]
+        age = None if inbox.age is None else read_only(inbox.age[a:b], float)
+        return Inbox(read_only(inbox.weight[a:b], float), {k: read_only(v[a:b]) for k, v in inbox.fields.items()},
+                     age)
+
+    def broadcast(self, round: int, t: float, meas: Measurement, inbox: Inbox,
+                  leader: LeaderView) -> Mapping[str, Array]:
+        """Every agent's broadcast of round ``round``, one row each."""
+        own, lead = self._own(meas, leader)
+        sent = [_agent_call(i, agent.broadcast, round, t, own[i], self._inbox(inbox, i), lead[i])
+                for i, agent in enumerate(self.agents)]
+        for i, s in enumerate(sent):
+            if not isinstance(s, Mapping):
+                raise ControllerError(f"controller.type '{self.label}': broadcast round {round} of agent {i + 1} "
+                                      f"returned {type(s).__name__}, not a mapping of name -> (k,) array")
+            if list(s) != list(sent[0]):
+                raise ControllerError(f"controller.type '{self.label}': broadcast round {round} of agent {i + 1} "
+                                      f"sent {list(s)}, agent 1 {list(sent[0])}; every agent sends the same fields")
+        return {key: _stacked([s[key] for s in sent], f"broadcast round {round} key '{key}'", self.label)
+                for key in sent[0]}
+
+    def command(self, t: float, meas: Measurement, inbox: Inbox, leader: LeaderView) -> Command:
+        """Every agent's command, their torques one row each; a diagnostic an agent leaves out is NaN in its
+        row."""
+        own, lead = self._own(meas, leader)
+        cmds = [_agent_call(i, agent.command, t, own[i], self._inbox(inbox, i), lead[i])
+                for i, agent in enumerate(self.agents)]
+        for i, cmd in enumerate(cmds):
+            if not isinstance(cmd, Command):
+                raise ControllerError(f"controller.type '{self.label}': command() of agent {i + 1} returned "
+                                      f"{type(cmd).__name__}, not a ppc_mj.Command")
+        u_B = _stacked([cmd.u_B for cmd in cmds], "Command.u_B", self.label, (3,))
+        names = list(dict.fromkeys(k for cmd in cmds for k in cmd.diagnostics))
+        diagnostics = {}
+        for name in names:
+            given = [np.atleast_1d(np.asarray(cmd.diagnostics[name], dtype=float)) for cmd in cmds
+                     if name in cmd.diagnostics]
+            width = given[0].shape
+            diagnostics[name] = _stacked([cmd.diagnostics.get(name, np.full(width, np.nan)) for cmd in cmds],
+                                         f"diagnostic '{name}'", self.label, width)
+        return Command(u_B, diagnostics)
