@@ -10,9 +10,10 @@ from conftest import PAPER_THETA, paper_raw
 from test_ppc_fast import GRAPHS, _fast_xi, _pair
 
 from ppc_mj.api import scenario_from_dict
+from ppc_mj.controllers import build_controller
 from ppc_mj.controllers.ppc_fast import FastPPCController
 from ppc_mj.loop.compiled import CompiledPeriod
-from ppc_mj.loop.layout import NONFINITE, OK
+from ppc_mj.loop.layout import LOOP, NONFINITE, OK
 from ppc_mj.loop.log import Log
 from ppc_mj.loop.referee import Referee
 from ppc_mj.maths.leader import Cone
@@ -72,3 +73,36 @@ def test_native_callback_allocates_nothing_and_holds_the_torque():
     # The referee judges the same true state the law measures (no noise): the same max |xi| to round-off.
     assert referee.figures()["max_abs_xi"] == xi_max.max()
     assert np.all(u_max[1:] != u_max[:-1])  # a new torque every period
+
+
+def test_a_down_link_delivers_nothing_on_the_compiled_path():
+    """Under link loss the native period's inbox row of the down edge keeps the broadcast delivered last (its
+    age counting the periods since), and the edge delivers the sender's broadcast again once it is up."""
+    raw = paper_raw(2, {"controller.backend": "fast", "timestep": 0.001, "integrator": "Euler",
+                        "faults.link_loss": [{"start": 0.003, "end": 0.006, "links": ["2,1"]}]})
+    scn = scenario_from_dict(raw)
+    ctrl = build_controller(scn)
+    n, graph, dt = scn.n, scn.graph, scn.control_period
+    plant = Plant.build(n, PAPER_THETA, timestep=dt, integrator="Euler")
+    plant.set_attitude(scn.x_init, scn.omega_init)
+    log, imp = Log.allocate(10, n), Impairments(scn.faults, graph, n, dt, 0)
+    period = CompiledPeriod(ctrl, plant, graph, scn.x_init, graph.a0 > 0, dt, imp, log, 1,
+                            Referee(graph, ctrl.setup.envelope, scn.x_init))
+    t = np.arange(9) * dt
+    imp.chunk(t)
+    period.load_chunk(0, np.concatenate(scn.leader.evaluate(t), axis=1))
+    k, bw, ne = int(graph.ptr[1]), ctrl.broadcast_width, len(graph.src)  # agent 2's edge from agent 1
+    rows, ages, sent = [], [], []
+    with period.installed():
+        for _ in range(9):
+            plant.step(1)
+            rows.append(LOOP.view(period.L, "inbox", (ne, bw))[k].copy())
+            ages.append(LOOP.view(period.L, "age", ne).copy())
+            sent.append(LOOP.view(period.L, "send", (n, bw))[0].copy())
+    assert period.sync()[0] == OK
+    rows, ages = np.array(rows), np.array(ages)
+    for j in range(9):
+        down = 3 <= j < 6
+        np.testing.assert_array_equal(rows[j], sent[2] if down else sent[j])
+        assert ages[j, k] == (j - 2 if down else 0) and np.all(np.delete(ages[j], k) == 0)
+    assert not np.array_equal(sent[2], sent[3])  # what it would have delivered did change

@@ -75,23 +75,21 @@ class AgentSetup:
         this agent's measurement, its inbox's x and x_dot rows (the default broadcast) and its leader view
         (read only where a_i0 > 0)."""
         d = len(self.neighbors)
-        nan = np.full((1, 3), np.nan)
-        x0 = nan if leader is None else np.array(leader.x0, dtype=float).reshape(1, 3)
-        x0_dot = nan if leader is None else np.array(leader.x0_dot, dtype=float).reshape(1, 3)
+        x0, x0_dot = (_NO_LEADER, _NO_LEADER) if leader is None else (_rows(leader.x0, 1), _rows(leader.x0_dot, 1))
         e, e_dot = np.empty((1, 3)), np.empty((1, 3))
-        neighbourhood_error_into(_row(meas.x), _row(meas.x_dot), _rows(inbox["x"], d), _rows(inbox["x_dot"], d),
-                                 np.array(inbox.weight, dtype=float), np.array([0, d], dtype=np.int64),
-                                 _rows(self.offsets, d), np.array([self.a0]), _row(self.offset0), x0, x0_dot, e,
+        neighbourhood_error_into(_rows(meas.x, 1), _rows(meas.x_dot, 1), _rows(inbox["x"], d),
+                                 _rows(inbox["x_dot"], d), _rows(inbox.weight, d, ()), np.array([0, d]),
+                                 _rows(self.offsets, d), np.array([self.a0]), _rows(self.offset0, 1), x0, x0_dot, e,
                                  e_dot)
         return e[0], e_dot[0]
 
 
-def _row(a: Array) -> Array:
-    return np.array(a, dtype=float).reshape(1, 3)
+_NO_LEADER = np.full((1, 3), np.nan)
 
 
-def _rows(a: Array, d: int) -> Array:
-    return np.array(a, dtype=float).reshape(d, 3)
+def _rows(a: Array, d: int, width: tuple[int, ...] = (3,)) -> Array:
+    """``a`` as a writable contiguous float array of d rows (a copy: what the user gave is left as it is)."""
+    return np.array(a, dtype=float).reshape((d, *width))
 
 
 class AgentController(Declared, ABC):
@@ -142,6 +140,14 @@ def _agent_call(i: int, call: Any, *args: Any) -> Any:
 def _stacked(values: list[Any], what: str, label: str, shape: tuple[int, ...] | None = None) -> Array:
     """One row per agent from each agent's array (a number is one value); a ControllerError names the first
     agent whose value has another shape than agent 1's (or than ``shape``)."""
+    try:
+        out = np.array(values, dtype=float)
+        if out.ndim == 1:
+            out = out[:, None]
+        if out.ndim == 2 and (shape is None or out.shape[1:] == shape):
+            return out
+    except (TypeError, ValueError):
+        pass  # not one width for all: the loop below names the agent
     rows = []
     for i, v in enumerate(values):
         try:
@@ -182,29 +188,47 @@ class AgentGroup(Controller):
         return {**self.__dict__, "_views": None}  # a period's views are rebuilt from its own arguments
 
     def _own(self, meas: Measurement, leader: LeaderView) -> tuple[list[Measurement], list[LeaderView | None]]:
-        """Each agent's measurement and leader view this period (cut once per period, on first use)."""
+        """Each agent's measurement and leader view this period (cut once per period, on first use): views
+        of one read-only row of its own, so that nothing reachable from them is another agent's."""
         if self._views is None or self._views[0] is not meas:
-            own = [Measurement(*(read_only(a[i], float) for a in (meas.x, meas.x_dot, meas.omega_B)))
-                   for i in range(self.setup.n)]
+            rows = np.concatenate([meas.x, meas.x_dot, meas.omega_B, leader.x0, leader.x0_dot, leader.x0_ddot],
+                                  axis=1, dtype=float)
             sees = np.asarray(leader.sees, dtype=bool)
-            lead = [LeaderView(read_only(leader.x0[i], float), read_only(leader.x0_dot[i], float),
-                               read_only(leader.x0_ddot[i], float), read_only(True)) if sees[i] else None
-                    for i in range(self.setup.n)]
+            own, lead = [], []
+            for i in range(self.setup.n):
+                r = rows[i].copy()
+                r.flags.writeable = False
+                own.append(Measurement(r[0:3], r[3:6], r[6:9]))
+                lead.append(LeaderView(r[9:12], r[12:15], r[15:18], True) if sees[i] else None)
             self._views = (meas, own, lead)
         return self._views[1], self._views[2]
 
-    def _inbox(self, inbox: Inbox, i: int) -> Inbox:
-        """Agent i's rows of the inbox: those of the edges into it."""
-        a, b = self.ptr[i], self.ptr[i + 1]
-        age = None if inbox.age is None else read_only(inbox.age[a:b], float)
-        return Inbox(read_only(inbox.weight[a:b], float), {k: read_only(v[a:b]) for k, v in inbox.fields.items()},
-                     age)
+    def _inboxes(self, inbox: Inbox) -> list[Inbox]:
+        """Each agent's rows of the inbox (those of the edges into it), its weights, ages and fields as views
+        of one read-only buffer of its own."""
+        n_e = len(inbox.weight)
+        age = np.full(n_e, np.nan) if inbox.age is None else inbox.age
+        parts = [np.asarray(p, dtype=float).reshape(n_e, -1) for p in (inbox.weight, age, *inbox.fields.values())]
+        widths = [p.shape[1] for p in parts[2:]]
+        out = []
+        for i in range(self.setup.n):
+            a, b = self.ptr[i], self.ptr[i + 1]
+            d = b - a
+            flat = np.concatenate([p[a:b].ravel() for p in parts])  # weights, ages, then each field row-major
+            flat.flags.writeable = False
+            fields, o = {}, 2 * d
+            for k, w in zip(inbox.fields, widths, strict=True):
+                fields[k] = flat[o:o + d * w].reshape(d, w)
+                o += d * w
+            out.append(Inbox(flat[0:d], fields, None if inbox.age is None else flat[d:2 * d]))
+        return out
 
     def broadcast(self, round: int, t: float, meas: Measurement, inbox: Inbox,
                   leader: LeaderView) -> Mapping[str, Array]:
         """Every agent's broadcast of round ``round``, one row each."""
         own, lead = self._own(meas, leader)
-        sent = [_agent_call(i, agent.broadcast, round, t, own[i], self._inbox(inbox, i), lead[i])
+        boxes = self._inboxes(inbox)
+        sent = [_agent_call(i, agent.broadcast, round, t, own[i], boxes[i], lead[i])
                 for i, agent in enumerate(self.agents)]
         for i, s in enumerate(sent):
             if not isinstance(s, Mapping):
@@ -220,8 +244,8 @@ class AgentGroup(Controller):
         """Every agent's command, their torques one row each; a diagnostic an agent leaves out is NaN in its
         row."""
         own, lead = self._own(meas, leader)
-        cmds = [_agent_call(i, agent.command, t, own[i], self._inbox(inbox, i), lead[i])
-                for i, agent in enumerate(self.agents)]
+        boxes = self._inboxes(inbox)
+        cmds = [_agent_call(i, agent.command, t, own[i], boxes[i], lead[i]) for i, agent in enumerate(self.agents)]
         for i, cmd in enumerate(cmds):
             if not isinstance(cmd, Command):
                 raise ControllerError(f"controller.type '{self.label}': command() of agent {i + 1} returned "

@@ -179,7 +179,7 @@ class Controller(Declared, ABC):
 
 def read_only(a: Any, dtype: Any = None) -> Array:
     """A copy of ``a`` that cannot be written (what the loop hands a controller: its own, and read-only)."""
-    out = np.array(a, dtype=dtype)
+    out = a.copy() if type(a) is np.ndarray and (dtype is None or a.dtype == dtype) else np.array(a, dtype=dtype)
     out.flags.writeable = False
     return out
 
