@@ -16,13 +16,14 @@ from conftest import paper_raw
 import ppc_mj
 from ppc_mj.cli import main
 from ppc_mj.controllers import build_controller
-from ppc_mj.loop.probe import probe_period
+from ppc_mj.loop.probe import probe_period, reachable
 from ppc_mj.maths.attitude import mrp_to_quat
 from ppc_mj.scenario.build import initial_envelope
-from ppc_mj.studies.contract import CHECKS, DEFAULT_SCENARIO, reachable
+from ppc_mj.studies.contract import CHECKS, DEFAULT_SCENARIO
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = f"{ROOT / 'examples' / 'pd_consensus.py'}:PDConsensus"
+AGENT_EXAMPLE = f"{ROOT / 'examples' / 'pd_agent.py'}:PDAgent"
 # Controllers that each break one part of the contract (the constructor's raise is on line 6).
 BAD_CODE = textwrap.dedent("""\
     import numpy as np
@@ -85,7 +86,7 @@ def check(capsys, *args: str | Path) -> tuple[int, dict[str, str], str]:
     """``ppc-mj check-controller ARGS`` in this process: (exit code, check name -> its line, stderr)."""
     code = main(["check-controller", *map(str, args)])
     out, err = capsys.readouterr()
-    lines = {m.group(2): m.group(0) for m in re.finditer(r"^(PASS|FAIL) (\w+): .*$", out, re.M)}
+    lines = {m.group(2): m.group(0) for m in re.finditer(r"^(PASS|FAIL|NOT RUN) (\w+): .*$", out, re.M)}
     return code, lines, err
 
 
@@ -96,26 +97,29 @@ def bad(tmp_path: Path) -> Path:
     return path
 
 
-@pytest.mark.parametrize("kind", [EXAMPLE, "ppc", "chung2009", "smc"])
-def test_check_controller_passes_the_example_and_the_registered_types(capsys, kind: str):
+@pytest.mark.parametrize("kind", [EXAMPLE, AGENT_EXAMPLE, "ppc", "chung2009", "smc"])
+def test_check_controller_passes_the_examples_and_the_registered_types(capsys, kind: str):
     code, lines, _ = check(capsys, kind)
     assert code == 0 and list(lines) == list(CHECKS)
     assert all(line.startswith("PASS") for line in lines.values()), lines
+    assert "at t = 0, 0.5, 1 s" in lines["locality"]  # several instants, not only the first
+    assert ("local by construction" in lines["locality"]) == (kind == AGENT_EXAMPLE)
 
 
 def test_a_controller_reading_a_non_neighbours_sensor_fails_locality(capsys, bad: Path):
     code, lines, _ = check(capsys, f"{bad}:Peeks")
     assert code == 1
-    assert lines["locality"].startswith("FAIL locality: agent 1's command changed when agent 3 (not an "
-                                        "in-neighbour of agent 1) moved (and 5 more such pair(s))")
+    assert lines["locality"] == ("FAIL locality: at t = 0 s: agent 1's command changed when agent 3 moved, though "
+                                 "agent 3 cannot reach agent 1 within 1 exchange round(s) (and 17 more such case(s))")
     assert all(lines[name].startswith("PASS") for name in CHECKS if name != "locality")
 
 
 def test_an_unseeded_random_fails_determinism(capsys, bad: Path):
     code, lines, _ = check(capsys, f"{bad}:Noisy")
-    assert code == 1 and lines["determinism"].startswith("FAIL determinism: two fresh instances given the same "
+    assert code == 1 and lines["determinism"].startswith("FAIL determinism: at t = 0 s: two fresh instances given the same "
                                                          "inputs differ: u_B of agent(s) 1, 2, 3, 4, 5, 6")
-    assert "not checked" in lines["locality"]  # not blamed on locality
+    assert lines["locality"] == ("NOT RUN locality: two fresh instances disagree on the same state (see "
+                                 "determinism)")  # not blamed on locality
 
 
 def test_state_kept_past_reset_fails_reset(capsys, bad: Path):
@@ -125,13 +129,19 @@ def test_state_kept_past_reset_fails_reset(capsys, bad: Path):
     assert lines["determinism"].startswith("PASS") and lines["locality"].startswith("PASS")
 
 
-def test_declared_diagnostics_are_checked_and_undeclared_ones_named(capsys, bad: Path):
-    """The standard widths and a class's own ``diagnostics``; a key declared nowhere is said not to be logged."""
+def test_declared_diagnostics_are_checked_and_undeclared_ones_refused_as_run_refuses_them(capsys, bad: Path,
+                                                                                        tmp_path: Path):
+    """The standard widths and a class's own ``diagnostics``; a key declared nowhere fails the check with the
+    message ``run`` ends the run with."""
     code, lines, _ = check(capsys, f"{bad}:BadShapes")
-    assert code == 1 and lines["shapes"] == "FAIL shapes: diagnostic 'e' has shape [6, 2], expected [6, 3]"
+    assert code == 1 and lines["shapes"] == "FAIL shapes: at t = 0 s: diagnostic 'e' has shape [6, 2], expected [6, 3]"
     code, lines, _ = check(capsys, f"{bad}:Declares")
-    assert code == 0 and lines["shapes"].endswith("diagnostics e (6, 3), mine (6, 3); not declared, so not "
-                                                  "logged: other")
+    said = (f"controller.type '{bad}:Declares': Command.diagnostics has ['other'], which the controller does not "
+            "declare")
+    assert code == 1 and lines["shapes"].startswith(f"FAIL shapes: at t = 0 s: {said}")
+    raw = paper_raw(2, {"duration": 0.01, "controller.type": f"{bad}:Declares", "controller.gains": {}})
+    result = ppc_mj.simulate(ppc_mj.scenario_from_dict(raw))
+    assert result.status == "error" and result.message.startswith(said)
 
 
 @pytest.mark.parametrize(("cls", "phase", "line"), [
@@ -139,11 +149,13 @@ def test_declared_diagnostics_are_checked_and_undeclared_ones_named(capsys, bad:
     ("RaisesInBroadcast", "broadcast round 0 raised NameError: name 'undefined_name' is not defined", 13),
 ])
 def test_an_exception_in_the_controller_is_its_checks_fail_line(capsys, bad: Path, cls: str, phase: str, line: int):
-    """No traceback: each check's line names the phase and the user's file and line."""
+    """No traceback: the failure is printed once, naming the phase and the user's file and line; the checks it
+    stopped are listed as not run."""
     code, lines, err = check(capsys, f"{bad}:{cls}")
     assert code == 1 and "Traceback" not in err
     assert lines["shapes"] == f"FAIL shapes: {phase} ({bad}:{line})"
-    assert all(phase in text for text in lines.values())
+    assert [lines[name] for name in CHECKS if name != "shapes"] == [
+        f"NOT RUN {name}: stopped by the failure under shapes" for name in CHECKS if name != "shapes"]
 
 
 def test_a_graph_where_everyone_hears_everyone_is_reported_not_passed(capsys, tmp_path: Path):
@@ -152,8 +164,9 @@ def test_a_graph_where_everyone_hears_everyone_is_reported_not_passed(capsys, tm
     path = tmp_path / "complete.yaml"
     path.write_text(yaml.safe_dump(raw, sort_keys=False))
     code, lines, _ = check(capsys, EXAMPLE, "--scenario", path)
-    assert code == 1 and lines["locality"].startswith("FAIL locality: not checked: on this graph (3 agents) every "
-                                                      "agent reaches every other within 1 exchange round(s)")
+    assert code == 1 and lines["locality"].startswith("NOT RUN locality: on this graph (3 agents) every agent "
+                                                      "reaches every other within 1 exchange round(s)")
+    assert all(lines[name].startswith("PASS") for name in CHECKS if name != "locality")
 
 
 @pytest.mark.parametrize(("args", "message"), [

@@ -176,7 +176,7 @@ class AgentGroup(Controller):
         self.label = label or f"{agent_class.__module__}:{agent_class.__qualname__}"
         self.agents = [agent_class(s) for s in agent_setups(setup)]
         self.ptr = np.asarray(setup.graph.ptr, dtype=np.int64)
-        self._views: tuple[Any, list[Measurement], list[LeaderView | None]] | None = None
+        self._views: tuple[Any, Any, list[Measurement], list[LeaderView | None]] | None = None
 
     def reset(self) -> None:
         """Every agent restored to the state it was built with."""
@@ -190,7 +190,7 @@ class AgentGroup(Controller):
     def _own(self, meas: Measurement, leader: LeaderView) -> tuple[list[Measurement], list[LeaderView | None]]:
         """Each agent's measurement and leader view this period (cut once per period, on first use): views
         of one read-only row of its own, so that nothing reachable from them is another agent's."""
-        if self._views is None or self._views[0] is not meas:
+        if self._views is None or self._views[0] is not meas or self._views[1] is not leader:
             rows = np.concatenate([meas.x, meas.x_dot, meas.omega_B, leader.x0, leader.x0_dot, leader.x0_ddot],
                                   axis=1, dtype=float)
             sees = np.asarray(leader.sees, dtype=bool)
@@ -200,8 +200,8 @@ class AgentGroup(Controller):
                 r.flags.writeable = False
                 own.append(Measurement(r[0:3], r[3:6], r[6:9]))
                 lead.append(LeaderView(r[9:12], r[12:15], r[15:18], True) if sees[i] else None)
-            self._views = (meas, own, lead)
-        return self._views[1], self._views[2]
+            self._views = (meas, leader, own, lead)
+        return self._views[2], self._views[3]
 
     def _inboxes(self, inbox: Inbox) -> list[Inbox]:
         """Each agent's rows of the inbox (those of the edges into it), its weights, ages and fields as views
