@@ -116,8 +116,8 @@ def test_a_controller_reading_a_non_neighbours_sensor_fails_locality(capsys, bad
 
 def test_an_unseeded_random_fails_determinism(capsys, bad: Path):
     code, lines, _ = check(capsys, f"{bad}:Noisy")
-    assert code == 1 and lines["determinism"].startswith("FAIL determinism: at t = 0 s: two fresh instances given the same "
-                                                         "inputs differ: u_B of agent(s) 1, 2, 3, 4, 5, 6")
+    assert code == 1 and lines["determinism"].startswith("FAIL determinism: at t = 0 s: two fresh instances given "
+                                                         "the same inputs differ: u_B of agent(s) 1, 2, 3, 4, 5, 6")
     assert lines["locality"] == ("NOT RUN locality: two fresh instances disagree on the same state (see "
                                  "determinism)")  # not blamed on locality
 
