@@ -138,6 +138,25 @@ CODE = textwrap.dedent("""
             return Command(u, {"first_row": inbox["x"][k], "first_weight": inbox.weight[k],
                                "first_age": inbox.age[k]})
 
+    class Huge(Controller):
+        def command(self, t, meas, inbox, leader):
+            return Command(np.full_like(meas.x, 1e300))
+
+    class NaNSender(Controller):
+        '''Agent 1 broadcasts NaN from t = 0.05 s; every agent's law reads its inbox.'''
+        def broadcast(self, round, t, meas, inbox, leader):
+            x = np.array(meas.x)
+            if t > 0.05:
+                x[0] = np.nan
+            return {"x": x, "x_dot": meas.x_dot}
+        def command(self, t, meas, inbox, leader):
+            return Command(pd(self.setup, meas, inbox, leader)[0])
+
+    class Wide(Controller):
+        diagnostics = {"big": 512}
+        def command(self, t, meas, inbox, leader):
+            return Command(np.zeros_like(meas.x), {"big": np.full((len(meas.x), 512), t)})
+
     class Blind(AgentController):
         '''One agent's law that records what it is given.'''
         seen = []
@@ -365,3 +384,41 @@ def test_a_down_link_delivers_nothing(tmp_path: Path):
     assert np.all(age[~down, 1, 0] == 0.0) and np.all(age[:, [0, 2, 3, 4, 5], 0] == 0.0)
     assert not np.array_equal(row[np.flatnonzero(t >= 0.2)[0], 1], row[last, 1])  # delivered again
 
+
+
+def _refuse(name: str) -> None:
+    raise ValueError(f"not strict JSON: {name}")
+
+
+def test_metrics_json_is_strict_json(tmp_path: Path):
+    """A 1e300 N m torque overflows the effort to infinity: metrics.json says null (RFC 8259 has no
+    Infinity), readable by a strict parser, and the run's status says what happened."""
+    out = _cli("run", str(_file(tmp_path, {"type": "mine.py:Huge"}, duration=0.1)), "--out", str(tmp_path / "r"),
+               "--quiet", "--no-recording", cwd=tmp_path)
+    m = json.loads((tmp_path / "r" / "metrics.json").read_text(), parse_constant=_refuse)
+    assert out.returncode == 3 and m["status"] == "diverged" and m["control_effort"] is None
+    assert m["max_abs_u_B"] == 1e300
+
+
+def test_a_nan_broadcast_is_blamed_on_its_sender(tmp_path: Path):
+    """Agent 1's NaN broadcast makes agent 2's torque NaN: the message names agent 1 as the sender."""
+    r = _run(tmp_path, "NaNSender")
+    assert r.status == "diverged" and "agent 2 axis x is nan" in r.message
+    assert "the period's first non-finite values were broadcast by agent(s) 1 (agent 1's broadcast round 0 'x' is " \
+           "nan)" in r.message
+
+
+def test_declared_diagnostics_count_in_the_preflight(tmp_path: Path):
+    """A controller's own series are in the disk and memory estimate: the series file written is the size
+    estimated (within 10 %), and far above the estimate without them."""
+    from ppc_mj.loop.log import Log
+    from ppc_mj.outputs import budget
+
+    scn = ppc_mj.load_scenario(_file(tmp_path, {"type": "mine.py:Wide"}, duration=1.0))
+    est = budget.estimate(scn, "reference", recording=False)
+    assert est.row_bytes == Log.row_bytes(scn.n) + 8 * scn.n * 512
+    ppc_mj.simulate(scn, out=tmp_path / "run")
+    written = (tmp_path / "run" / "timeseries.h5").stat().st_size
+    assert 0.9 < written / (est.rows * est.row_bytes) < 1.1
+    assert written > 10 * est.rows * Log.row_bytes(scn.n)
+    assert budget.estimate(scn, "reference").recording_bytes > est.rows * scn.n * 512 * 20 * 0.99

@@ -230,7 +230,7 @@ class CompiledPeriod:
     def nonfinite_senders(self) -> list[tuple[int, str]]:
         """The agents whose last broadcast row was not finite, each with what it sent."""
         send = LOOP.view(self.L, "send", (self.plant.n, int(self.L.view(np.int64)[Loop.bw])))
-        return [(int(i), f"its broadcast holds {send[i][~np.isfinite(send[i])][0]}")
+        return [(int(i), f"broadcast holds {send[i][~np.isfinite(send[i])][0]}")
                 for i in np.flatnonzero(~np.isfinite(send).all(axis=1))]
 
     def commanded(self) -> Array:

@@ -257,9 +257,9 @@ def nonfinite_message(u_B: Array, t: float, name: str, sees: Array | None = None
     text = (f"non-finite torque at t = {t:.6f} s: agent {i + 1} axis {'xyz'[c]} is {u_B[i, c]} "
             f"(controller.type '{name}')")
     if senders:
-        who = sorted({a for a, _ in senders})
-        return (f"{text}; the first non-finite value of the period was broadcast by agent(s) "
-                f"{', '.join(str(a + 1) for a in who)} ({senders[0][1]} of agent {senders[0][0] + 1})")
+        who = ", ".join(str(a + 1) for a, _ in senders)
+        return (f"{text}; the period's first non-finite values were broadcast by agent(s) {who} (agent "
+                f"{senders[0][0] + 1}'s {senders[0][1]})")
     if sees is not None and len(bad):
         return text + no_leader_note(sees, np.unique(bad[:, 0]), access)
     return text

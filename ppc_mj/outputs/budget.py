@@ -10,9 +10,11 @@ fit, and says what to change. The figures are estimates:
 * memory: the series are streamed to the run folder in blocks (``loop.runner.BUFFER_ROWS`` rows held,
   metrics read back in blocks), so what a run holds does not grow with its duration: twice the buffer,
   over the process's own ~0.4 GB (``benchmarks/bench_memory.py``).
-* disk: timeseries.h5 (rows x the row's doubles), timeseries.npz beside it for runs of up to
-  NPZ_MAX_BYTES of series, the recording (about 450 bytes per agent and sample:
-  ``benchmarks/bench_recording.py``, scenario 1 at 100 Hz for 60 s is ~16 MB) and the small files.
+* disk: timeseries.h5 (rows x the row's doubles, the controller's declared diagnostics included),
+  timeseries.npz beside it for runs of up to NPZ_MAX_BYTES of series, the recording (about 450 bytes per
+  agent and sample: ``benchmarks/bench_recording.py``, scenario 1 at 100 Hz for 60 s is ~16 MB; each
+  declared diagnostic value is one more plotted series, at that rate's ~20 bytes a value) and the small
+  files.
 """
 
 from __future__ import annotations
@@ -23,8 +25,9 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..controllers import controller_class
 from ..errors import ResourceError
-from ..loop.log import Log
+from ..loop.log import DW, Log, diagnostic_layout
 from ..loop.runner import BUFFER_ROWS, log_rows
 from ..scenario.build import Scenario
 from .files import NPZ_MAX_BYTES
@@ -33,6 +36,9 @@ AGENT_STEP_S = {"Euler": 1.4e-6, "implicitfast": 1.4e-6, "RK4": 5e-6}  # fast ba
 OTHER_BACKEND_FACTOR = 10.0
 COMPILE_S = 3.0  # imports, loading the cached compiled code and the per-process callback trampoline
 RECORDING_BYTES_PER_AGENT_SAMPLE = 450
+# A declared diagnostic's value per agent and sample in the recording: one more plotted series, as each of the
+# ~22 values of the 450 bytes above is (poses, e, +-rho, u, theta_hat, reported xi).
+RECORDING_BYTES_PER_VALUE = 20
 SMALL_FILES_BYTES = 1 << 20  # metrics.json, scenario.yaml, the lock
 MEMORY_FACTOR = 2.0  # the buffer, then a block drained from it
 PROCESS_BYTES = 400 * 2**20  # the interpreter, MuJoCo, Pinocchio, numba and Rerun loaded
@@ -59,17 +65,18 @@ class Budget:
 
 
 def estimate(scn: Scenario, backend: str, recording: bool = True, in_memory: bool = False) -> Budget:
-    """Steps, wall time, memory and disk of running ``scn`` with ``backend`` (see the module docstring);
-    ``in_memory``: the run keeps its whole series in memory (a sweep sample, a tuning sample) rather than
-    streaming them to a file."""
+    """Steps, wall time, memory and disk of running ``scn`` with ``backend`` (see the module docstring), with
+    the series its controller declares; ``in_memory``: the run keeps its whole series in memory (a sweep
+    sample, a tuning sample) rather than streaming them to a file."""
     steps, rows, hw = scn.steps, log_rows(scn), scn.hardware
+    declared = sum(diagnostic_layout(controller_class(scn.controller).diagnostics).values()) - DW
     row_bytes = Log.row_bytes(scn.n, 0 if hw.wheels is None else len(hw.wheels.axes),
-                              0 if hw.panels is None else hw.panels.count, momentum=hw.momentum_width,
-                              navigation=scn.navigation is not None)
+                              0 if hw.panels is None else hw.panels.count, DW + declared, hw.momentum_width,
+                              scn.navigation is not None)
     per_step = AGENT_STEP_S.get(scn.integrator, max(AGENT_STEP_S.values())) * scn.n
     wall = steps * per_step * (1.0 if backend == "fast" else OTHER_BACKEND_FACTOR) + COMPILE_S
     series = rows * row_bytes
-    rec = rows * scn.n * RECORDING_BYTES_PER_AGENT_SAMPLE if recording else 0
+    rec = rows * scn.n * (RECORDING_BYTES_PER_AGENT_SAMPLE + RECORDING_BYTES_PER_VALUE * declared) if recording else 0
     memory = int(MEMORY_FACTOR * min(rows, BUFFER_ROWS) * row_bytes) + (series if in_memory else 0) + PROCESS_BYTES
     disk = series + (series if series <= NPZ_MAX_BYTES else 0) + rec + SMALL_FILES_BYTES
     return Budget(steps, rows, row_bytes, wall, memory, disk, rec)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import ctypes
 import json
+import math
 import os
 import re
 import shutil
@@ -57,17 +58,27 @@ def atomic_write_bytes(path: Path, write: Callable[[Any], None], suffix: str = "
 
 
 def write_json(path: Path, data: dict) -> None:
-    """Atomic JSON write."""
-    text = json.dumps(data, indent=2, sort_keys=False, default=_json_default).encode()
+    """Atomic write of strict JSON (RFC 8259, which has no NaN or Infinity): a number that is not finite (an
+    effort that overflowed, a NaN figure) is written as null, as a figure that does not apply is."""
+    text = json.dumps(strict(data), indent=2, sort_keys=False, allow_nan=False).encode()
     atomic_write_bytes(path, lambda fh: fh.write(text))
 
 
-def _json_default(o: Any) -> Any:
+def strict(o: Any) -> Any:
+    """``o`` with NumPy values as plain ones and every non-finite number as None, for strict JSON."""
+    if isinstance(o, dict):
+        return {k: strict(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [strict(v) for v in o]
     if isinstance(o, np.ndarray):
-        return o.tolist()
+        return strict(o.tolist())
     if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(type(o))
+        o = o.item()
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    if o is None or isinstance(o, str | int | float):
+        return o
+    raise TypeError(f"{type(o).__name__} is not JSON")
 
 
 SERIES_FILE = "timeseries.h5"
