@@ -42,7 +42,8 @@ _API = {"load_scenario": "api", "scenario_from_dict": "api", "simulate": "api", 
         "controller_setup": "api",
         "RunResult": "api", "Controller": "controllers.base", "Command": "controllers.base",
         "ControllerSetup": "controllers.base", "Measurement": "controllers.base", "Inbox": "controllers.base",
-        "LeaderView": "controllers.base", "AgentController": "controllers.agent", "AgentSetup": "controllers.agent"}
+        "LeaderView": "controllers.base", "AgentController": "controllers.agent", "AgentSetup": "controllers.agent",
+        "instantiate": "controllers"}
 
 
 def __getattr__(name: str) -> Any:

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from .api import load_scenario, simulate
-from .controllers import controller_class, leader_sees, scenario_schema
+from .controllers import controller_class, granted_rounds, leader_sees, scenario_schema
 from .controllers.sections import SCHEMA_FILES
 from .errors import EXIT_BAD_INPUT, EXIT_EARLY, EXIT_INTERRUPTED, EXIT_OK, PPCError, Terminated
 from .loop.demand import wheel_demand
@@ -29,6 +29,7 @@ from .outputs import budget, figures, recording
 from .outputs.files import clear_outputs, default_output, output_dir, run_lock, write_json
 from .scenario.analysis import feasibility, noise_floor
 from .scenario.faults import Impairments
+from .scenario.fields import parse_yaml, read_text
 from .studies import compare, contract, sweep
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_EARLY", "EXIT_INTERRUPTED", "EXIT_OK", "build_parser", "main"]
@@ -44,11 +45,32 @@ def _scenario_args(p: argparse.ArgumentParser) -> None:
 
 
 def load(args: argparse.Namespace):
-    """The scenario named on the command line, with --duration and --set applied."""
+    """The scenario named on the command line, with --duration and --set applied; a note on stderr where a
+    --set controller.type left the scenario's gains behind."""
     overrides = list(args.overrides)
     if args.duration is not None:
         overrides.append(f"duration={args.duration!r}")
-    return load_scenario(args.scenario, overrides)
+    scn = load_scenario(args.scenario, overrides)
+    if (note := gains_note(args.scenario, overrides)) is not None:
+        print(note, file=sys.stderr)
+    return scn
+
+
+def gains_note(path: Path, overrides: Sequence[str]) -> str | None:
+    """What a --set controller.type that changes the type does to the scenario file's gains, which belong to
+    the type written beside them: the new type starts from its own defaults (None when nothing was left)."""
+    keys = [o.partition("=")[0].strip() for o in overrides]
+    if "controller.type" not in keys:
+        return None
+    last = len(keys) - 1 - keys[::-1].index("controller.type")
+    if any(k.startswith("controller.gains") for k in keys[last:]):
+        return None
+    written = (parse_yaml(read_text(path), str(path)) or {}).get("controller") or {}
+    new = overrides[last].partition("=")[2].strip()
+    if not written.get("gains") or written.get("type") == new:
+        return None
+    return (f"note: --set controller.type={new} runs its own default gains: the scenario's controller.gains are "
+            f"{written.get('type')}'s; give its gains after the type, e.g. --set \"controller.gains={{...}}\"")
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
@@ -77,7 +99,8 @@ def granted(scn: Any, cls: Any) -> str:
     """What the scenario grants its controller: the leader's visibility and the exchange rounds per period."""
     agents = [int(i) + 1 for i in np.flatnonzero(leader_sees(scn))]
     return (f"controller knows: the leader at agents {agents} (controller.leader_access: "
-            f"{scn.controller.leader_access}), {cls.rounds} exchange round(s) with its in-neighbours per period")
+            f"{scn.controller.leader_access}), {cls.rounds} exchange round(s) with its in-neighbours per period "
+            f"(granted: {granted_rounds(scn.controller, cls)}, controller.exchange_rounds)")
 
 
 def warnings(scn: Any, u_B0: Any = None) -> list[str]:
