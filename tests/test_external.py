@@ -118,3 +118,24 @@ def test_check_class():
     for bad in (Good(None), object, "Good", None):
         with pytest.raises(ControllerError, match=r"is not a ppc_mj\.AgentController or ppc_mj\.Controller subclass"):
             check_class(bad, "x")
+
+
+def test_typos_get_the_nearest_name(tmp_path: Path, monkeypatch):
+    """A near miss of a class, a file, a module or a registered type is answered with the name that exists."""
+    path = _write(tmp_path, "refs.py")
+    _write(tmp_path / "typopkg_zz", "__init__.py", "")
+    _write(tmp_path / "typopkg_zz", "laws.py")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    cases = [(f"{path}:Mien", "has no class 'Mien'; did you mean 'Mine'?"),
+             (f"{tmp_path}/ref.py:Mine", f"no file '{tmp_path}/ref.py' (a relative path starts at the scenario "
+                                         f"file's folder, else the working directory); did you mean "
+                                         f"'{tmp_path}/refs.py'?"),
+             ("typopkg_zz.lwas:Mine", "(ModuleNotFoundError: No module named 'typopkg_zz.lwas'); did you mean "
+                                      "'typopkg_zz.laws'?"),
+             ("ppcc", "'ppcc' is not a registered controller")]
+    for ref, message in cases:
+        with pytest.raises(ControllerError) as info:
+            load_external(ref, ["ppc", "smc"])
+        assert message in str(info.value), str(info.value)
+    with pytest.raises(ControllerError, match="did you mean 'ppc'"):
+        load_external("ppcc", ["ppc", "smc"])

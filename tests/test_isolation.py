@@ -422,3 +422,33 @@ def test_declared_diagnostics_count_in_the_preflight(tmp_path: Path):
     assert 0.9 < written / (est.rows * est.row_bytes) < 1.1
     assert written > 10 * est.rows * Log.row_bytes(scn.n)
     assert budget.estimate(scn, "reference").recording_bytes > est.rows * scn.n * 512 * 20 * 0.99
+
+
+def test_a_swapped_in_type_gets_its_own_defaults_everywhere(tmp_path: Path):
+    """One rule for the gains of a type that replaces the scenario's: its own defaults, with the gains given
+    after it on top; run (with a note saying what to write), compare and sweep --controllers run the same."""
+    path = _file(tmp_path, {"type": "ppc", "gains": {"kp": 1.0, "kv": 4.0, "Gamma": 0.06, "gamma": 1.0}},
+                 number=1, duration=0.3)
+    agent = f"{ROOT}/examples/pd_agent.py:PDAgent"
+    run = _cli("run", str(path), "--set", f"controller.type={agent}", "--out", str(tmp_path / "r"), "--quiet",
+               "--no-recording", cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    assert "runs its own default gains: the scenario's controller.gains are ppc's; give its gains after the " \
+           "type, e.g. --set \"controller.gains={...}\"" in run.stderr
+    explicit = _cli("run", str(path), "--set", f"controller.type={agent}", "--set", "controller.gains={kp: 2, kd: 4}",
+                    "--out", str(tmp_path / "e"), "--quiet", "--no-recording", cwd=tmp_path)
+    assert explicit.returncode == 0 and "note:" not in explicit.stderr
+    other = _cli("run", str(path), "--set", f"controller.type={agent}", "--set", "controller.gains.kp=5",
+                 "--out", str(tmp_path / "o"), "--quiet", "--no-recording", cwd=tmp_path)
+    cmp = _cli("compare", str(path), "--controllers", agent, "--out", str(tmp_path / "c"), "--quiet", cwd=tmp_path)
+    assert other.returncode == cmp.returncode == 0, (other.stderr, cmp.stderr)
+    xi = {k: json.loads((tmp_path / k / "metrics.json").read_text())["max_abs_xi"] for k in ("r", "e", "o")}
+    row = json.loads((tmp_path / "c" / "comparison.json").read_text())["rows"][0]
+    assert xi["r"] == xi["e"] == row["max_abs_xi"] != xi["o"] and row["gains_from"] == "defaults"
+    sweep = tmp_path / "sweep.yaml"
+    sweep.write_text(yaml.safe_dump({"scenario": str(path), "samples": 1, "seed": 0, "vary": ["duration=choice(0.3)"]}))
+    sw = _cli("sweep", str(sweep), "--controllers", agent, "--out", str(tmp_path / "sw"), "--quiet", "--workers",
+              "1", cwd=tmp_path)
+    assert sw.returncode == 0, sw.stderr
+    result = next((tmp_path / "sw" / "samples").glob("*/result.json"))
+    assert json.loads(result.read_text())["max_abs_xi"] == xi["r"]
