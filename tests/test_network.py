@@ -31,12 +31,11 @@ def test_delivery_is_the_broadcast_sent_delay_periods_ago(delay: int):
 
 
 def test_link_weights_and_a_changing_broadcast_are_refused():
-    """The weights given are the inbox's (its own read-only copy); an agent that changes what it sends mid-run
-    is an error."""
+    """The weights given are the inbox's; an agent that changes what it sends mid-run is an error."""
     graph = Graph.from_neighbors({1: [0, 2], 2: [1]}, 2)
     net = Network(graph)
     w = np.array([0.0, 1.0])
     inbox = net.exchange(0, {"x": np.zeros((2, 3))}, w, Inbox(w))
-    assert np.array_equal(inbox.weight, w) and inbox.weight is not w and not inbox.weight.flags.writeable
+    assert inbox.weight is w
     with pytest.raises(ControllerError, match="sends the same fields, of the same widths, every period"):
         net.exchange(0, {"y": np.zeros((2, 3))}, w, Inbox(w))

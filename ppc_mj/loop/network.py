@@ -43,14 +43,15 @@ class Network:
 
     def __init__(self, graph: Graph, delay: int = 0, name: str = "controller") -> None:
         self.graph, self.delay, self.name = graph, delay, name
-        self.ones = np.ones(len(graph.src))
+        self.ones = read_only(np.ones(len(graph.src)))
         self._rings: dict[int, tuple[list[str], list[int], Array, Array, Array]] = {}
         self._count: dict[int, int] = {}
         self._sent: dict[int, Array] = {}  # each round's last broadcast rows (N, W)
 
     def exchange(self, round: int, sent: Mapping[str, Array], weight: Array | None, inbox: Inbox) -> Inbox:
-        """Deliver round ``round``'s broadcasts; returns ``inbox`` with the delivered fields added (the
-        controller's own read-only copies) and their ages."""
+        """Deliver round ``round``'s broadcasts over links of weights ``weight`` (None: all up); returns
+        ``inbox`` (whose weights the caller hands out) with the delivered fields added, as the controller's
+        own read-only copies, and their ages."""
         rows = list(self.rows(round, sent).values())
         if round not in self._rings:
             widths, ne = [r.shape[1] for r in rows], len(self.graph.src)
@@ -71,7 +72,7 @@ class Network:
         for name, w in zip(names, widths, strict=True):
             fields[name] = read_only(received[:, c:c + w])
             c += w
-        return Inbox(read_only(w_now, float), fields, read_only(age))
+        return Inbox(inbox.weight, fields, read_only(age))
 
     def nonfinite_senders(self) -> list[tuple[int, str]]:
         """The agents whose broadcast of the last exchange was not finite, each with the first such key (in

@@ -140,10 +140,11 @@ def command_torque(cmd: Any, n: int, name: str) -> Array:
 
 def leader_view(sees: Array, row: Array) -> LeaderView:
     """The leader's x0, x0_dot, x0_ddot (``row``, nine numbers) in the rows of agents that see it (``sees``,
-    (N,) bool), NaN in the others; every array the controller's own read-only copy."""
+    (N,) bool), NaN in the others, as the controller's own read-only arrays; ``sees`` is handed as given, so
+    give the controller's own read-only copy (never an array the loop reads)."""
     mask = sees[:, None]
     return LeaderView(read_only(np.where(mask, row[0:3], np.nan)), read_only(np.where(mask, row[3:6], np.nan)),
-                      read_only(np.where(mask, row[6:9], np.nan)), read_only(sees, bool))
+                      read_only(np.where(mask, row[6:9], np.nan)), sees)
 
 
 def no_leader_note(sees: Array, agents: Array, access: str) -> str:
@@ -164,7 +165,7 @@ def probe_period(controller: Controller, scn: Scenario, quat: Array, omega: Arra
     then the command. The controller's state advances as in the loop; the physics is not stepped."""
     cls = declared(controller)
     meas = Sensors(scn.x_init).read(np.ascontiguousarray(quat, dtype=float), np.ascontiguousarray(omega, dtype=float))
-    leader = leader_view(np.asarray(controller.setup.leader_access, dtype=bool),
+    leader = leader_view(read_only(controller.setup.leader_access, bool),
                          np.concatenate(scn.leader.evaluate(t)))
     return period_of(controller, cls, scn.graph, cls.rounds, meas, leader, t, scn.controller.type)
 
@@ -174,7 +175,7 @@ def period_of(controller: Controller, cls: type[Declared], graph: Graph, rounds:
     """One period of ``controller`` on ``meas`` and ``leader`` at time ``t``: every exchange round through
     ``network`` (default: a new lossless one without delay), then the command."""
     network = Network(graph, name=name) if network is None else network
-    inbox = Inbox(network.ones)
+    inbox = Inbox(read_only(network.ones))
     broadcasts = []
     for r in range(rounds):
         sent = guarded(f"broadcast round {r}", cls, controller.broadcast, r, t, meas, inbox, leader)

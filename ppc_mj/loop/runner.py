@@ -142,6 +142,7 @@ class PythonPeriod:
         self.network = Network(scn.graph, imp.delay_controls, name)
         self.referee = referee
         self.sees = np.array(sees, dtype=bool)
+        self.sees_out = read_only(self.sees)  # what the controller is handed; the loop reads its own
         self.access = scn.controller.leader_access
         self.acc, self.u_prev = np.zeros(len(EFFORT)), np.zeros((n, 3))
         self.diag = np.full((n, sum(log.diagnostics.values())), np.nan)
@@ -183,7 +184,7 @@ class PythonPeriod:
             meas = self.sensors.read(plant.quat, plant.omega)
         # The referee sees the instant before the controller acts.
         judge(self.referee.R, plant.quat, plant.omega, self.sensors.x, self.sensors.x_dot, row, t)
-        leader = leader_view(self.sees, row)
+        leader = leader_view(self.sees_out, row)
         weight = imp.edge_weight[j] if active else None
         inbox = Inbox(read_only(self.network.ones if weight is None else weight))
         for r in range(self.rounds):
