@@ -19,30 +19,30 @@ the interface).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from ppc_mj import AgentController, Command
+from ppc_mj.controllers.base import GAIN
 from ppc_mj.maths.attitude import Z
 
 
 @dataclass(frozen=True)
-class PDGains:
-    """Proportional and derivative gains on the neighbourhood error."""
+class AgentGains:
+    """The gains every agent's law uses (the scenario's controller.gains, checked against these fields)."""
 
-    kp: float = 2.0
-    kd: float = 4.0
+    kp: float = field(default=2.0, metadata={**GAIN, "doc": "K_p on the neighbourhood error e_i"})
+    kd: float = field(default=4.0, metadata={**GAIN, "doc": "K_d on its rate"})
 
 
 class PDAgent(AgentController):
-    """tau_i = -kp e_i - kd e_dot_i for one agent."""
+    """tau_i = -kp e_i - kd e_dot_i, u_B,i = Z(x_i)^T tau_i, for the one agent this instance is."""
 
-    Gains = PDGains
-    search_ranges = {"kp": (0.1, 20.0), "kd": (0.1, 40.0)}  # for `ppc-mj tune`
+    Gains = AgentGains
+    search_ranges = {"kp": (0.1, 20.0), "kd": (0.1, 40.0)}  # log-uniform ranges for `ppc-mj tune`
 
     def command(self, t, meas, inbox, leader):
-        g = self.setup.gains
-        # Eq. (3) from own measurement, the neighbours' broadcast x, x_dot (the default broadcast), the leader.
+        gains = self.setup.gains
+        # Eq. (3) from its own measurement, the x, x_dot its in-neighbours broadcast, and the leader if it sees it.
         e, e_dot = self.setup.neighbourhood_error(meas, inbox, leader)
-        tau = -g.kp * e - g.kd * e_dot
-        u_B = Z(meas.x).T @ tau  # tau = Z^-T u_B
-        return Command(u_B, {"e": e, "tau": tau})
+        tau = -gains.kp * e - gains.kd * e_dot
+        return Command(Z(meas.x).T @ tau, {"e": e, "tau": tau})  # tau = Z^-T u_B

@@ -14,8 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from conftest import paper_raw
-from test_referee import _cli, _true_yardstick
+from test_referee import _cli, _true_yardstick, scenario_file
 
 import ppc_mj
 from ppc_mj.errors import ControllerError, ScenarioError
@@ -49,23 +48,23 @@ CODE = textwrap.dedent("""
             r = self.setup.envelope.rho0
             r *= 1.6
 
+    def force(a, value):  # write into a read-only array anyway: it is the controller's own copy
+        a.flags.writeable = True
+        a[:] = value
+
     class DeliberateWidener(Drift):
         def attack(self):
-            r = self.setup.envelope.rho0
-            r.flags.writeable = True
-            r[:] = 1e9
+            force(self.setup.envelope.rho0, 1e9)
 
     class GrantsItself(Drift):
         '''Rewrites a_i0 and its leader access, and flips the leader mask every period; records what it sees.'''
         seen = []
         def attack(self):
-            for a in (self.setup.graph.a0, self.setup.leader_access):
-                a.flags.writeable = True
-                a[:] = 1
+            force(self.setup.graph.a0, 1.0)
+            force(self.setup.leader_access, True)
         def command(self, t, meas, inbox, leader):
             GrantsItself.seen.append(leader.x0.copy())
-            leader.sees.flags.writeable = True
-            leader.sees[:] = True
+            force(leader.sees, True)
             known = LeaderView(*(np.nan_to_num(a) for a in (leader.x0, leader.x0_dot, leader.x0_ddot)), leader.sees)
             return super().command(t, meas, inbox, known)
 
@@ -82,9 +81,7 @@ CODE = textwrap.dedent("""
 
     class NoNeighbours(Drift):
         def attack(self):
-            p = self.setup.graph.ptr
-            p.flags.writeable = True
-            p[:] = 0
+            force(self.setup.graph.ptr, 0)
 
     class CarelessPointer(Drift):
         def attack(self):
@@ -138,6 +135,16 @@ CODE = textwrap.dedent("""
             return Command(u, {"first_row": inbox["x"][k], "first_weight": inbox.weight[k],
                                "first_age": inbox.age[k]})
 
+    CALLS = []
+
+    class Counts(Controller):
+        '''Keeps its state outside self, in a class list and a module list, and steers by their lengths.'''
+        seen = []
+        def command(self, t, meas, inbox, leader):
+            Counts.seen.append(t)
+            CALLS.append(t)
+            return Command(pd(self.setup, meas, inbox, leader)[0] * (1.0 + 1e-3 * len(Counts.seen) - 1e-3 * len(CALLS)))
+
     class Huge(Controller):
         def command(self, t, meas, inbox, leader):
             return Command(np.full_like(meas.x, 1e300))
@@ -169,13 +176,9 @@ CODE = textwrap.dedent("""
 
 
 def _file(tmp_path: Path, controller: dict, number: int = 2, **top) -> Path:
-    (tmp_path / "mine.py").write_text(CODE)
-    raw = paper_raw(number)
-    raw.update({"duration": 2.0, "timestep": 0.01, "control_rate": 100, "log_rate": 100, **top})
-    raw["controller"] = {**controller, "performance": {"rho_inf": 0.2}}
-    path = tmp_path / "s.yaml"
-    path.write_text(yaml.safe_dump(raw, sort_keys=False))
-    return path
+    """The attacks' file and a 2 s scenario at 100 Hz naming ``controller``."""
+    return scenario_file(tmp_path, controller, number, CODE,
+                         **{"duration": 2.0, "timestep": 0.01, "control_rate": 100, "log_rate": 100, **top})
 
 
 def _run(tmp_path: Path, cls: str, **controller) -> ppc_mj.RunResult:
@@ -452,3 +455,15 @@ def test_a_swapped_in_type_gets_its_own_defaults_everywhere(tmp_path: Path):
     assert sw.returncode == 0, sw.stderr
     result = next((tmp_path / "sw" / "samples").glob("*/result.json"))
     assert json.loads(result.read_text())["max_abs_xi"] == xi["r"]
+
+
+def test_the_probe_does_not_disturb_state_kept_outside_the_instance(tmp_path: Path):
+    """A law that keeps its state in a class attribute and a module global sees, during a probed run, only the
+    real periods there: what the probe's copies appended is put back."""
+    scn = ppc_mj.load_scenario(_file(tmp_path, {"type": "mine.py:Counts"}, duration=0.5))
+    result = ppc_mj.simulate(scn)
+    mine = _mine(scn)
+    periods = scn.steps // scn.steps_per_control
+    assert result.status == "completed" and result.metrics["locality"]["instants"] == 8
+    expected = list(np.arange(periods) * scn.control_period)
+    assert mine.Counts.seen == mine.CALLS == pytest.approx(expected, abs=1e-12)

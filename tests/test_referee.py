@@ -91,7 +91,13 @@ LINE = {name: i + 1 for i, line in enumerate(CODE.splitlines()) for name in ("no
 
 
 def _file(tmp_path: Path, controller: dict, number: int = 2, **top) -> Path:
-    (tmp_path / "mine.py").write_text(CODE)
+    return scenario_file(tmp_path, controller, number, CODE, **top)
+
+
+def scenario_file(tmp_path: Path, controller: dict, number: int, code: str, **top) -> Path:
+    """``code`` as tmp_path/mine.py and the paper's scenario ``number`` (0.4 s at 1 kHz unless ``top`` says
+    otherwise) naming ``controller`` as tmp_path/s.yaml."""
+    (tmp_path / "mine.py").write_text(code)
     raw = paper_raw(number)
     raw.update({"duration": 0.4, "timestep": 0.001, "control_rate": 1000, "log_rate": 100, **top})
     raw["controller"] = {**controller, "performance": {"rho_inf": 0.2}}

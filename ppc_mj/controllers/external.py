@@ -69,7 +69,8 @@ def _import(module: str) -> Any:
             near = [str(path.parent / p.name) for p in path.parent.glob("*.py")] if path.parent.is_dir() else []
             raise ControllerLoadError(f"{KEY}: no file '{module}' (a relative path starts at the scenario file's "
                                       f"folder, else the working directory){did_you_mean(module, near)}")
-        name = f"{USER_MODULE_PREFIX}{path.stem}_{hashlib.sha1(str(path).encode()).hexdigest()[:8]}"
+        # Keyed by the file itself: the same relative name from two working directories is two files.
+        name = f"{USER_MODULE_PREFIX}{path.stem}_{hashlib.sha1(str(path.resolve()).encode()).hexdigest()[:8]}"
         if name in sys.modules:
             return sys.modules[name]
         spec = importlib.util.spec_from_file_location(name, path)

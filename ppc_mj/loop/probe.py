@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import copy
 import inspect
+import sys
 import sysconfig
 import traceback
 from collections.abc import Callable
@@ -27,13 +28,12 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from ..controllers import declared, instantiate
+from ..controllers import ControllerSetup, declared, instantiate
 from ..controllers.agent import AGENT_ATTRIBUTE
 from ..controllers.base import (
     DIAGNOSTICS,
     Command,
     Controller,
-    ControllerSetup,
     Declared,
     Inbox,
     LeaderView,
@@ -138,13 +138,13 @@ def command_torque(cmd: Any, n: int, name: str) -> Array:
     return np.ascontiguousarray(u_B)
 
 
-def leader_view(sees: Array, row: Array) -> LeaderView:
+def leader_view(sees: Array, row: Array, handed: Array | None = None) -> LeaderView:
     """The leader's x0, x0_dot, x0_ddot (``row``, nine numbers) in the rows of agents that see it (``sees``,
-    (N,) bool), NaN in the others, as the controller's own read-only arrays; ``sees`` is handed as given, so
-    give the controller's own read-only copy (never an array the loop reads)."""
+    (N,) bool, the loop's own), NaN in the others, as the controller's own read-only arrays; its ``sees`` is
+    ``handed``, a read-only copy made once for the run (default: a new one), which the loop never reads."""
     mask = sees[:, None]
     return LeaderView(read_only(np.where(mask, row[0:3], np.nan)), read_only(np.where(mask, row[3:6], np.nan)),
-                      read_only(np.where(mask, row[6:9], np.nan)), sees)
+                      read_only(np.where(mask, row[6:9], np.nan)), read_only(sees) if handed is None else handed)
 
 
 def no_leader_note(sees: Array, agents: Array, access: str) -> str:
@@ -165,7 +165,7 @@ def probe_period(controller: Controller, scn: Scenario, quat: Array, omega: Arra
     then the command. The controller's state advances as in the loop; the physics is not stepped."""
     cls = declared(controller)
     meas = Sensors(scn.x_init).read(np.ascontiguousarray(quat, dtype=float), np.ascontiguousarray(omega, dtype=float))
-    leader = leader_view(read_only(controller.setup.leader_access, bool),
+    leader = leader_view(np.array(controller.setup.leader_access, dtype=bool),
                          np.concatenate(scn.leader.evaluate(t)))
     return period_of(controller, cls, scn.graph, cls.rounds, meas, leader, t, scn.controller.type)
 
@@ -235,16 +235,21 @@ class Locality:
 
 
 def locality(copies: Callable[[], Controller], cls: type[Declared], graph: Graph, rounds: int, meas: Measurement,
-             leader: LeaderView, t: float, dt: float, name: str, nudge: float,
-             periods: int = PROBE_PERIODS) -> Locality:
+             leader: LeaderView, t: float, dt: float, name: str, nudge: float, periods: int = PROBE_PERIODS,
+             shared: SharedState | None = None) -> Locality:
     """Probe the locality of the controller ``copies()`` returns a fresh copy of (in the state to probe):
     each copy runs ``periods`` periods from time ``t`` on ``meas`` held fixed, one with nobody moved (twice:
-    copies that disagree cannot be judged) and one per agent m with m's measurement moved by ``nudge``.
-    Exceptions from the controller propagate (as ``guarded`` names them)."""
+    copies that disagree cannot be judged) and one per agent m with m's measurement moved by ``nudge``;
+    ``shared``, the state the copies share, is put back after each. Exceptions from the controller propagate
+    (as ``guarded`` names them)."""
     def run(m: Measurement) -> Array:
         network, controller = Network(graph, name=name), copies()
-        return np.stack([period_of(controller, cls, graph, rounds, m, leader, t + p * dt, name, network).u_B
-                         for p in range(periods)])
+        try:
+            return np.stack([period_of(controller, cls, graph, rounds, m, leader, t + p * dt, name, network).u_B
+                             for p in range(periods)])
+        finally:
+            if shared is not None:
+                shared.restore()
 
     base = run(meas)
     if not all(same_bits(a, b).all() for a, b in zip(base, run(meas), strict=True)):
@@ -286,6 +291,53 @@ def probe_instants(controls: int, seed: int, count: int = PROBE_INSTANTS) -> lis
     return sorted(k for k in ks if 0 <= k < controls)
 
 
+_DATA = (bool, int, float, complex, str, bytes, tuple, list, dict, set, np.ndarray, np.generic)
+SHARED_MAX_BYTES = 16 * 2**20  # a larger module array (a policy's weights) is read, not written, by a law
+
+
+class SharedState:
+    """The data a controller's copies share with it: the attributes of its own classes (those outside this
+    package) and the data of their modules (numbers, text, lists, dicts, sets, arrays), saved so that what
+    the copies change there can be put back (in place for containers and arrays, so references to them stay
+    good)."""
+
+    def __init__(self, owners: list[Any]) -> None:
+        self.saved: list[tuple[Any, set[str], dict[str, tuple[Any, Any]]]] = []
+        for owner in owners:
+            values = {}
+            for k, v in vars(owner).items():
+                if k.startswith("__") or not isinstance(v, _DATA) or getattr(v, "nbytes", 0) > SHARED_MAX_BYTES:
+                    continue
+                try:
+                    values[k] = (v, copy.deepcopy(v))
+                except Exception:
+                    continue  # what cannot be copied cannot be put back: it is left as it is
+            self.saved.append((owner, set(vars(owner)), values))
+
+    @classmethod
+    def of(cls, controller_class: type) -> SharedState:
+        """The classes of ``controller_class``'s MRO defined outside this package, and their modules."""
+        mine = [k for k in controller_class.__mro__ if k.__module__.split(".")[0] not in ("ppc_mj", "builtins", "abc")]
+        modules = {k.__module__: sys.modules.get(k.__module__) for k in mine}
+        return cls(mine + [m for m in modules.values() if m is not None])
+
+    def restore(self) -> None:
+        """Put back every saved value (and remove attributes added since)."""
+        for owner, names, values in self.saved:
+            for k in set(vars(owner)) - names:
+                delattr(owner, k)
+            for k, (original, saved) in values.items():
+                if vars(owner).get(k) is not original:
+                    setattr(owner, k, original)
+                if isinstance(original, list):
+                    original[:] = saved
+                elif isinstance(original, dict | set):
+                    original.clear()
+                    original.update(saved)
+                elif isinstance(original, np.ndarray) and original.flags.writeable and original.shape == saved.shape:
+                    original[...] = saved
+
+
 class LocalityProbe:
     """The loop's in-run locality probe of a vectorised user controller: at each of ``instants`` a copy of the
     controller is taken before the period (``snapshot``) and probed after it (``check``), never disturbing
@@ -310,10 +362,12 @@ class LocalityProbe:
             return None
 
     def check(self, snap: Controller, meas: Measurement, leader: LeaderView, t: float) -> None:
-        """Probe the copy taken before this period; raises ControllerError on a leak."""
+        """Probe the copy taken before this period; raises ControllerError on a leak. What the copies write into
+        their class's attributes and their module's data is put back afterwards, so the run goes on as if
+        unprobed."""
         try:
             found = locality(lambda: copy.deepcopy(snap), self.cls, self.graph, self.rounds, meas, leader, t, self.dt,
-                             self.name, PROBE_NUDGE)
+                             self.name, PROBE_NUDGE, shared=SharedState.of(self.cls))
         except PPCError as exc:
             self.not_probed.append(f"t = {t:.6f} s: {exc}")
             return

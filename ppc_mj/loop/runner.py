@@ -184,7 +184,7 @@ class PythonPeriod:
             meas = self.sensors.read(plant.quat, plant.omega)
         # The referee sees the instant before the controller acts.
         judge(self.referee.R, plant.quat, plant.omega, self.sensors.x, self.sensors.x_dot, row, t)
-        leader = leader_view(self.sees_out, row)
+        leader = leader_view(self.sees, row, self.sees_out)
         weight = imp.edge_weight[j] if active else None
         inbox = Inbox(read_only(self.network.ones if weight is None else weight))
         for r in range(self.rounds):

@@ -39,7 +39,7 @@ import numpy as np
 from ..api import load_scenario, scenario_from_dict
 from ..controllers import controller_class, controller_setup
 from ..controllers.agent import AgentController
-from ..controllers.base import DIAGNOSTICS, Controller, ControllerSetup, Declared, LeaderView, Measurement, read_only
+from ..controllers.base import DIAGNOSTICS, Controller, ControllerSetup, Declared, LeaderView, Measurement
 from ..errors import EXIT_CHECK_FAILED, EXIT_OK, ControllerError
 from ..loop.probe import (
     PROBE_PERIODS,
@@ -175,7 +175,7 @@ class Probe:
     def __init__(self, scn: Scenario, cls: type[Declared], setup: ControllerSetup, seed: int = SEED) -> None:
         self.scn, self.cls, self.setup = scn, cls, setup
         self.points = probe_points(scn, seed)
-        self.sees = read_only(setup.leader_access, bool)
+        self.sees = np.array(setup.leader_access, dtype=bool)
 
     def leader(self, t: float) -> LeaderView:
         return leader_view(self.sees, np.concatenate(self.scn.leader.evaluate(t)))
