@@ -164,6 +164,18 @@ CODE = textwrap.dedent("""
         def command(self, t, meas, inbox, leader):
             return Command(np.zeros_like(meas.x), {"big": np.full((len(meas.x), 512), t)})
 
+    class AgentFails(AgentController):
+        def command(self, t, meas, inbox, leader):
+            if t > 0.05 and self.setup.agent == 2:
+                raise ZeroDivisionError("late failure")
+            return Command(np.zeros(3))
+
+    class AgentBadBroadcast(AgentController):
+        def broadcast(self, round, t, meas, inbox, leader):
+            return {"x": meas.x[:2] if self.setup.agent == 3 else meas.x, "x_dot": meas.x_dot}
+        def command(self, t, meas, inbox, leader):
+            return Command(np.zeros(3))
+
     class Blind(AgentController):
         '''One agent's law that records what it is given.'''
         seen = []
@@ -467,3 +479,14 @@ def test_the_probe_does_not_disturb_state_kept_outside_the_instance(tmp_path: Pa
     assert result.status == "completed" and result.metrics["locality"]["instants"] == 8
     expected = list(np.arange(periods) * scn.control_period)
     assert mine.Counts.seen == mine.CALLS == pytest.approx(expected, abs=1e-12)
+
+
+def test_a_per_agent_law_fails_naming_its_agent(tmp_path: Path):
+    """An exception in one agent's law ends the run naming the phase, the agent and the user's line; a
+    broadcast of another width names the agent."""
+    r = _run(tmp_path, "AgentFails")
+    line = next(i + 1 for i, text in enumerate(CODE.splitlines()) if "late failure" in text)
+    assert r.status == "error" and "command of agent 3 at t = 0.060000 s raised ZeroDivisionError: late failure" \
+        in r.message and f"mine.py:{line})" in r.message
+    bad = _run(tmp_path, "AgentBadBroadcast")
+    assert bad.status == "error" and "broadcast round 0 key 'x' of agent 4 has shape [2], expected [3]" in bad.message
