@@ -8,8 +8,8 @@ built-in fast PPC beside them.
 Scenario 1 at 1 kHz (RK4, 1 ms) with N spacecraft on a ring (the leader seen by agent 1). Each figure is the
 runner's own wall time of its stepping loop (``metrics.wall_time_s``) per control period, the minimum over
 the rounds (cases alternate within a round; the machine is shared). The per-agent and the vectorised runs
-give the same torques to the bit (checked here). The probe runs PROBE_INSTANTS x (N + 2) copies x
-PROBE_PERIODS extra controller periods per run, whatever its length.
+give the same torques to the bit (checked here). The probe runs PROBE_INSTANTS x (min(N, PROBE_MOVERS) + 2)
+copies x PROBE_PERIODS extra controller periods per run, whatever its length.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from bench_model import machine_line
 
 from ppc_mj.api import scenario_from_dict, simulate
 from ppc_mj.loop import runner
-from ppc_mj.loop.probe import PROBE_INSTANTS, PROBE_PERIODS
+from ppc_mj.loop.probe import PROBE_INSTANTS, PROBE_MOVERS, PROBE_PERIODS
 from ppc_mj.maths.graph import ring
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -81,7 +81,7 @@ def main() -> None:
         ref = best["vectorised, no probe"]
         for name, us in best.items():
             print(f"{n:>4}  {name:<22}{us:>11.0f}{us / ref:>24.2f}")
-        extra = PROBE_INSTANTS * (n + 2) * PROBE_PERIODS
+        extra = PROBE_INSTANTS * (min(n, PROBE_MOVERS) + 2) * PROBE_PERIODS
         periods = int(round(args.seconds * 1000))
         print(f"      probe: {extra} extra controller periods per run ({100 * extra / periods:.1f} % of this "
               f"run's {periods})")

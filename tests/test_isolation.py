@@ -490,3 +490,19 @@ def test_a_per_agent_law_fails_naming_its_agent(tmp_path: Path):
         in r.message and f"mine.py:{line})" in r.message
     bad = _run(tmp_path, "AgentBadBroadcast")
     assert bad.status == "error" and "broadcast round 0 key 'x' of agent 4 has shape [2], expected [3]" in bad.message
+
+
+def test_a_larger_formation_is_probed_eight_agents_at_a_time(tmp_path: Path):
+    """On twelve agents the probe moves eight an instant, in turn, and still finds a global law."""
+    from ppc_mj.maths.graph import ring
+
+    raw = yaml.safe_load(_file(tmp_path, {"type": "mine.py:TurnsGlobal"}, duration=0.5).read_text())
+    raw["spacecraft"]["count"] = 12
+    raw["graph"] = {"neighbors": ring(12), "offsets": {}}
+    scn = ppc_mj.scenario_from_dict(raw, tmp_path)
+    result = ppc_mj.simulate(scn)
+    assert result.status == "error" and "locality probe" in result.message
+    assert result.metrics["locality"]["agents_moved_per_probe"] == 8
+    honest = ppc_mj.simulate(ppc_mj.scenario_from_dict({**raw, "controller": {
+        **raw["controller"], "type": f"{ROOT}/examples/pd_consensus.py:PDConsensus"}}, tmp_path))
+    assert honest.status == "completed" and honest.metrics["locality"]["instants"] == 8

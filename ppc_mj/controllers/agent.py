@@ -88,8 +88,8 @@ _NO_LEADER = np.full((1, 3), np.nan)
 
 
 def _rows(a: Array, d: int, width: tuple[int, ...] = (3,)) -> Array:
-    """``a`` as a writable contiguous float array of d rows (a copy: what the user gave is left as it is)."""
-    return np.array(a, dtype=float).reshape((d, *width))
+    """``a`` as a contiguous float array of d rows (a view where it already is one: eq. (3) only reads it)."""
+    return np.ascontiguousarray(a, dtype=float).reshape((d, *width))
 
 
 class AgentController(Declared, ABC):

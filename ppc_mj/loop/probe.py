@@ -21,7 +21,7 @@ import inspect
 import sys
 import sysconfig
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
@@ -189,6 +189,7 @@ def period_of(controller: Controller, cls: type[Declared], graph: Graph, rounds:
 PROBE_PERIODS = 3  # periods each copy runs after the move: state carried from one period to the next counts
 PROBE_INSTANTS = 8  # instants of a run at which the loop probes a vectorised user controller
 PROBE_NUDGE = 1e-3  # added to the moved agent's MRP, MRP rate and body rate in the loop's probe
+PROBE_MOVERS = 8  # agents the loop's probe moves at one instant (in turn over the instants, on larger formations)
 
 
 def reachable(graph: Graph, rounds: int) -> Array:
@@ -236,12 +237,12 @@ class Locality:
 
 def locality(copies: Callable[[], Controller], cls: type[Declared], graph: Graph, rounds: int, meas: Measurement,
              leader: LeaderView, t: float, dt: float, name: str, nudge: float, periods: int = PROBE_PERIODS,
-             shared: SharedState | None = None) -> Locality:
+             shared: SharedState | None = None, movers: Sequence[int] | None = None) -> Locality:
     """Probe the locality of the controller ``copies()`` returns a fresh copy of (in the state to probe):
     each copy runs ``periods`` periods from time ``t`` on ``meas`` held fixed, one with nobody moved (twice:
-    copies that disagree cannot be judged) and one per agent m with m's measurement moved by ``nudge``;
-    ``shared``, the state the copies share, is put back after each. Exceptions from the controller propagate
-    (as ``guarded`` names them)."""
+    copies that disagree cannot be judged) and one per agent m of ``movers`` (default: every agent) with m's
+    measurement moved by ``nudge``; ``shared``, the state the copies share, is put back after each.
+    Exceptions from the controller propagate (as ``guarded`` names them)."""
     def run(m: Measurement) -> Array:
         network, controller = Network(graph, name=name), copies()
         try:
@@ -259,7 +260,7 @@ def locality(copies: Callable[[], Controller], cls: type[Declared], graph: Graph
     hears = np.zeros((graph.n, graph.n), dtype=bool)
     hears[graph.dst, graph.src] = True
     leaks, felt, pairs = [], np.zeros(graph.n, dtype=bool), 0
-    for m in range(graph.n):
+    for m in range(graph.n) if movers is None else movers:
         got = run(moved(meas, m, nudge))
         for p in range(periods):
             changed = ~same_bits(got[p], base[p])
@@ -344,9 +345,12 @@ class LocalityProbe:
     the run; a leak ends the run (ControllerError naming the agent pair)."""
 
     def __init__(self, graph: Graph, cls: type[Declared], rounds: int, dt: float, instants: list[int],
-                 name: str) -> None:
+                 name: str, seed: int = 0) -> None:
         self.graph, self.cls, self.rounds, self.dt, self.name = graph, cls, rounds, dt, name
         self.instants = set(instants)
+        # The agents moved at each instant: all of a small formation, else PROBE_MOVERS at a time in a seeded
+        # order, so that the instants of a run move each agent in turn.
+        self.order = np.random.default_rng([seed, 0x10CA2]).permutation(graph.n)
         self.times: list[float] = []
         self.not_probed: list[str] = []
 
@@ -367,7 +371,7 @@ class LocalityProbe:
         unprobed."""
         try:
             found = locality(lambda: copy.deepcopy(snap), self.cls, self.graph, self.rounds, meas, leader, t, self.dt,
-                             self.name, PROBE_NUDGE, shared=SharedState.of(self.cls))
+                             self.name, PROBE_NUDGE, shared=SharedState.of(self.cls), movers=self.movers())
         except PPCError as exc:
             self.not_probed.append(f"t = {t:.6f} s: {exc}")
             return
@@ -379,12 +383,21 @@ class LocalityProbe:
                                   f"{leak_text(found, self.rounds)}; a vectorised controller must compute agent i's "
                                   "command from agent i's own measurement and the inbox rows of the edges into i "
                                   "only (write the law as a ppc_mj.AgentController to have that by construction)")
-        self.times.append(t)
+        self.times.append(round(t, 9))
+
+    def movers(self) -> list[int] | None:
+        """The agents the next probe moves (None: every agent)."""
+        n = self.graph.n
+        if n <= PROBE_MOVERS:
+            return None
+        start = (len(self.times) + len(self.not_probed)) * PROBE_MOVERS
+        return [int(self.order[(start + j) % n]) for j in range(PROBE_MOVERS)]
 
     def record(self) -> dict[str, Any]:
         """How locality was assured, for metrics.json."""
         out: dict[str, Any] = {"assured_by": "probed", "instants": len(self.times), "times_s": self.times,
-                               "periods_per_probe": PROBE_PERIODS}
+                               "periods_per_probe": PROBE_PERIODS,
+                               "agents_moved_per_probe": min(self.graph.n, PROBE_MOVERS)}
         if self.not_probed:
             out["not_probed"] = self.not_probed[:10]
         return out

@@ -377,7 +377,7 @@ one log period each), before a drain.
     compiled = hasattr(controller, "kernels")
     probe, locality = None, locality_record(cls, compiled)
     if locality is None:  # a vectorised user controller: probed during the run
-        probe = LocalityProbe(scn.graph, cls, rounds, dt_c, probe_instants(-(-steps // spc), scn.seed), name)
+        probe = LocalityProbe(scn.graph, cls, rounds, dt_c, probe_instants(-(-steps // spc), scn.seed), name, scn.seed)
 
     def callback(_m: Any, d: Any) -> None:
         k = -1 if state.halted else next_instant(schedule, d.time)
