@@ -506,3 +506,20 @@ def test_a_larger_formation_is_probed_eight_agents_at_a_time(tmp_path: Path):
     honest = ppc_mj.simulate(ppc_mj.scenario_from_dict({**raw, "controller": {
         **raw["controller"], "type": f"{ROOT}/examples/pd_consensus.py:PDConsensus"}}, tmp_path))
     assert honest.status == "completed" and honest.metrics["locality"]["instants"] == 8
+
+
+def test_the_per_agent_adapter_is_picklable():
+    """What ``instantiate`` returns for a per-agent law goes through pickle (as to a worker process) and
+    gives the same period afterwards."""
+    import pickle
+
+    from ppc_mj.loop.probe import probe_period
+    from ppc_mj.maths.attitude import mrp_to_quat
+
+    scn = ppc_mj.load_scenario(ROOT / "scenarios" / "scenario2_1khz.yaml",
+                               [f"controller.type={ROOT}/examples/pd_agent.py:PDAgent", "duration=0.01"])
+    ctrl = ppc_mj.controllers.build_controller(scn)
+    again = pickle.loads(pickle.dumps(ctrl))
+    state = mrp_to_quat(scn.x_init), scn.omega_init
+    assert type(again) is type(ctrl) and again.agent_class is ctrl.agent_class
+    assert np.array_equal(probe_period(again, scn, *state).u_B, probe_period(ctrl, scn, *state).u_B)
