@@ -45,6 +45,11 @@ class ControllerLoadError(ControllerError, ScenarioError):
     """controller.type names no loadable controller: bad input, found when the scenario is loaded."""
 
 
+class InfrastructureError(PPCError):
+    """A study's backend failed (a worker or node died, the cluster went away): the runs it could not
+    finish are left unrecorded, and rerunning the study's command runs them (exit EXIT_INCOMPLETE)."""
+
+
 class Terminated(KeyboardInterrupt):
     """SIGTERM or SIGHUP (``kill``, ``timeout``, a scheduler, a closed terminal) received by the command line:
     a run ends as on Ctrl-C (status interrupted, what it simulated saved), and the command exits 128+signal."""
@@ -62,3 +67,4 @@ def interrupt_message(exc: BaseException) -> str:
 # Exit codes of the command line (and of the studies that end like a run).
 EXIT_OK, EXIT_BAD_INPUT, EXIT_EARLY, EXIT_INTERRUPTED = 0, 2, 3, 130
 EXIT_CHECK_FAILED = 1  # a check of ``ppc-mj check-controller`` failed
+EXIT_INCOMPLETE = 75  # a study's backend failed; rerun to resume (sysexits' EX_TEMPFAIL: try again)

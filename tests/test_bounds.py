@@ -11,7 +11,7 @@ import pytest
 from ppc_mj.cli import main
 from ppc_mj.errors import ScenarioError
 from ppc_mj.scenario.schema import MAX_SAMPLES
-from ppc_mj.studies.sweep import Variation
+from ppc_mj.studies.sampling import Variation
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = ROOT / "scenarios" / "scenario2_1khz.yaml"

@@ -282,7 +282,7 @@ def test_a_closed_pipe_does_not_stop_a_run(tmp_path: Path):
 def test_a_worker_exits_when_its_driver_is_gone(tmp_path: Path):
     code = textwrap.dedent("""
         import multiprocessing, os, sys, time
-        from ppc_mj.studies.sweep_backends import watch_driver
+        from ppc_mj.studies.backends import watch_driver
 
         def child(w):
             watch_driver(every=0.1)

@@ -22,9 +22,8 @@ from ppc_mj.api import load_scenario, scenario_from_dict, simulate
 from ppc_mj.errors import GraphError, PPCError, ScenarioError
 from ppc_mj.maths.graph import Graph, random_balanced_digraph
 from ppc_mj.provenance import provenance
+from ppc_mj.studies.sampling import Distribution, Variation
 from ppc_mj.studies.sweep import (
-    Distribution,
-    Variation,
     failure_rate_bound,
     load_sweep,
     make_sweep,
@@ -188,6 +187,7 @@ def test_local_and_ray_give_identical_results_and_failed_runs_are_reported(tmp_p
     assert summary["variants"]["ok"]["fraction_envelope_respected"] == 1.0
     assert summary["variants"]["breach"]["fraction_envelope_respected"] == 0.0
     assert summary["variants"]["invalid"]["simulated"] == 0
+    assert summary["variants"]["invalid"]["fraction_envelope_respected"] == 0.0  # every sample drawn counts
     worst = summary["variants"]["breach"]["worst_case"]
     assert worst["max_abs_xi"] == max(r["max_abs_xi"] for r in by_variant["breach"])
 

@@ -41,7 +41,7 @@ from ..provenance import provenance
 from ..scenario.build import Scenario
 from ..scenario.fields import set_path
 from ..scenario.schema import MAX_SAMPLES, samples_option
-from .sweep_backends import stop_workers, watch_driver
+from .backends import stop_workers, watch_driver
 
 SAMPLING_KEYS = ("timestep", "integrator", "control_rate")  # a controller's hardware, from its own file
 TASK_KEYS = ("performance", "initial_estimate")  # the yardstick and the initial estimates stay the scenario's

@@ -28,196 +28,21 @@ from typing import Any
 import numpy as np
 import yaml
 
-from ..api import load_scenario, scenario_from_dict, simulate
-from ..errors import EXIT_EARLY, EXIT_INTERRUPTED, EXIT_OK, GraphError, PPCError, ScenarioError
-from ..maths.formation import formation_edge_offsets
-from ..maths.graph import Graph, random_balanced_digraph
+from ..api import load_scenario, scenario_from_dict
+from ..errors import EXIT_EARLY, EXIT_INCOMPLETE, EXIT_INTERRUPTED, EXIT_OK, InfrastructureError, ScenarioError
 from ..metrics import evaluate
-from ..outputs import budget
-from ..outputs.files import LOCK_FILE, RUNS, atomic_write_bytes, check_folder, read_json, run_lock, write_json
-from ..provenance import provenance
+from ..outputs.files import RUNS, atomic_write_bytes, check_folder, read_json, run_lock, write_json
 from ..scenario import schema
-from ..scenario.fields import cut, is_float, join, parse_yaml, read_text, set_path, short, validate
-from .sweep_backends import run_local, run_ray
+from ..scenario.build import Scenario
+from ..scenario.fields import cut, join, parse_yaml, read_text, set_path, validate
+from .backends import BACKENDS, RESUME_HINT, open_backend
+from .sampling import Progress, Variation, accepted, check_memory, check_variations, open_record, run_sample
 
-DISTRIBUTIONS = ("uniform", "loguniform", "normal", "choice", "int")
 QUANTILES = (0.0, 0.05, 0.25, 0.5, 0.75, 0.95, 1.0)
 OUTCOMES = ("max_abs_xi", "settling_time", "max_abs_u_B", "max_norm_u_B", "consensus_spread", "parameter_error",
             "estimate_convergence_time", "estimate_convergence_time_elementwise", "final_max_abs_error")
 COLUMNS = ("run_id", "sample", "variant", "status", "envelope_respected", *OUTCOMES, "first_violation_time",
            "end_time", "sigma_min", "required_control_rate_hz", "wall_time_s", "cpu_time_s", "error")
-BACKENDS = ("local", "ray")
-
-
-# --- distributions and variations -----------------------------------------------------------------
-def _split_args(text: str) -> list[str]:
-    """Split ``a, f(b, c), [d, e]`` at the commas outside brackets."""
-    parts, depth, start = [], 0, 0
-    for k, ch in enumerate(text):
-        depth += ch in "([{"
-        depth -= ch in ")]}"
-        if ch == "," and depth == 0:
-            parts.append(text[start:k])
-            start = k + 1
-    parts.append(text[start:])
-    return [p.strip() for p in parts if p.strip()]
-
-
-def _call(text: str) -> tuple[str, list[str], dict[str, str]] | None:
-    """``name(arg, key=arg, ...)`` -> (name, positional, keyword), or None if text is not a call."""
-    m = re.fullmatch(r"\s*([A-Za-z_]\w*)\s*\((.*)\)\s*", text, re.S)
-    if m is None:
-        return None
-    args, kwargs = [], {}
-    for part in _split_args(m.group(2)):
-        kw = re.fullmatch(r"([A-Za-z_]\w*)\s*=(.*)", part, re.S)
-        if kw:
-            kwargs[kw.group(1)] = kw.group(2).strip()
-        else:
-            args.append(part)
-    return m.group(1), args, kwargs
-
-
-def _yaml_value(text: str, where: str) -> Any:
-    """One argument of a distribution, read as ``--set`` reads a value (the package's YAML reading path:
-    its limits and shortened messages; 1e-3 is a number)."""
-    value = parse_yaml(text, where, value=True) if text.strip() else None
-    return float(value) if isinstance(value, str) and is_float(value) else value
-
-
-def _finite(x: float) -> bool:
-    try:
-        return math.isfinite(float(x))
-    except OverflowError:  # an integer beyond every float
-        return False
-
-
-@dataclass(frozen=True)
-class Distribution:
-    """One of uniform(a, b), loguniform(a, b), normal(mean, std), choice(v1, v2, ...), int(a, b)."""
-
-    kind: str
-    args: tuple[Any, ...]
-
-    @classmethod
-    def parse(cls, text: str, where: str) -> Distribution:
-        """Read a distribution written as in ``--vary``; raise ScenarioError saying what to write."""
-        call = _call(text)
-        if call is None or call[0] not in DISTRIBUTIONS or call[2]:
-            raise ScenarioError(f"{where}: {short(text)} is not a distribution; write one of uniform(a, b), "
-                                "loguniform(a, b), normal(mean, std), choice(v1, v2, ...), int(a, b)")
-        kind, raw = call[0], call[1]
-        args = tuple(_yaml_value(a, where) for a in raw)
-        if kind == "choice":
-            if not args:
-                raise ScenarioError(f"{where}: choice() needs at least one value")
-            return cls(kind, args)
-        if len(args) != 2 or not all(isinstance(a, int | float) and not isinstance(a, bool) for a in args):
-            raise ScenarioError(f"{where}: {kind}() takes two numbers, got {short(text)}")
-        a, b = args
-        if not all(map(_finite, args)) or not math.isfinite(float(b) - float(a)):
-            raise ScenarioError(f"{where}: {kind}() needs finite bounds whose difference is finite too, got "
-                                f"{short(text)}; sampled values must be numbers a scenario can take")
-        if kind == "int" and not all(isinstance(x, int) and abs(x) < 2**63 for x in args):
-            raise ScenarioError(f"{where}: int(a, b) takes two whole numbers of magnitude below 2**63, "
-                                f"got {short(text)}")
-        if kind == "normal" and b < 0:
-            raise ScenarioError(f"{where}: normal(mean, std) needs std >= 0, got {b}")
-        if kind != "normal" and b < a:
-            raise ScenarioError(f"{where}: {kind}(a, b) needs a <= b, got {short(text)}")
-        if kind == "loguniform" and a <= 0:
-            raise ScenarioError(f"{where}: loguniform(a, b) needs 0 < a, got {a}")
-        return cls(kind, args)
-
-    def probes(self) -> list[Any]:
-        """Values every scenario key it varies must accept: each value an int() or a choice() can take,
-        the middle of a continuous one (a bound itself may be out of range: uniform(0, 1) of a positive key)."""
-        a = self.args
-        if self.kind == "choice":
-            return [copy.deepcopy(v) for v in a]
-        if self.kind == "int":
-            return list(dict.fromkeys(a))
-        if self.kind == "loguniform":
-            return [float(math.sqrt(a[0]) * math.sqrt(a[1]))]
-        return [float(a[0]) if self.kind == "normal" else float(a[0] / 2 + a[1] / 2)]
-
-    def draw(self, rng: np.random.Generator) -> Any:
-        """One value (a plain Python value, so that it writes to YAML as written)."""
-        a = self.args
-        if self.kind == "uniform":
-            return float(rng.uniform(a[0], a[1]))
-        if self.kind == "loguniform":
-            return float(math.exp(rng.uniform(math.log(a[0]), math.log(a[1]))))
-        if self.kind == "normal":
-            return float(rng.normal(a[0], a[1]))
-        if self.kind == "int":
-            return int(rng.integers(a[0], a[1], endpoint=True))
-        return copy.deepcopy(a[int(rng.integers(len(a)))])
-
-
-@dataclass(frozen=True)
-class Variation:
-    """``KEY=DISTRIBUTION`` (any scenario key path), ``seed`` (new random initial attitudes and estimates)
-    or ``graph=random_digraph(n_leader=K[, extra_cycles=M])`` (K, M numbers or distributions)."""
-
-    text: str
-    key: str
-    dist: Distribution | None = None
-    graph_args: Mapping[str, Distribution | int] = field(default_factory=dict)
-
-    @classmethod
-    def parse(cls, text: str) -> Variation:
-        """Read one ``--vary`` item."""
-        where = f"--vary {cut(text)}"
-        if text.strip() == "seed":
-            return cls(text, "seed", Distribution("int", (0, 2**31 - 1)))
-        if "=" not in text:
-            raise ScenarioError(f"{where}: expected KEY=DISTRIBUTION, 'seed' or 'graph=random_digraph(n_leader=K)'")
-        key, spec = (p.strip() for p in text.split("=", 1))
-        if key != "graph":
-            return cls(text, key, Distribution.parse(spec, where))
-        call = _call(spec)
-        if call is None or call[0] != "random_digraph" or call[1] or "n_leader" not in call[2]:
-            raise ScenarioError(f"{where}: the graph varies as graph=random_digraph(n_leader=K[, extra_cycles=M])")
-        unknown = set(call[2]) - {"n_leader", "extra_cycles"}
-        if unknown:
-            raise ScenarioError(f"{where}: random_digraph() has no argument '{sorted(unknown)[0]}' "
-                                "(it takes n_leader and extra_cycles)")
-        args: dict[str, Distribution | int] = {}
-        for name, value in call[2].items():
-            fixed = _yaml_value(value, where)
-            if isinstance(fixed, int) and not isinstance(fixed, bool):
-                args[name] = fixed
-            else:
-                args[name] = Distribution.parse(value, f"{where}: {name}")
-        return cls(text, "graph", graph_args=args)
-
-    def apply(self, raw: dict, rng: np.random.Generator) -> dict[str, Any]:
-        """Draw this variation into the raw scenario; returns the drawn values by column name."""
-        if self.key != "graph":
-            value = self.dist.draw(rng)
-            set_path(raw, f"{self.key}={json.dumps(value)}")  # JSON is YAML: the --set path rules apply
-            return {self.key: value}
-        drawn = {k: (v.draw(rng) if isinstance(v, Distribution) else v) for k, v in self.graph_args.items()}
-        n = int(raw["spacecraft"]["count"])
-        old = raw.get("graph") or {}
-        try:
-            neighbors = random_balanced_digraph(n, int(drawn["n_leader"]), rng, int(drawn.get("extra_cycles", 0)))
-        except GraphError as exc:
-            raise ScenarioError(f"--vary {self.text}: {exc}") from None
-        raw["graph"] = ({"neighbors": neighbors, "formation": old["formation"]} if old.get("formation")
-                        else {"neighbors": neighbors, "offsets": _remap_offsets(old, neighbors, n)})
-        text = " ".join(f"{i}:{','.join(map(str, js))}" for i, js in neighbors.items())
-        return {"graph": text, **{f"graph.{k}": v for k, v in drawn.items()}}
-
-
-def _remap_offsets(old: Mapping[str, Any], neighbors: Mapping[int, list[int]], n: int) -> dict[str, list[float]]:
-    """Keep the base formation on a new graph: c_ij = c_i - c_j, c_i0 = c_i from the base's c_i (eq. 5)."""
-    if not old.get("offsets"):
-        return {}
-    offsets = {tuple(int(p) for p in str(k).split(",")): v for k, v in old["offsets"].items()}
-    c = Graph.from_neighbors({int(i): js for i, js in old["neighbors"].items()}, n, offsets).formation_offsets()
-    return {f"{i},{j}": v for (i, j), v in formation_edge_offsets(c, neighbors).items()}
 
 
 # --- the sweep definition -------------------------------------------------------------------------
@@ -307,26 +132,10 @@ def make_sweep(base: Mapping[str, Any], samples: Any, seed: Any, vary: Sequence[
 
 
 def check_against_base(sweep: Sweep, variants_from: str = "variants") -> None:
-    """Refuse, naming it, a variation whose key the base scenario refuses (an unknown key, a value out of
-    its range: see ``Distribution.probes``) and a variant whose overrides do (an unknown key, a controller
-    that loads nothing), so that a sweep never runs its samples only to record them all as errors."""
-    def accepted(raw: dict, where: str) -> None:
-        raw["name"] = sweep.base["name"]
-        try:
-            scenario_from_dict(raw)  # as run_sample reads each sample
-        except ScenarioError as exc:
-            raise ScenarioError(f"{where}: {exc}") from None
-
-    for v in sweep.vary:
-        if v.dist is None or v.key == "seed":
-            continue  # a graph is drawn from its own checked arguments
-        for value in v.dist.probes():
-            raw = copy.deepcopy(sweep.base)
-            try:
-                set_path(raw, f"{v.key}={json.dumps(value)}")
-            except ScenarioError as exc:
-                raise ScenarioError(f"--vary {cut(v.text)}: {exc}") from None
-            accepted(raw, f"--vary {cut(v.text)}" + (f": at {short(value)}" if len(v.dist.probes()) > 1 else ""))
+    """Refuse, naming it, a variation whose key the base scenario refuses (``sampling.check_variations``) and a
+    variant whose overrides do (an unknown key, a controller that loads nothing), so that a sweep never runs
+    its samples only to record them all as errors."""
+    check_variations(sweep.base, sweep.vary)
     for name, overrides in sweep.variants.items():
         if not overrides:
             continue
@@ -334,57 +143,31 @@ def check_against_base(sweep: Sweep, variants_from: str = "variants") -> None:
         for assignment in overrides:
             set_path(raw, assignment)
         named = overrides[0].partition("=")[2] if variants_from == "--controllers" else name  # its type, as typed
-        accepted(raw, f"{variants_from} {cut(named)}" if variants_from.startswith("--") else join(variants_from, name))
+        accepted(raw, sweep.base["name"],
+                 f"{variants_from} {cut(named)}" if variants_from.startswith("--") else join(variants_from, name))
 
 
 # --- one run, in a worker -------------------------------------------------------------------------
-def run_sample(raw: dict) -> dict[str, Any]:
-    """Validate and simulate one sample; never raises for a sample that goes wrong (the row says so)."""
-    wall0, cpu0 = time.perf_counter(), time.process_time()
-    try:
-        scn = scenario_from_dict(raw)
-        result = simulate(scn, quiet=True)
-        m = result.metrics
-        row = {k: m.get(k) for k in ("status", *OUTCOMES, "first_violation_time", "end_time", "sigma_min",
-                                     "required_control_rate_hz") if k != "settling_time"}
-        completed = result.status == "completed"
-        row.update(envelope_respected=bool(completed and not m["envelope_violated"]),
-                   settling_time=evaluate(scn, result, result.extra["feasibility"], ["settling_time"])["settling_time"],
-                   error=result.message or None)
-    except Exception as exc:  # an invalid sample or a crash in its set-up: recorded, the sweep goes on
-        row = {"status": "error", "envelope_respected": False, "error": f"{type(exc).__name__}: {exc}"}
-    row["wall_time_s"] = time.perf_counter() - wall0
-    row["cpu_time_s"] = time.process_time() - cpu0  # what the run costs, whatever else shares the machine
+def outcomes(scn: Scenario, result: Any) -> dict[str, Any]:
+    """A sweep's figures of one run that simulated (see COLUMNS)."""
+    m = result.metrics
+    row = {k: m.get(k) for k in (*OUTCOMES, "first_violation_time", "end_time", "sigma_min",
+                                 "required_control_rate_hz") if k != "settling_time"}
+    row.update(envelope_respected=bool(result.status == "completed" and not m["envelope_violated"]),
+               settling_time=evaluate(scn, result, result.extra["feasibility"], ["settling_time"])["settling_time"])
     return row
 
 
+def sweep_sample(raw: dict) -> dict[str, Any]:
+    """One sample of a sweep (``sampling.run_sample`` with the sweep's figures): never raises, and a sample
+    that did not simulate has ``envelope_respected`` False."""
+    row = run_sample(raw, outcomes)
+    status, error, wall, cpu = (row.pop(k) for k in ("status", "error", "wall_time_s", "cpu_time_s"))
+    return {"status": status, **(row or {"envelope_respected": False}), "error": error, "wall_time_s": wall,
+            "cpu_time_s": cpu}
+
+
 # --- the driver -----------------------------------------------------------------------------------
-class SweepProgress:
-    """Samples done / total, rate and ETA on stderr, at most every ``every`` seconds."""
-
-    def __init__(self, total: int, done: int, quiet: bool, every: float = 2.0) -> None:
-        self.total, self.done, self.quiet, self.every = total, done, quiet, every
-        self.failed = self.new = 0
-        self.shown = -1  # runs done at the last line shown
-        self.start = self.last = time.perf_counter()
-
-    def __call__(self, row: dict[str, Any] | None = None, final: bool = False) -> None:
-        if row is not None:
-            self.done += 1
-            self.new += 1
-            self.failed += row["status"] != "completed"
-        now = time.perf_counter()
-        if self.quiet or (now - self.last < self.every if not final else self.done == self.shown):
-            return
-        self.last, self.shown = now, self.done
-        rate = self.new / (now - self.start) if now > self.start else 0.0
-        eta = f"{(self.total - self.done) / rate:6.0f} s" if rate > 0 else "     ? s"
-        end = "\n" if final or not sys.stderr.isatty() else "\r"
-        sys.stderr.write(f"  {self.done:5d} / {self.total} runs ({self.failed} not completed), "
-                         f"{rate:6.3f} runs/s, ETA {eta}{end}")
-        sys.stderr.flush()
-
-
 @dataclass
 class SweepReport:
     """What a sweep call did: runs in total, skipped (already done), run now, and its summary."""
@@ -402,44 +185,27 @@ def _write_yaml(path: Path, data: Mapping[str, Any]) -> None:
     atomic_write_bytes(path, lambda fh: fh.write(text))
 
 
-def run_sweep(sweep: Sweep, out: Path, backend: str = "local", workers: int = 2, address: str | None = None,
+def run_sweep(sweep: Sweep, out: Path, backend: Any = "local", workers: int = 2, address: str | None = None,
               quiet: bool = False) -> SweepReport:
-    """Run (or resume) a sweep into ``out``; results and summary are written however it ends."""
-    if backend not in BACKENDS:
-        raise ScenarioError(f"--backend: '{backend}' is not one of {list(BACKENDS)}")
-    definition = json.loads(json.dumps(sweep.definition()))  # as it reads back from sweep.json
-    previous = out / "sweep.json"
-    record = {**definition, "provenance": provenance()}
-    check_folder(out)
-    if not previous.exists() and out.is_dir() and any(p.name != LOCK_FILE for p in out.iterdir()):
-        raise PPCError(f"--out: {out} holds files but no sweep.json, so it is not a sweep's folder; a sweep "
-                       "writes only into a new folder or its own (to resume): choose another --out")
-    if previous.exists():
-        old = read_json(previous)
-        if _definition_part(old) != _definition_part(definition):
-            raise PPCError(f"--out: {out} holds a different sweep; choose another --out (the same command, or "
-                           "more --samples, resumes it)")
-        # A resumed sweep keeps what produced its earlier runs.
-        earlier = old.get("earlier_provenance", []) + ([old["provenance"]] if "provenance" in old else [])
-        if earlier:
-            record["earlier_provenance"] = earlier
-    write_json(previous, record)
+    """Run (or resume) a sweep into ``out`` on ``backend`` (a name of BACKENDS, or one already opened with
+    ``backends.open_backend``); results and summary are written however it ends. A backend that fails
+    leaves its unfinished samples unrecorded and raises InfrastructureError; rerunning resumes."""
+    if isinstance(backend, str):
+        with open_backend(backend, workers, address) as opened:
+            return run_sweep(sweep, out, opened, workers, address, quiet)
+    # More --samples resumes a sweep: its first samples are the same.
+    record, _ = open_record(out, out / "sweep.json", sweep.definition(), "sweep", free=("samples",))
+    write_json(out / "sweep.json", record)
     runs = sweep.runs()
     samples = out / "samples"
-    todo = []
-    for run in runs:
-        if not (samples / run.run_id / "result.json").exists():
-            todo.append((run.run_id, run.raw))
+    todo = [(run.run_id, run.raw) for run in runs if not (samples / run.run_id / "result.json").exists()]
     by_id = {r.run_id: r for r in runs}
-    progress = SweepProgress(len(runs), len(runs) - len(todo), quiet)
+    progress = Progress(len(runs), len(runs) - len(todo), quiet)
     if not quiet:
         print(f"sweep: {len(runs)} runs ({sweep.samples} samples x {len(sweep.variants)} variants), "
-              f"{len(runs) - len(todo)} already done, backend {backend}"
-              + (f" at {address}" if address else f" with {workers} workers"), file=sys.stderr)
+              f"{len(runs) - len(todo)} already done, backend {backend.name} {backend.where()}", file=sys.stderr)
 
     def on_result(run_id: str, row: dict[str, Any]) -> None:
-        if row["status"] == "interrupted":
-            return  # not an outcome: it runs again when the sweep resumes
         run = by_id[run_id]
         # A sample's folder is written when it has run (a study of 10^5 samples is not 10^5 folders up front).
         _write_yaml(samples / run_id / "scenario.yaml", run.raw)
@@ -449,19 +215,11 @@ def run_sweep(sweep: Sweep, out: Path, backend: str = "local", workers: int = 2,
 
     wall0 = time.perf_counter()
     try:
-        if todo and backend == "local":
-            run_local(run_sample, todo, workers, on_result)
-        elif todo:
-            run_ray(run_sample, todo, workers, on_result, address)
+        backend.run(sweep_sample, todo, on_result)
     finally:
         progress(final=True)
         summary = write_results(out, runs)
     return SweepReport(out, len(runs), len(runs) - len(todo), progress.new, time.perf_counter() - wall0, summary)
-
-
-def _definition_part(record: Mapping[str, Any]) -> dict[str, Any]:
-    """What must match for a sweep to resume: sweep.json without its sample count and provenance."""
-    return {k: v for k, v in record.items() if k not in ("samples", "provenance", "earlier_provenance")}
 
 
 # --- results --------------------------------------------------------------------------------------
@@ -566,14 +324,15 @@ def failure_rate_bound(failures: int, n: int, confidence: float = 0.95) -> float
 
 
 def summarize(rows: Sequence[dict[str, Any]], total: int) -> dict[str, Any]:
-    """Per variant: outcome counts, fraction with the envelope respected (of the runs that simulated),
-    the worst case (largest max |xi|) and quantiles of every outcome."""
+    """Per variant: outcome counts, the fraction of its samples that kept the envelope (every recorded sample
+    counts: one that errored, crashed or was stopped by its controller did not keep it), the worst case
+    (largest max |xi|) and quantiles of every outcome."""
     out: dict[str, Any] = {"runs": total, "finished": len(rows), "variants": {}}
     for variant in dict.fromkeys(r["variant"] for r in rows):
         group = [r for r in rows if r["variant"] == variant]
         status = {s: sum(r["status"] == s for r in group) for s in dict.fromkeys(r["status"] for r in group)}
         simulated = [r for r in group if r["status"] != "error"]
-        respected = sum(bool(r["envelope_respected"]) for r in simulated)
+        respected = sum(bool(r["envelope_respected"]) for r in group)
         worst = max(simulated, key=lambda r: r.get("max_abs_xi") or 0.0, default=None)
         quantiles = {}
         for k in OUTCOMES:
@@ -585,8 +344,8 @@ def summarize(rows: Sequence[dict[str, Any]], total: int) -> dict[str, Any]:
             "status": status,
             "simulated": len(simulated),
             "envelope_respected": respected,
-            "fraction_envelope_respected": respected / len(simulated) if simulated else None,
-            "breach_rate_upper_95": failure_rate_bound(len(simulated) - respected, len(simulated)),
+            "fraction_envelope_respected": respected / len(group),
+            "breach_rate_upper_95": failure_rate_bound(len(group) - respected, len(group)),
             "worst_case": None if worst is None else {k: worst.get(k) for k in
                                                       ("run_id", "status", "max_abs_xi", "params", "error")},
             "not_completed": [{"run_id": r["run_id"], "status": r["status"], "error": r.get("error")}
@@ -619,7 +378,7 @@ def plot_sweep(out: str | Path) -> list[Path]:
     table = read_results(out)
     variants = list(dict.fromkeys(table["variant"]))
     summary = read_json(out / "summary.json")
-    title = "; ".join(f"{v or 'all'}: {s['envelope_respected']}/{s['simulated']} kept the envelope"
+    title = "; ".join(f"{v or 'all'}: {s['envelope_respected']}/{s['runs']} kept the envelope"
                       for v, s in summary["variants"].items())
     fig, axes = plt.subplots(3, 3, figsize=(15, 10), constrained_layout=True)
     for ax, key in zip(axes.flat, OUTCOMES, strict=True):
@@ -714,38 +473,44 @@ def _variant_name(controller: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.+-]", "_", controller.rpartition(":")[2] if ":" in controller else controller)
 
 
-def check_memory(sweep: Sweep, workers: int) -> None:
-    """Refuse (ResourceError) a sweep whose samples, ``workers`` at once, could not allocate their series: a
-    sample keeps them in memory (sample 0 of each variant stands for the others)."""
+def check_sweep_memory(sweep: Sweep, workers: int) -> None:
+    """Refuse (ResourceError) a sweep whose samples, ``workers`` at once, could not allocate their series
+    (sample 0 of each variant stands for the others)."""
     first = dataclasses.replace(sweep, samples=1).runs()
-    budget.check_held([budget.estimate(scenario_from_dict(r.raw), "fast", False, in_memory=True) for r in first],
-                      max(1, min(workers, len(first) * sweep.samples)), "--workers, duration, log_rate")
+    check_memory([r.raw for r in first], min(workers, len(first) * sweep.samples))
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     sweep = sweep_from_args(args)
-    check_memory(sweep, 1 if args.backend == "ray" and args.address else args.workers)
+    check_sweep_memory(sweep, 1 if args.backend == "ray" and args.address else args.workers)
     out = args.out or RUNS / "sweeps" / (args.spec.stem if _is_sweep_file(args.spec) else sweep.base["name"])
     check_folder(out)  # before the lock makes the folder
     try:
-        with run_lock(out):  # a second sweep into the same folder is refused while this one runs
-            report = run_sweep(sweep, out, args.backend, args.workers, args.address, args.quiet)
+        with open_backend(args.backend, args.workers, args.address) as backend, run_lock(out):
+            # a second sweep into the same folder is refused while this one runs
+            report = run_sweep(sweep, out, backend, args.workers, args.address, args.quiet)
     except KeyboardInterrupt:
-        print(f"interrupted: the finished runs are in {out}/; rerun the same command to resume", file=sys.stderr)
+        print(f"interrupted: the finished runs are in {out}/; {RESUME_HINT}", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except InfrastructureError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        print(f"the finished runs are in {out}/", file=sys.stderr)
+        return EXIT_INCOMPLETE
     for variant, s in report.summary["variants"].items():
         worst = s["worst_case"] or {}
-        frac = s["fraction_envelope_respected"]
-        print(f"{variant or 'all'}: {s['envelope_respected']}/{s['simulated']} runs kept the envelope"
-              + (f" ({100 * frac:.1f} %, breach rate < {100 * s['breach_rate_upper_95']:.2g} % at 95 %)"
-                 if frac is not None else "")
-              + f"; status {s['status']}; worst max |xi| {worst.get('max_abs_xi', float('nan')):.4f} "
+        print(f"{variant or 'all'}: {s['envelope_respected']}/{s['runs']} runs kept the envelope "
+              f"({100 * s['fraction_envelope_respected']:.1f} %, breach rate < {100 * s['breach_rate_upper_95']:.2g} "
+              f"% at 95 %); status {s['status']}; worst max |xi| {worst.get('max_abs_xi', float('nan')):.4f} "
               f"(run {worst.get('run_id')})")
     print(f"{report.ran} runs now, {report.skipped} already done, wall {report.wall_time_s:.1f} s"
           + (f" ({report.ran / report.wall_time_s:.3f} runs/s)" if report.ran and report.wall_time_s > 0 else ""))
     print(f"results in {out}/")
-    errors = sum(s["status"].get("error", 0) for s in report.summary["variants"].values())
-    return EXIT_EARLY if errors else EXIT_OK
+    early = sum(n for s in report.summary["variants"].values() for k, n in s["status"].items() if k != "completed")
+    if early:
+        print(f"error: {early} run(s) did not complete (breach, diverged or error); none of them counts as "
+              "having kept the envelope", file=sys.stderr)
+        return EXIT_EARLY
+    return EXIT_OK
 
 
 def register(subparsers: Any) -> None:

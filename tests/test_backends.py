@@ -1,19 +1,33 @@
-"""Where sweep runs execute. The process pool for real (spawned workers, one BLAS thread, Ctrl-C left to
-the driver, a dead worker reported); Ray through a stand-in module that records what the backend asks of
-it (results delivered once each, at most twice the CPUs in flight, a lost task a failed row, cleanup)."""
+"""Where a study's runs execute. The process pool for real (spawned workers, one BLAS thread, Ctrl-C left to
+the driver, a dead worker an infrastructure failure that leaves its task unrecorded); Ray through a stand-in
+module that records what the backend asks of it (results delivered once each, at most twice the CPUs in
+flight, a lost task unrecorded, a task's own exception raised, cleanup, the command line's signal handlers
+kept); an address nothing answers at refused within seconds. The real cluster: tests/test_cluster.py."""
 
 from __future__ import annotations
 
 import os
 import signal
+import socket
 import sys
+import time
 import types
 
 import pytest
 
-from ppc_mj.errors import PPCError
-from ppc_mj.studies import sweep_backends
-from ppc_mj.studies.sweep_backends import run_local, run_ray
+from ppc_mj.errors import InfrastructureError, PPCError
+from ppc_mj.studies import backends
+from ppc_mj.studies.backends import RAY_RETRIES, LocalPool, RayCluster, check_address, open_backend
+
+
+def run_local(fn, tasks, workers, on_result):
+    with open_backend("local", workers) as pool:
+        pool.run(fn, tasks, on_result)
+
+
+def run_ray(fn, tasks, workers, on_result, address=None):
+    with open_backend("ray", workers, address) as cluster:
+        cluster.run(fn, tasks, on_result)
 
 
 def square(raw: dict) -> dict:
@@ -54,13 +68,34 @@ def test_a_failing_task_raises_in_the_driver():
         run_local(fail, [("a", {"x": 0})], 1, lambda *_: None)
 
 
-def test_a_dead_worker_is_a_ppc_error():
-    with pytest.raises(PPCError, match="a worker process died"):
-        run_local(die, [("a", {"x": 0})], 1, lambda *_: None)
+def test_a_dead_worker_leaves_its_task_unrecorded_and_the_pool_runs_again():
+    got = {}
+    pool = LocalPool(1)
+    try:
+        with pytest.raises(InfrastructureError, match=r"a worker process died.*1 run\(s\) were left unrecorded.*"
+                           "rerun the same command to resume"):
+            pool.run(die, [("a", {"x": 0})], got.__setitem__)
+        assert got == {}
+        pool.run(square, [("b", {"x": 3})], got.__setitem__)  # a new pool for the next batch
+        assert got["b"]["value"] == 9
+    finally:
+        pool.close()
+
+
+def test_a_pool_is_kept_for_the_next_batch():
+    got = {}
+    with open_backend("local", 1) as pool:
+        pool.run(square, [("a", {"x": 1})], got.__setitem__)
+        pool.run(square, [("b", {"x": 2})], got.__setitem__)
+    assert got["a"]["pid"] == got["b"]["pid"]  # one spawned worker, not one per batch
 
 
 # --- Ray, through a stand-in ----------------------------------------------------------------------------
 class RayError(Exception):
+    pass
+
+
+class RayTaskError(RayError):
     pass
 
 
@@ -71,7 +106,7 @@ class FakeRay(types.ModuleType):
         super().__init__("ray")
         self.cpus, self.initialized = cpus, initialized
         self.inits, self.cancelled, self.shutdowns, self.in_flight = [], [], 0, []
-        self.exceptions = types.SimpleNamespace(RayError=RayError)
+        self.exceptions = types.SimpleNamespace(RayError=RayError, RayTaskError=RayTaskError)
         self.pending: dict[object, tuple] = {}
 
     def is_initialized(self):
@@ -80,6 +115,7 @@ class FakeRay(types.ModuleType):
     def init(self, **kw):
         self.inits.append(kw)
         self.initialized = True
+        signal.signal(signal.SIGTERM, lambda *_: sys.exit(15))  # as Ray does
 
     def shutdown(self):
         self.shutdowns += 1
@@ -88,7 +124,7 @@ class FakeRay(types.ModuleType):
         return {"CPU": float(self.cpus)}
 
     def remote(self, **opts):
-        assert opts == {"num_cpus": 1, "max_retries": 0}
+        assert opts == {"num_cpus": 1, "max_retries": RAY_RETRIES}
 
         def wrap(fn):
             def submit(raw):
@@ -109,7 +145,10 @@ class FakeRay(types.ModuleType):
         fn, raw = self.pending.pop(ref)
         if raw.get("lost"):
             raise RayError("worker died")
-        return fn(raw)
+        try:
+            return fn(raw)
+        except ValueError as exc:
+            raise RayTaskError(str(exc)) from exc
 
     def cancel(self, ref, force):
         self.cancelled.append((ref, force))
@@ -118,6 +157,8 @@ class FakeRay(types.ModuleType):
 def double(raw: dict) -> dict:
     if raw.get("boom"):
         raise KeyboardInterrupt
+    if raw.get("bug"):
+        raise ValueError("a bug in the task")
     return {"value": 2 * raw["x"]}
 
 
@@ -149,19 +190,38 @@ def test_ray_delivers_every_result_with_at_most_twice_the_cpus_in_flight(fake_ra
     assert os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] == "0"
 
 
-def test_ray_lost_task_is_an_error_row(fake_ray):
-    fake_ray(cpus=1)
+def test_ray_lost_task_is_left_unrecorded_and_a_task_error_is_raised(fake_ray):
+    fake_ray(cpus=2)
     got = {}
-    run_ray(double, [("a", {"x": 1}), ("b", {"x": 2, "lost": True})], 1, got.__setitem__)
-    assert got["a"] == {"value": 2}
-    assert got["b"] == {"status": "error", "envelope_respected": False, "error": "RayError: worker died"}
+    tasks = [("a", {"x": 1}), ("b", {"x": 2, "lost": True}), ("c", {"x": 3})]
+    with pytest.raises(InfrastructureError, match=r"RayError: worker died.*2 run\(s\) were left unrecorded"):
+        run_ray(double, tasks, 2, got.__setitem__)  # the stand-in returns the newest first
+    assert got == {"c": {"value": 6}}
+    with pytest.raises(RayTaskError, match="a bug in the task"):
+        run_ray(double, [("a", {"x": 1, "bug": True})], 1, got.__setitem__)
 
 
-def test_ray_on_a_cluster_and_already_running(fake_ray, capsys):
+def test_ray_keeps_the_command_lines_signal_handlers(fake_ray):
+    fake_ray(cpus=1)
+    mine = signal.signal(signal.SIGTERM, lambda *_: None)
+    try:
+        handler = signal.getsignal(signal.SIGTERM)
+        with open_backend("ray", 1):
+            assert signal.getsignal(signal.SIGTERM) is handler  # not Ray's (which exits 15 with its dump)
+    finally:
+        signal.signal(signal.SIGTERM, mine)
+
+
+def test_ray_on_a_cluster_and_already_running(fake_ray, capsys, monkeypatch):
     ray = fake_ray(cpus=2)
-    run_ray(double, [("a", {"x": 1})], 8, lambda *_: None, address="10.0.0.1:6379")
-    assert ray.inits == [{"address": "10.0.0.1:6379", "logging_level": 30, "log_to_driver": False}]
-    assert "connecting to the Ray cluster at 10.0.0.1:6379" in capsys.readouterr().err
+    listener = socket.create_server(("127.0.0.1", 0))  # something answers at the address
+    address = f"127.0.0.1:{listener.getsockname()[1]}"
+    try:
+        run_ray(double, [("a", {"x": 1})], 8, lambda *_: None, address=address)
+    finally:
+        listener.close()
+    assert ray.inits == [{"address": address, "logging_level": 30, "log_to_driver": False}]
+    assert f"connecting to the Ray cluster at {address}" in capsys.readouterr().err
     assert "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER" not in os.environ
     ray = fake_ray(cpus=2, initialized=True)
     run_ray(double, [("a", {"x": 1})], 8, lambda *_: None)
@@ -182,4 +242,20 @@ def test_ray_missing_is_a_ppc_error(monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray raises ImportError
     with pytest.raises(PPCError, match=r"--backend ray needs Ray: pip install 'ppc_mj\[ray\]'"):
         run_ray(double, [("a", {"x": 1})], 1, lambda *_: None)
-    assert sweep_backends.PPCError is PPCError
+    assert backends.PPCError is PPCError
+
+
+def test_an_address_nothing_answers_at_is_refused_within_seconds(monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # refused before Ray is even imported
+    closed = socket.create_server(("127.0.0.1", 0))
+    port = closed.getsockname()[1]
+    closed.close()
+    start = time.monotonic()
+    with pytest.raises(PPCError, match=rf"--address 127.0.0.1:{port}: no Ray cluster answers there"):
+        RayCluster(1, f"127.0.0.1:{port}")
+    assert time.monotonic() - start < 10
+    for bad in ("nowhere", "host:", ":6379", "host:port"):
+        with pytest.raises(PPCError, match="expected HOST:PORT"):
+            check_address(bad)
+    with pytest.raises(PPCError, match="needs --backend ray"), open_backend("local", 1, "127.0.0.1:6379"):
+        pass
