@@ -29,11 +29,11 @@ from .outputs import budget, figures, recording
 from .outputs.files import clear_outputs, default_output, output_dir, run_lock, write_json
 from .scenario.analysis import feasibility, noise_floor
 from .scenario.faults import Impairments
-from .studies import compare, contract, sweep
+from .studies import compare, contract, falsify, sweep
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_EARLY", "EXIT_INTERRUPTED", "EXIT_OK", "build_parser", "main"]
 # Modules that add sub-commands of their own through ``register(subparsers)``.
-COMMAND_MODULES = (sweep, recording, figures, compare, contract)
+COMMAND_MODULES = (sweep, falsify, recording, figures, compare, contract)
 
 
 def _scenario_args(p: argparse.ArgumentParser) -> None:

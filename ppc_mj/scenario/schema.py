@@ -408,3 +408,44 @@ class Sweep(Section):
         "additionalProperties": {"type": "array", "items": {"type": "string"}}})] = Field(
         default_factory=lambda: {"": []}, description="Named override lists, each run on every sample")
 
+
+
+FALSIFY_METHODS = ("cmaes", "random")  # the search's optimiser; default first
+MAX_REPEAT = 1000
+
+
+def _requirement(v: Any) -> str | None:
+    if v is None or (isinstance(v, str) and v.strip()):
+        return v
+    fail("", f"expected a Signal Temporal Logic formula over the run's signals, got {kind_of(v)} {short(v)}")
+
+
+def _repeat(v: Any) -> int:
+    if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= MAX_REPEAT:
+        fail("", f"expected a whole number in [1, {MAX_REPEAT}], got {short(v)}")
+    return v
+
+
+class Falsification(Section):
+    """A ppc_mj falsification file: a base scenario (a path relative to this file, or inline), overrides, the
+    box to search (``--vary`` texts with a range), the budget of simulations, the seed, the method, the
+    requirement and how many repeats."""
+
+    scenario: Annotated[Any, *checked(_sweep_scenario, {"anyOf": [{"type": "string", "minLength": 1},
+                                                                 {"$ref": "#/$defs/Scenario"}]})] = Field(
+        description="The base scenario: a path relative to this file, or an inline scenario")
+    set: _texts("key.path=value") = Field([], description="Overrides applied to every evaluation, as --set takes them")
+    vary: _texts("KEY=DISTRIBUTION") = Field([], description="The box, as --vary takes it: uniform(a, b), "
+                                             "loguniform(a, b), int(a, b) or choice(...) per key")
+    budget: Annotated[int, *checked(_samples, {"type": "integer", "minimum": 1, "maximum": MAX_SAMPLES})] = Field(
+        100, description="The most simulations the search may run")
+    seed: Annotated[int, *checked(_seed, {"type": "integer", "minimum": 0})] = Field(
+        0, description="The search's seed (a repeat r uses seed + r)")
+    method: Choice(FALSIFY_METHODS) = Field(FALSIFY_METHODS[0], description=(
+        "'cmaes' (CMA-ES, the cma package) or 'random' (the same budget drawn uniformly: the baseline)"))
+    requirement: Annotated[str | None, *checked(_requirement, {"type": ["string", "null"]})] = Field(
+        None, description="An STL formula over the run's signals (default: the envelope, 1 - max |xi| from the "
+                          "referee)")
+    continue_after_violation: Flag = Field(False, description="Go on to the budget after the first violation")
+    repeat: Annotated[int, *checked(_repeat, {"type": "integer", "minimum": 1, "maximum": MAX_REPEAT})] = Field(
+        1, description="Independent searches per method, with the random baseline beside (ARCH-COMP's report)")
