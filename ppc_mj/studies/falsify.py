@@ -89,7 +89,7 @@ class Search:
 
     def point(self, u: Sequence[float]) -> tuple[dict[str, Any], dict]:
         """The drawn values and the full raw scenario at unit coordinates ``u`` (one per variation)."""
-        raw = copy.deepcopy(self.base)
+        raw = unshared(self.base)
         values = {}
         for v, x in zip(self.vary, u, strict=True):
             values[v.key] = v.dist.from_unit(float(x))
@@ -116,6 +116,16 @@ def make_search(base: Mapping[str, Any], vary: Sequence[str], budget: Any, seed:
     req.check()
     return Search(copy.deepcopy(dict(base)), variations, doc.budget, doc.seed, doc.method, req,
                   doc.continue_after_violation, source)
+
+
+def unshared(o: Any) -> Any:
+    """A copy of a scenario mapping in which no two places share a list or mapping (YAML aliases, a list of
+    one row repeated): setting one key path then sets that place only."""
+    if isinstance(o, dict):
+        return {k: unshared(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [unshared(v) for v in o]
+    return copy.deepcopy(o)
 
 
 # --- the optimisers ---------------------------------------------------------------------------------
@@ -216,14 +226,12 @@ def falsify(search: Search, out: Path, backend: Any, quiet: bool = False, resume
     """Run (or with ``resume`` continue) a falsification into ``out`` on an opened backend; falsification.json
     is rewritten after every evaluation, so an interrupted or failed search keeps what it evaluated."""
     path = out / RESULT_FILE
-    record, old = open_record(out, path, {"definition": search.definition()}, "falsification",
-                              free=("budget",) if resume else ())
-    if old is not None and not resume:
+    if path.exists() and not resume:
         raise PPCError(f"--out: {out} already holds a falsification; pass --resume to continue it or choose "
                        "another --out")
+    # A resume may raise the budget: the first evaluations are the same.
+    record, old = open_record(out, path, search.definition(), "falsification", free=("budget",))
     runs: list[dict[str, Any]] = list(old.get("runs", [])) if old else []
-    if old is not None:
-        record["definition"] = search.definition()  # a resume may raise the budget
     opt = optimiser(search)
     done = {r["evaluation"]: r for r in runs}
     progress = Progress(search.budget, len(runs), quiet, what="evaluations")
@@ -445,8 +453,9 @@ def _one(search: Search, out: Path, backend: Any, quiet: bool, resume: bool) -> 
     """A falsification folder completed: the search (skipped if it finished before), the worst case and
     the figures."""
     previous = read_json(out / RESULT_FILE) if (out / RESULT_FILE).is_file() else None
+    mine = json.loads(json.dumps(search.definition()))
     if previous is not None and previous.get("stopped") in ("budget", "violation") and resume \
-            and previous.get("definition") == json.loads(json.dumps(search.definition())) and "worst" in previous:
+            and all(previous.get(k) == v for k, v in mine.items()) and "worst" in previous:
         return previous
     outcome = falsify(search, out, backend, quiet, resume)
     save_worst(search, out, outcome.record)
@@ -473,7 +482,7 @@ def cmd_falsify(args: argparse.Namespace) -> int:
                 if not args.quiet:
                     print(f"trial {trial.method} seed {trial.seed} -> {folder}", file=sys.stderr)
                 trials.setdefault(trial.method, []).append(_one(trial, folder, backend, True, args.resume))
-            rep = {"definition": search.definition(), "repeat": repeat, **report(trials, search.budget)}
+            rep = {**search.definition(), "repeat": repeat, **report(trials, search.budget)}
             write_json(out / REPEATS_FILE, rep)
     except KeyboardInterrupt:
         print(f"interrupted: what was evaluated is in {out}/; {RESUME_HINT} with --resume", file=sys.stderr)

@@ -336,8 +336,8 @@ def open_record(out: Path, record: Path, definition: Mapping[str, Any], what: st
         return mine, None
     old = read_json(record)
 
-    def part(r: Mapping[str, Any]) -> dict[str, Any]:
-        return {k: v for k, v in r.items() if k not in (*free, *PROVENANCE_KEYS)}
+    def part(r: Mapping[str, Any]) -> dict[str, Any]:  # the definition's keys only: a record holds results too
+        return {k: r.get(k) for k in mine if k not in (*free, *PROVENANCE_KEYS)}
 
     if part(old) != part(mine):
         more = "".join(f", or more --{k}" for k in free)
