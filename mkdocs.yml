@@ -70,6 +70,7 @@ nav:
       - Python API: python-api.md
   - Studies:
       - Sweeps: sweeps.md
+      - Falsification: falsification.md
       - Comparison with the baselines: comparison.md
       - Learned controllers (PettingZoo): learning.md
   - Outputs:

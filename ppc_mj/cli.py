@@ -1,9 +1,9 @@
 """Command line: ``ppc-mj run|validate|...`` (also ``python -m ppc_mj``).
 
 Exit codes: 0 the command did its job (a run completed, whatever its metrics), 1 a check of
-``check-controller`` failed, 2 bad input (also a run that would not fit in memory or on disk, or an output
-folder another run is writing into), 3 a run ended early (breach, divergence, controller error), 130
-interrupted.
+``check-controller`` failed or ``falsify`` found a violation, 2 bad input (also a run that would not fit in
+memory or on disk, or an output folder another run is writing into), 3 a run ended early (breach,
+divergence, controller error), 75 a study's backend failed (rerun to resume), 130 interrupted.
 """
 
 from __future__ import annotations
