@@ -53,7 +53,16 @@ from ..scenario.build import Scenario
 from ..scenario.fields import parse_yaml, read_text, set_path, validate
 from .backends import BACKENDS, RESUME_HINT, open_backend
 from .requirements import Requirement
-from .sampling import Progress, Variation, check_memory, check_variations, open_record, run_sample
+from .sampling import (
+    Progress,
+    Variation,
+    check_memory,
+    check_variations,
+    is_study_file,
+    open_record,
+    run_sample,
+    study_base,
+)
 
 METHODS = schema.FALSIFY_METHODS
 SIGMA0 = 0.3  # CMA-ES's initial step in the unit cube (a third of the box's side)
@@ -401,31 +410,16 @@ def report_lines(rep: Mapping[str, Any]) -> list[str]:
 
 
 # --- command line -------------------------------------------------------------------------------------
-def _is_definition_file(path: Path) -> bool:
-    try:
-        data = parse_yaml(read_text(path), str(path))
-    except ScenarioError:
-        return False  # load_scenario reports the problem
-    return isinstance(data, dict) and "scenario" in data
-
-
 def search_from_args(args: argparse.Namespace) -> tuple[Search, int]:
     """The search a command line names (a falsification file with command-line additions, or a scenario
     file) and its repeat count."""
     overrides = list(args.overrides) + ([f"duration={args.duration!r}"] if args.duration is not None else [])
     given = {k: v for k, v in (("budget", args.budget), ("seed", args.seed), ("method", args.method),
                                ("requirement", args.requirement), ("repeat", args.repeat)) if v is not None}
-    if _is_definition_file(args.spec):
+    if is_study_file(args.spec):
         data = parse_yaml(read_text(args.spec, "falsification file"), str(args.spec))
         doc = validate(schema.Falsification, data, source=str(args.spec))
-        fixed = [*doc.set, *overrides]
-        if isinstance(doc.scenario, str):
-            base = dict(load_scenario(args.spec.parent / doc.scenario, fixed).raw)
-        else:
-            raw = copy.deepcopy(doc.scenario)
-            for assignment in fixed:
-                set_path(raw, assignment)
-            base = dict(scenario_from_dict(raw, args.spec.resolve().parent).raw)
+        base = study_base(args.spec, doc.scenario, [*doc.set, *overrides])
         settings = {"budget": doc.budget, "seed": doc.seed, "method": doc.method, "requirement": doc.requirement,
                     "repeat": doc.repeat, **given}
         vary, go_on = [*doc.vary, *args.vary], doc.continue_after_violation or args.go_on

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from ..api import scenario_from_dict, simulate
+from ..api import load_scenario, scenario_from_dict, simulate
 from ..errors import GraphError, PPCError, ScenarioError
 from ..maths.formation import formation_edge_offsets
 from ..maths.graph import Graph, random_balanced_digraph
@@ -32,7 +32,7 @@ from ..outputs import budget
 from ..outputs.files import LOCK_FILE, check_folder, read_json
 from ..provenance import provenance
 from ..scenario.build import Scenario
-from ..scenario.fields import cut, is_float, parse_yaml, set_path, short
+from ..scenario.fields import cut, is_float, parse_yaml, read_text, set_path, short
 
 DISTRIBUTIONS = ("uniform", "loguniform", "normal", "choice", "int")
 # What a run can end as. Only ``interrupted`` (the user's own Ctrl-C or SIGTERM to the study) leaves a sample
@@ -316,6 +316,27 @@ class Progress:
         sys.stderr.write(f"  {self.done:5d} / {self.total} {self.what} ({self.failed} not completed), "
                          f"{rate:6.3f} {self.what}/s, ETA {eta}{note}{end}")
         sys.stderr.flush()
+
+
+# --- study files ----------------------------------------------------------------------------------
+def is_study_file(path: Path) -> bool:
+    """Whether ``path`` holds a study's file (a mapping with ``scenario``), not a scenario."""
+    try:
+        data = parse_yaml(read_text(path), str(path))
+    except ScenarioError:
+        return False  # load_scenario reports the problem
+    return isinstance(data, dict) and "scenario" in data
+
+
+def study_base(path: Path, scenario: Any, fixed: Sequence[str]) -> dict:
+    """The base scenario of a study file at ``path``: ``scenario`` a path relative to it or an inline mapping,
+    with the ``fixed`` overrides applied, validated."""
+    if isinstance(scenario, str):
+        return dict(load_scenario(path.parent / scenario, fixed).raw)
+    raw = copy.deepcopy(scenario)
+    for assignment in fixed:
+        set_path(raw, assignment)
+    return dict(scenario_from_dict(raw, path.resolve().parent).raw)
 
 
 # --- resuming -------------------------------------------------------------------------------------

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from ..api import load_scenario, scenario_from_dict
+from ..api import load_scenario
 from ..errors import EXIT_EARLY, EXIT_INCOMPLETE, EXIT_INTERRUPTED, EXIT_OK, InfrastructureError, ScenarioError
 from ..metrics import evaluate
 from ..outputs.files import RUNS, atomic_write_bytes, check_folder, read_json, run_lock, write_json
@@ -36,7 +36,17 @@ from ..scenario import schema
 from ..scenario.build import Scenario
 from ..scenario.fields import cut, join, parse_yaml, read_text, set_path, validate
 from .backends import BACKENDS, RESUME_HINT, open_backend
-from .sampling import Progress, Variation, accepted, check_memory, check_variations, open_record, run_sample
+from .sampling import (
+    Progress,
+    Variation,
+    accepted,
+    check_memory,
+    check_variations,
+    is_study_file,
+    open_record,
+    run_sample,
+    study_base,
+)
 
 QUANTILES = (0.0, 0.05, 0.25, 0.5, 0.75, 0.95, 1.0)
 OUTCOMES = ("max_abs_xi", "settling_time", "max_abs_u_B", "max_norm_u_B", "consensus_spread", "parameter_error",
@@ -103,14 +113,7 @@ def load_sweep(path: Path, overrides: Sequence[str] = ()) -> Sweep:
         raise ScenarioError(f"{path}: a sweep file is a mapping with 'scenario' (a path or a mapping), 'samples', "
                             "'seed', 'vary' and optional 'set' and 'variants'")
     doc = validate(schema.Sweep, data, source=str(path))
-    fixed = [*doc.set, *overrides]
-    if isinstance(doc.scenario, str):
-        base = dict(load_scenario(path.parent / doc.scenario, fixed).raw)
-    else:
-        raw = copy.deepcopy(doc.scenario)
-        for assignment in fixed:
-            set_path(raw, assignment)
-        base = dict(scenario_from_dict(raw, path.resolve().parent).raw)
+    base = study_base(path, doc.scenario, [*doc.set, *overrides])
     return make_sweep(base, doc.samples, doc.seed, doc.vary, doc.variants, str(path))
 
 
@@ -431,20 +434,12 @@ def plot_sweep(out: str | Path) -> list[Path]:
 
 
 # --- command line ---------------------------------------------------------------------------------
-def _is_sweep_file(path: Path) -> bool:
-    try:
-        data = parse_yaml(read_text(path), str(path))
-    except ScenarioError:
-        return False  # load_scenario reports the problem
-    return isinstance(data, dict) and "scenario" in data
-
-
 def sweep_from_args(args: argparse.Namespace) -> Sweep:
     """The sweep a command line names: a sweep file with command-line additions, or a scenario file."""
     if args.samples is not None:
         schema.samples_option(args.samples)
     overrides = list(args.overrides) + ([f"duration={args.duration!r}"] if args.duration is not None else [])
-    if _is_sweep_file(args.spec):
+    if is_study_file(args.spec):
         sweep = load_sweep(args.spec, overrides)
         return make_sweep(sweep.base, sweep.samples if args.samples is None else args.samples,
                           sweep.seed if args.seed is None else args.seed,
@@ -483,7 +478,7 @@ def check_sweep_memory(sweep: Sweep, workers: int) -> None:
 def cmd_sweep(args: argparse.Namespace) -> int:
     sweep = sweep_from_args(args)
     check_sweep_memory(sweep, 1 if args.backend == "ray" and args.address else args.workers)
-    out = args.out or RUNS / "sweeps" / (args.spec.stem if _is_sweep_file(args.spec) else sweep.base["name"])
+    out = args.out or RUNS / "sweeps" / (args.spec.stem if is_study_file(args.spec) else sweep.base["name"])
     check_folder(out)  # before the lock makes the folder
     try:
         with open_backend(args.backend, args.workers, args.address) as backend, run_lock(out):
