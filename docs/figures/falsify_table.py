@@ -21,6 +21,7 @@ from ppc_mj.scenario.analysis import feasibility
 from ppc_mj.studies.backends import open_backend
 from ppc_mj.studies.falsify import _trial_folders, falsify, make_search, report
 
+CHEAP = False  # 30 min: the page names this command, the date and the machine
 BUDGET, REPEAT, WORKERS = 30, 5, 2
 BOX = [
     "spacecraft.initial_attitude.random.max_angle_deg=uniform(5, 60)",  # |xi(0)| < 1 by the rho0 rule
