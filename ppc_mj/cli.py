@@ -21,7 +21,7 @@ import numpy as np
 
 from .api import load_scenario, simulate
 from .controllers import controller_class, leader_sees, scenario_schema
-from .controllers.sections import SCHEMA_FILES
+from .controllers.sections import FALSIFY_SCHEMA_FILE, SCHEMA_FILES
 from .errors import EXIT_BAD_INPUT, EXIT_EARLY, EXIT_INTERRUPTED, EXIT_OK, PPCError, Terminated
 from .loop.demand import wheel_demand
 from .loop.runner import first_period
@@ -182,8 +182,10 @@ def sink_failed(result: Any, out: Path, why: str) -> None:
 
 
 def cmd_schema(args: argparse.Namespace) -> int:
-    """The JSON Schema of scenario (or sweep) files, for editors; ``--path``: where the package ships it."""
-    print(SCHEMA_FILES[args.sweep] if args.path else scenario_schema(args.sweep), end="\n" if args.path else "")
+    """The JSON Schema of scenario (or sweep, or falsification) files, for editors; ``--path``: where the
+    package ships it."""
+    path = FALSIFY_SCHEMA_FILE if args.falsify else SCHEMA_FILES[args.sweep]
+    print(path if args.path else scenario_schema(args.sweep, args.falsify), end="\n" if args.path else "")
     return EXIT_OK
 
 
@@ -206,7 +208,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_validate)
     p = sub.add_parser("schema", help="print the JSON Schema of scenario files (editors complete and check keys "
                        "with it: see the README)")
-    p.add_argument("--sweep", action="store_true", help="the schema of sweep files instead")
+    study = p.add_mutually_exclusive_group()
+    study.add_argument("--sweep", action="store_true", help="the schema of sweep files instead")
+    study.add_argument("--falsify", action="store_true", help="the schema of falsification files instead")
     p.add_argument("--path", action="store_true", help="print where the package ships the schema file instead")
     p.set_defaults(func=cmd_schema)
     for module in COMMAND_MODULES:

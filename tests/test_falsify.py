@@ -171,3 +171,25 @@ def test_the_command_line_runs_a_falsification_file_and_exits_1_when_it_falsifie
     assert "falsified: evaluation 1 of 6" in proc.stdout and "(the same bits)" in proc.stdout
     record = json.loads((out / "falsification.json").read_text())
     assert record["source"] == str(spec) and (out / "worst" / "scenario.yaml").is_file()
+
+
+def test_the_falsification_schema_is_shipped_printed_and_checks_a_file(capsys, tmp_path):
+    """The shipped file is what ``ppc-mj schema --falsify`` prints (regenerate it with that command)."""
+    import jsonschema
+
+    from ppc_mj.controllers import scenario_schema
+    from ppc_mj.controllers.sections import FALSIFY_SCHEMA_FILE
+
+    stale = f"{FALSIFY_SCHEMA_FILE} is stale: ppc-mj schema --falsify > {FALSIFY_SCHEMA_FILE}"
+    assert FALSIFY_SCHEMA_FILE.read_text() == scenario_schema(falsify=True), stale
+    assert main(["schema", "--falsify"]) == 0
+    printed = capsys.readouterr().out
+    assert main(["schema", "--falsify", "--path"]) == 0
+    assert Path(capsys.readouterr().out.strip()) == FALSIFY_SCHEMA_FILE and printed == FALSIFY_SCHEMA_FILE.read_text()
+    validator = jsonschema.Draft202012Validator(json.loads(printed))
+    good = {"scenario": "../scenario2_1khz.yaml", "vary": BOX, "budget": 50, "method": "random", "repeat": 5}
+    assert list(validator.iter_errors(good)) == []
+    for bad in ({**good, "budget": 0}, {**good, "method": "annealing"}, {**good, "budgte": 3}, {"vary": BOX}):
+        assert list(validator.iter_errors(bad)), bad
+    # The inline base scenario is checked as a scenario file is.
+    assert list(validator.iter_errors({**good, "scenario": {"name": "inline"}}))

@@ -97,9 +97,10 @@ def controller_sections() -> list[type[Section]]:
             for name, backends in sorted(registered().items())]
 
 
-def scenario_schema(sweep: bool = False) -> str:
-    """The JSON Schema of scenario files (``sweep``: of sweep files) with every registered controller."""
-    return schema_text(controller_sections(), sweep)
+def scenario_schema(sweep: bool = False, falsify: bool = False) -> str:
+    """The JSON Schema of scenario files (``sweep``: of sweep files, ``falsify``: of falsification files) with
+    every registered controller."""
+    return schema_text(controller_sections(), sweep, falsify)
 
 
 def controller_setup(scn: Any, envelope: Envelope | None = None) -> ControllerSetup:

@@ -19,6 +19,7 @@ from .external import class_reference
 
 SCHEMA_DIR = Path(__file__).resolve().parents[1] / "schemas"  # the JSON Schemas the package ships
 SCHEMA_FILES = {False: SCHEMA_DIR / "scenario.schema.json", True: SCHEMA_DIR / "sweep.schema.json"}
+FALSIFY_SCHEMA_FILE = SCHEMA_DIR / "falsify.schema.json"  # of falsification files (``ppc-mj schema --falsify``)
 _SECTIONS: dict[tuple[type, str | None], type[Section]] = {}
 
 
@@ -59,9 +60,9 @@ def check_section(cls: type[Controller], spec: Any, name: str | None,
     return to_params(doc.gains), {k: getattr(doc, k) for k in spec.options}
 
 
-def json_schema(sections: list[type[Section]], sweep: bool = False) -> dict[str, Any]:
-    """The JSON Schema (draft 2020-12) of scenario files (``sweep``: of sweep files), with ``controller``
-    one of ``sections``."""
+def json_schema(sections: list[type[Section]], sweep: bool = False, falsify: bool = False) -> dict[str, Any]:
+    """The JSON Schema (draft 2020-12) of scenario files (``sweep``: of sweep files, ``falsify``: of
+    falsification files), with ``controller`` one of ``sections``."""
     external = section("ExternalController", "A controller from a file ('path/to/file.py:Class'), a module "
                        "('package.module:Class') or an entry point; its gains and options are its own.",
                        {"type": (Any, Field(description="'path/to/file.py:Class', 'package.module:Class' or an "
@@ -69,16 +70,17 @@ def json_schema(sections: list[type[Section]], sweep: bool = False) -> dict[str,
                                             json_schema_extra={"type": "string", "pattern": ":"}))},
                        base=schema.Controller)
     members = [*sections, external]
-    _, top = models_json_schema([(m, "validation") for m in (schema.Scenario, schema.Sweep, *members)],
+    studies = (schema.Sweep, schema.Falsification)
+    _, top = models_json_schema([(m, "validation") for m in (schema.Scenario, *studies, *members)],
                                 ref_template="#/$defs/{model}")
     defs = top["$defs"]
     defs["Controller"] = {"description": schema.Controller.__doc__,
                           "anyOf": [{"$ref": f"#/$defs/{m.__name__}"} for m in members]}
     for d in defs.values():
         _nullable_sections(d, defs)
-    root = defs.pop("Sweep" if sweep else "Scenario")
-    if not sweep:
-        defs.pop("Sweep")
+    root = defs.pop("Falsification" if falsify else "Sweep" if sweep else "Scenario")
+    for study in studies:  # a study file's schema holds the scenario's, not another study's
+        defs.pop(study.__name__, None)
     return {"$schema": "https://json-schema.org/draft/2020-12/schema", **root, "$defs": defs}
 
 
@@ -93,6 +95,6 @@ def _nullable_sections(model: dict[str, Any], defs: dict[str, Any]) -> None:
                                         **{k: v for k, v in prop.items() if k != "$ref"}}
 
 
-def schema_text(sections: list[type[Section]], sweep: bool = False) -> str:
+def schema_text(sections: list[type[Section]], sweep: bool = False, falsify: bool = False) -> str:
     """``json_schema`` as the shipped file holds it."""
-    return json.dumps(json_schema(sections, sweep), indent=1) + "\n"
+    return json.dumps(json_schema(sections, sweep, falsify), indent=1) + "\n"
