@@ -150,3 +150,27 @@ def test_tune_writes_the_best_sample_and_it_reproduces(tmp_path, capsys):
     assert out.read_text().startswith("# chung2009 gains tuned on")
     assert main(["tune", str(path), "--controller", "chung2009", "--samples", "1", "--out", str(out)]) == 2
     assert "--force" in capsys.readouterr().err
+
+
+def test_a_tune_sample_that_errors_keeps_its_row_counts_as_not_kept_and_the_search_exits_3(tmp_path, capsys):
+    """Every sample drawn is a row: the controller's error is recorded with its reason and ranked last, the
+    pass rate is kept / drawn, the best kept sample is written, and the exit code says some did not complete."""
+    import weak_spot
+
+    path = _write(tmp_path / "weak.yaml", weak_spot.scenario(0.05))
+    out, table = tmp_path / "tuned.yaml", tmp_path / "search.csv"
+    code = main(["tune", str(path), "--controller", f"{weak_spot.__file__}:Fussy", "--samples", "4", "--seed", "0",
+                 "--workers", "2", "--out", str(out), "--table", str(table), "--quiet"])
+    captured = capsys.readouterr()
+    assert code == 3, captured.err
+    with table.open() as fh:
+        rows = {int(r["sample"]): r for r in csv.DictReader(fh)}
+    assert sorted(rows) == [0, 1, 2, 3]
+    failed = [k for k, r in rows.items() if r["status"] == "error"]
+    assert failed == [k for k, r in rows.items() if float(r["kick"]) > 100.0] == [0, 1]  # the defaults' 1400 too
+    for k in failed:
+        assert "too large to command" in rows[k]["error"] and "weak_spot.py:" in rows[k]["error"]
+        assert int(rows[k]["rank"]) > 2  # behind both that ran
+    assert "2/4 samples kept the envelope (50.0 %)" in captured.out
+    assert "2 sample(s) did not complete (sample 0: error; sample 1: error)" in captured.err
+    assert load_scenario(out).controller.gains["kick"] <= 100.0

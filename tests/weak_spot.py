@@ -90,3 +90,15 @@ class Quitter(WeakSpot):
         if t > 0.02:
             raise KeyboardInterrupt
         return super().command(t, meas, inbox, leader)
+
+
+class Fussy(WeakSpot):
+    """A gain search's controller that fails in its first command when its kick exceeds 100 N m (the
+    defaults' 1400 among them): ``tune`` must keep those samples as rows that did not keep the envelope."""
+
+    search_ranges = {"kick": (1.0, 1e4)}
+
+    def command(self, t, meas, inbox, leader):
+        if self.setup.gains.kick > 100.0:
+            raise RuntimeError("this kick is too large to command")
+        return super().command(t, meas, inbox, leader)

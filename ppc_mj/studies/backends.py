@@ -66,9 +66,12 @@ def stop_workers(pool: Any) -> None:
 
 
 def left_unrecorded(what: str, left: int) -> InfrastructureError:
-    """The error of a batch that the infrastructure stopped, with the study's resume hint."""
-    return InfrastructureError(f"{what}; {left} run(s) were left unrecorded (the finished ones are kept): "
-                               f"{RESUME_HINT}")
+    """The error of a batch that the infrastructure stopped, with the study's resume hint (``what`` and
+    ``left`` kept as attributes, for a study that words its own)."""
+    err = InfrastructureError(f"{what}; {left} run(s) were left unrecorded (the finished ones are kept): "
+                              f"{RESUME_HINT}")
+    err.what, err.left = what, left
+    return err
 
 
 class LocalPool:

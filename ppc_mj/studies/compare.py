@@ -9,6 +9,8 @@ file exists, else from its defaults and ``--set <controller>:key.path=value``.
 ``ppc-mj tune`` replaces the paper's "tedious trial and error procedure": a seeded random search, log-
 uniform over each gain's range, for the least control effort (integral of sum_i |u_i|^2 dt) that keeps
 every |e_ij| / rho_ij < 1; it writes the best gains into a baseline scenario file and the search table.
+Its samples run on the studies' backends (``studies.backends``) through ``sampling.run_sample``: a sample
+that errored keeps its row, with its status and reason, and counts as not kept.
 """
 
 from __future__ import annotations
@@ -22,9 +24,7 @@ import os
 import sys
 import time
 from collections.abc import Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import fields
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -33,15 +33,23 @@ import yaml
 
 from ..api import load_scenario, scenario_from_dict, simulate
 from ..controllers import controller_type, registered
-from ..errors import EXIT_EARLY, EXIT_INTERRUPTED, EXIT_OK, PPCError, ScenarioError
+from ..errors import (
+    EXIT_EARLY,
+    EXIT_INCOMPLETE,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    InfrastructureError,
+    PPCError,
+    ScenarioError,
+)
 from ..metrics import METRICS, TRANSIENT, evaluate, rms_after
-from ..outputs import budget
 from ..outputs.files import RUNS, atomic_write_bytes, check_file, output_dir, run_lock, save, write_json
 from ..provenance import provenance
 from ..scenario.build import Scenario
 from ..scenario.fields import set_path
 from ..scenario.schema import MAX_SAMPLES, samples_option
-from .backends import stop_workers, watch_driver
+from .backends import BACKENDS, open_backend
+from .sampling import check_memory, run_sample
 
 SAMPLING_KEYS = ("timestep", "integrator", "control_rate")  # a controller's hardware, from its own file
 TASK_KEYS = ("performance", "initial_estimate")  # the yardstick and the initial estimates stay the scenario's
@@ -237,42 +245,54 @@ def draw_gains(controller: str, samples: int, seed: int) -> list[dict[str, float
 
 def objective(metrics: Mapping[str, Any]) -> tuple[int, float]:
     """Ranking key: inside the envelope (completed, max |xi| < 1) by control effort; then runs that left
-    it by max |xi|; then runs that stopped (diverged), longest first."""
+    it by max |xi|; then runs that stopped (breach, diverged), longest first; last, runs that errored
+    (nothing to rank them by)."""
     if metrics["status"] == "completed" and metrics["max_abs_xi"] < 1.0:
         return 0, float(metrics["control_effort"])
     if metrics["status"] == "completed":
         return 1, float(metrics["max_abs_xi"])
+    if metrics["status"] == "error":
+        return 3, 0.0
     return 2, -float(metrics["end_time"] or 0.0)
 
 
-def _evaluate(job: tuple[int, dict[str, Any]]) -> tuple[int, dict[str, Any]]:
-    """One search sample in a worker process: its run's metrics."""
-    index, raw = job
-    result = simulate(scenario_from_dict(raw), quiet=True)
-    keys = ("status", "end_time", "max_abs_xi", "first_violation_time", "control_effort", "max_norm_u_B",
-            "torque_total_variation", "wall_time_s")
-    return index, {k: result.metrics[k] for k in keys}
+SEARCH_KEYS = ("end_time", "max_abs_xi", "first_violation_time", "control_effort", "max_norm_u_B",
+               "torque_total_variation")  # a sample's figures in the search table
+
+
+def _figures(scn: Scenario, result: Any) -> dict[str, Any]:
+    return {k: result.metrics[k] for k in SEARCH_KEYS}
+
+
+def tune_sample(raw: dict) -> dict[str, Any]:
+    """One search sample in a worker (``sampling.run_sample`` with the search's figures): never raises; a
+    sample that did not simulate keeps its status and reason, its figures empty."""
+    row = run_sample(raw, _figures)
+    return {"status": row["status"], **{k: row.get(k) for k in SEARCH_KEYS}, "wall_time_s": row["wall_time_s"],
+            "error": row["error"]}
 
 
 def tune(path: Path, controller: str, samples: int, seed: int, overrides: Sequence[str] = (),
-         workers: int = 2, table: Path | None = None,
-         quiet: bool = False) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """Random search of a baseline's gains on one scenario; returns the searched scenario mapping
-    (overrides applied) and the table rows (sample order, 'rank' 1 = best). The table is rewritten after
-    every sample, so an interrupted search keeps its rows."""
+         workers: int = 2, table: Path | None = None, quiet: bool = False, backend: Any = "local",
+         address: str | None = None) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """Random search of a baseline's gains on one scenario, on ``backend`` (a name of BACKENDS, or one
+    opened with ``backends.open_backend``); returns the searched scenario mapping (overrides applied) and
+    the table rows (sample order, 'rank' 1 = best), one per sample drawn, an errored one too. The table is
+    rewritten after every sample, so an interrupted search keeps its rows; a backend that fails raises
+    InfrastructureError."""
     if not controller_type(controller, "--controller").search_ranges:
         raise ScenarioError(f"--controller: '{controller}' declares no search_ranges to tune over")
     samples_option(samples)
     common, per = split_overrides(overrides, [controller])
     raw = build(controller_variant(load_scenario(path).raw, controller), [*common, *per[controller]]).raw
-    budget.check_held([budget.estimate(scenario_from_dict(raw), "fast", False, in_memory=True)],
-                      max(1, min(workers, samples)), "--workers, duration, log_rate")
+    check_memory([raw], min(workers, samples))
     candidates = draw_gains(controller, samples, seed)
-    jobs = [(k, _with_gains(raw, g)) for k, g in enumerate(candidates)]
+    jobs = [(str(k), _with_gains(raw, g)) for k, g in enumerate(candidates)]
     rows: list[dict[str, Any] | None] = [None] * samples
     start = time.perf_counter()
 
-    def record(k: int, metrics: dict[str, Any]) -> None:
+    def record(task_id: str, metrics: dict[str, Any]) -> None:
+        k = int(task_id)
         rows[k] = {"sample": k, **candidates[k], **metrics}
         have = [r for r in rows if r is not None]
         _rank(have)
@@ -281,30 +301,21 @@ def tune(path: Path, controller: str, samples: int, seed: int, overrides: Sequen
         if not quiet:
             wall, done = time.perf_counter() - start, len(have)
             gains = " ".join(f"{n}={v:.3g}" for n, v in candidates[k].items())
-            print(f"  [{done:3d}/{samples}] sample {k:3d} {gains}: {metrics['status']}, max|e|/rho "
-                  f"{metrics['max_abs_xi']:.3f}, effort {_num(metrics['control_effort'])}  (wall "
+            why = f" ({metrics['error']})" if metrics["error"] else ""
+            print(f"  [{done:3d}/{samples}] sample {k:3d} {gains}: {metrics['status']}{why}, max|e|/rho "
+                  f"{_num(metrics['max_abs_xi'], '.3f')}, effort {_num(metrics['control_effort'])}  (wall "
                   f"{wall:.0f} s, ETA {wall / done * (samples - done):.0f} s)", file=sys.stderr)
 
-    workers = max(1, min(workers, samples))
-    if workers == 1:
-        for job in jobs:
-            record(*_evaluate(job))
+    if isinstance(backend, str):
+        with open_backend(backend, max(1, min(workers, samples)), address) as opened:
+            opened.run(tune_sample, jobs, record)
     else:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
-                                 initializer=watch_driver) as pool:
-            futures = [pool.submit(_evaluate, job) for job in jobs]
-            try:
-                for fut in as_completed(futures):
-                    record(*fut.result())
-            except KeyboardInterrupt:  # Ctrl-C, SIGTERM, SIGHUP: the samples running would finish first
-                stop_workers(pool)
-                pool.shutdown(wait=False, cancel_futures=True)
-                raise
+        backend.run(tune_sample, jobs, record)
     return raw, [r for r in rows if r is not None]
 
 
-def _num(v: float | None) -> str:
-    return "-" if v is None else f"{v:.4g}"
+def _num(v: float | None, fmt: str = ".4g") -> str:
+    return "-" if v is None else f"{v:{fmt}}"
 
 
 def _with_gains(raw: Mapping[str, Any], gains: Mapping[str, float]) -> dict[str, Any]:
@@ -330,14 +341,12 @@ def write_table(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
 
 def format_search(rows: Sequence[Mapping[str, Any]]) -> str:
     """The search table, best first."""
-    gains = [k for k in rows[0] if k not in ("sample", "rank", "status", "end_time", "max_abs_xi",
-                                            "first_violation_time", "control_effort", "max_norm_u_B",
-                                            "torque_total_variation", "wall_time_s")]
+    gains = [k for k in rows[0] if k not in ("sample", "rank", "status", *SEARCH_KEYS, "wall_time_s", "error")]
     head = ["rank", "sample", *gains, "status", "max|e|/rho", "int|u|^2dt", "max|u|"]
     lines = ["  ".join(f"{h:>10}" for h in head)]
     for r in sorted(rows, key=lambda r: r["rank"]):
         vals = [str(r["rank"]), str(r["sample"]), *(f"{r[g]:.3g}" for g in gains), r["status"],
-                f"{r['max_abs_xi']:.3f}", _num(r["control_effort"]), _num(r["max_norm_u_B"])]
+                _num(r["max_abs_xi"], ".3f"), _num(r["control_effort"]), _num(r["max_norm_u_B"])]
         lines.append("  ".join(f"{v:>10}" for v in vals))
     return "\n".join(lines)
 
@@ -359,9 +368,19 @@ def cmd_tune(args: argparse.Namespace) -> int:
         raise PPCError(f"--table: {table} is also the --out file; give them different paths")
     overrides = list(args.overrides) + ([f"duration={args.duration!r}"] if args.duration is not None else [])
     workers = args.workers if args.workers is not None else min(2, os.cpu_count() or 1)
-    raw, rows = tune(args.scenario, args.controller, args.samples, args.seed, overrides, workers, table,
-                     args.quiet)
+    try:
+        raw, rows = tune(args.scenario, args.controller, args.samples, args.seed, overrides, workers, table,
+                         args.quiet, args.backend, args.address)
+    except KeyboardInterrupt:
+        print(f"interrupted: the samples that ran are in {table}; no tuned file was written", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except InfrastructureError as exc:  # tune does not resume: its table holds what finished
+        print(f"error: {exc.what}; {exc.left} sample(s) were left unrecorded; the samples that ran are in "
+              f"{table} and no tuned file was written: rerun with --force to search again", file=sys.stderr)
+        return EXIT_INCOMPLETE
     print(format_search(rows))
+    kept = sum(objective(r)[0] == 0 for r in rows)
+    print(f"{kept}/{len(rows)} samples kept the envelope ({100 * kept / len(rows):.1f} %)")
     best = min(rows, key=objective)
     inside = objective(best)[0] == 0
     command = " ".join([f"ppc-mj tune {args.scenario} --controller {args.controller} --samples {args.samples}",
@@ -378,6 +397,12 @@ def cmd_tune(args: argparse.Namespace) -> int:
     if not inside:
         print("warning: no sample kept the envelope; the file holds the least violating one", file=sys.stderr)
     print(f"best: sample {best['sample']} -> {out}; search table in {table}")
+    early = [f"sample {r['sample']}: {r['status']}" for r in rows if r["status"] != "completed"]
+    if early:
+        print(f"error: {len(early)} sample(s) did not complete ({'; '.join(early[:10])}"
+              f"{'; ...' if len(early) > 10 else ''}); none of them counts as having kept the envelope",
+              file=sys.stderr)
+        return EXIT_EARLY
     return EXIT_OK
 
 
@@ -410,6 +435,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "<scenario>_<controller>.yaml)")
     p.add_argument("--force", action="store_true", help="overwrite an existing --out file")
     p.add_argument("--table", type=Path, help="search table CSV (default runs/tune_<out name>.csv)")
-    p.add_argument("--workers", type=int, help="parallel runs (default 2)")
+    p.add_argument("--workers", type=int, help="parallel runs (default 2) / local Ray CPUs")
+    p.add_argument("--backend", choices=BACKENDS, default="local", help="local process pool (default) or ray")
+    p.add_argument("--address", help="Ray cluster address (default: start a local Ray for the search)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=cmd_tune)
