@@ -1,7 +1,9 @@
 """The table of docs/falsification.md: ``ppc-mj falsify`` with cmaes and random at the same budget, five
 repeats each, on PPC within the control-rate rule, PPC at 1 kHz with rho_inf below the rule's bound, and the
 two baselines, all over the same box (initial attitudes, the leader's frequency and cone, the inertia within
-+-10 %, the initial estimates' error and the start of a link-loss window). About 30 min on 2 shared cores.
++-10 %, the initial estimates' error and the start of a link-loss window). To fit a shared machine the
+horizon is short (DURATION) and the envelope decays ten times faster than the paper's (DECAY), so that
+the rule's predicted instability below its bound falls inside the horizon. About 30 min on 2 loaded cores.
 
     python docs/figures/falsify_table.py
 """
@@ -21,8 +23,8 @@ from ppc_mj.scenario.analysis import feasibility
 from ppc_mj.studies.backends import open_backend
 from ppc_mj.studies.falsify import _trial_folders, falsify, make_search, report
 
-CHEAP = False  # 30 min: the page names this command, the date and the machine
-BUDGET, REPEAT, WORKERS = 30, 5, 2
+BUDGET, REPEAT, WORKERS = 20, 5, 2
+DURATION, DECAY = 4.0, 1.6  # [s], [1/s]: the paper's decay is 0.16
 BOX = [
     "spacecraft.initial_attitude.random.max_angle_deg=uniform(5, 60)",  # |xi(0)| < 1 by the rho0 rule
     "leader.frequency=uniform(0.5, 1.5)",
@@ -31,15 +33,15 @@ BOX = [
     "spacecraft.inertia.yy=uniform(3.15, 3.85)",
     "spacecraft.inertia.zz=uniform(4.05, 4.95)",
     "controller.initial_estimate.relative_error=uniform(0.0, 0.5)",
-    "faults.link_loss.0.start=uniform(0.5, 4.5)",
+    "faults.link_loss.0.start=uniform(0.2, 3.0)",
 ]
-WINDOW = 'faults.link_loss=[{start: 1.0, end: 5.0, links: ["2,1"]}]'
+WINDOW = 'faults.link_loss=[{start: 1.0, end: 4.0, links: ["2,1"]}]'  # its end is the horizon's
+COMMON = [f"duration={DURATION}", f"controller.performance.decay={DECAY}", WINDOW]
 CASES = [  # label, base scenario, overrides
-    ("PPC, 1 kHz, rho_inf 0.2 (within the rule)", "scenario2_1khz.yaml", ["duration=20.0"]),
-    ("PPC, 1 kHz, rho_inf 0.01 (below the rule)", "scenario2_1khz.yaml",
-     ["duration=30.0", "controller.performance.rho_inf=0.01"]),
-    ("chung2009, rho_inf 0.2", "baselines/scenario2_1khz_chung2009.yaml", ["duration=4.0"]),
-    ("smc, rho_inf 0.2", "baselines/scenario2_1khz_smc.yaml", ["duration=4.0"]),
+    ("PPC, 1 kHz, rho_inf 0.2 (within the rule)", "scenario2_1khz.yaml", []),
+    ("PPC, 1 kHz, rho_inf 0.01 (below the rule)", "scenario2_1khz.yaml", ["controller.performance.rho_inf=0.01"]),
+    ("chung2009, rho_inf 0.2", "baselines/scenario2_1khz_chung2009.yaml", []),
+    ("smc, rho_inf 0.2", "baselines/scenario2_1khz_smc.yaml", []),
 ]
 
 
@@ -54,7 +56,7 @@ def main() -> None:
     rows, notes = [], []
     with tempfile.TemporaryDirectory() as tmp, open_backend("local", WORKERS) as backend:
         for label, base, sets in CASES:
-            raw = load_scenario(scenario(base), [*sets, WINDOW]).raw
+            raw = load_scenario(scenario(base), [*COMMON, *sets]).raw
             search = make_search(raw, BOX, BUDGET, 0, "cmaes", source=base)
             trials: dict[str, list[dict]] = {}
             start = time.perf_counter()
@@ -67,12 +69,12 @@ def main() -> None:
             least = min((r["robustness"] for r in runs if r["robustness"] is not None), default=None)
             predicted = feasibility(scenario_from_dict(raw)).predicted_failure_time
             rows.append([label, c_rate, c_sims, r_rate, r_sims, f"{least:.3f}" if least is not None else "–",
-                         f"{times[0]:.2f}–{times[-1]:.2f}" if times else "–",
+                         f"{times[0]:.2f}–{times[-1]:.2f} (median {times[len(times) // 2]:.2f})" if times else "–",
                          f"{predicted:.1f}" if predicted is not None else "none"])
             notes.append(f"{label}: {len(runs)} simulations in {time.perf_counter() - start:.0f} s; "
                          f"statuses {sorted({r['status'] for r in runs})}")
-    print(f"<!-- measured {time.strftime('%Y-%m-%d')} on {platform.machine()} ({WORKERS} workers), budget "
-          f"{BUDGET}, {REPEAT} repeats per method -->")
+    print(f"<!-- measured {time.strftime('%Y-%m-%d')} on {platform.node()} ({platform.machine()}, {WORKERS} "
+          f"workers), budget {BUDGET}, {REPEAT} repeats per method, {DURATION:g} s horizon, decay {DECAY:g} 1/s -->")
     print(table(["case", "cmaes falsified", "cmaes sims to falsify, median (quartiles)", "random falsified",
                  "random sims to falsify", "least robustness", "first violation times [s]",
                  "rule's predicted instability [s]"], rows))
