@@ -169,9 +169,10 @@ class RayCluster:
                     ray.init(address=address, **opts)
                 else:
                     ray.init(num_cpus=workers, include_dashboard=False, **opts)
-            except (ConnectionError, RuntimeError, ValueError) as exc:
-                first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-                raise PPCError(f"--address {address}: cannot connect to a Ray cluster ({first})") from None
+            except Exception as exc:  # Ray raises a bare Exception too (a raylet that did not start in time)
+                where = (f"--address {address}: cannot connect to a Ray cluster" if address else
+                         "--backend ray: could not start a local Ray for the study")
+                raise PPCError(f"{where} ({_first_line(exc)})") from None
             finally:
                 for s, handler in kept.items():
                     signal.signal(s, handler)
