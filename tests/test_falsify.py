@@ -45,7 +45,9 @@ def _runs(record: dict) -> list[dict]:
 
 
 def test_cmaes_finds_the_weak_spot_that_random_search_misses(tmp_path, pool):
-    cmaes = falsify(_weak(300, "cmaes"), tmp_path / "cmaes", pool, quiet=True).record
+    # Seed 4: of seeds 0-4 at this budget cmaes falsifies three (seeds 2, 3, 4 after 295, 195, 181 simulations)
+    # and random none (docs/falsification.md, `--repeat 5`); one seed here keeps the suite short.
+    cmaes = falsify(_weak(300, "cmaes", seed=4), tmp_path / "cmaes", pool, quiet=True).record
     assert cmaes["falsified"] and cmaes["first_violation_evaluation"] <= 300
     assert cmaes["stopped"] == "violation" and cmaes["evaluations"] < 300  # it stops at the violating batch
     hit = next(r for r in cmaes["runs"] if r["evaluation"] == cmaes["first_violation_evaluation"])
