@@ -23,6 +23,7 @@ from ppc_mj.scenario.analysis import feasibility
 from ppc_mj.studies.backends import open_backend
 from ppc_mj.studies.falsify import _trial_folders, falsify, make_search, report
 
+CHEAP = False  # about 30 min: the page names this command, the date and the machine
 BUDGET, REPEAT, WORKERS = 20, 5, 2
 DURATION, DECAY = 4.0, 1.6  # [s], [1/s]: the paper's decay is 0.16
 BOX = [
@@ -55,12 +56,12 @@ def cell(m: dict) -> tuple[str, str]:
 def main() -> None:
     rows, notes = [], []
     with tempfile.TemporaryDirectory() as tmp, open_backend("local", WORKERS) as backend:
-        for label, base, sets in CASES:
+        for case, (label, base, sets) in enumerate(CASES):
             raw = load_scenario(scenario(base), [*COMMON, *sets]).raw
             search = make_search(raw, BOX, BUDGET, 0, "cmaes", source=base)
             trials: dict[str, list[dict]] = {}
             start = time.perf_counter()
-            for trial, folder in _trial_folders(search, Path(tmp) / label.split(",")[0], REPEAT):
+            for trial, folder in _trial_folders(search, Path(tmp) / str(case), REPEAT):
                 trials.setdefault(trial.method, []).append(falsify(trial, folder, backend, quiet=True).record)
             rep = report(trials, BUDGET)
             (c_rate, c_sims), (r_rate, r_sims) = (cell(rep["methods"][m]) for m in ("cmaes", "random"))
