@@ -7,6 +7,7 @@ requirement's robustness equals a hand computation on a recorded run; bad input 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -120,6 +121,15 @@ def test_bad_input_is_refused_before_any_run(tmp_path):
     assert main([*args, "--backend", "ray", "--address", "127.0.0.1:1"]) == 2  # nothing answers there
     assert main([*args, "--repeat", "0"]) == 2
     assert not out.exists()
+
+
+def test_the_stl_monitor_loads_where_the_suite_requires_it():
+    """.ci/run (a fresh venv with the test extra) sets PPC_MJ_REQUIRE_STL: there the STL tests must run, not
+    skip; elsewhere they skip saying why (rtamt needs antlr4-python3-runtime 4.5 to 4.9)."""
+    why = stl_available()
+    if why is not None and not os.environ.get("PPC_MJ_REQUIRE_STL"):
+        pytest.skip(why)
+    assert why is None, why
 
 
 def _recorded_run():
