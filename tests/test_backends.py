@@ -108,6 +108,7 @@ class FakeRay(types.ModuleType):
         self.inits, self.cancelled, self.shutdowns, self.in_flight = [], [], 0, []
         self.exceptions = types.SimpleNamespace(RayError=RayError, RayTaskError=RayTaskError)
         self.pending: dict[object, tuple] = {}
+        self.silent, self.gcs_address = False, ""
 
     def is_initialized(self):
         return self.initialized
@@ -136,10 +137,15 @@ class FakeRay(types.ModuleType):
 
         return wrap
 
-    def wait(self, refs, num_returns):
+    def wait(self, refs, num_returns, timeout):
         assert num_returns == 1
         self.in_flight.append(len(refs))
+        if self.silent:  # nothing finishes: the cluster has gone quiet
+            return [], refs
         return [refs[-1]], refs[:-1]
+
+    def get_runtime_context(self):
+        return types.SimpleNamespace(gcs_address=self.gcs_address)
 
     def get(self, ref):
         fn, raw = self.pending.pop(ref)
@@ -199,6 +205,20 @@ def test_ray_lost_task_is_left_unrecorded_and_a_task_error_is_raised(fake_ray):
     assert got == {"c": {"value": 6}}
     with pytest.raises(RayTaskError, match="a bug in the task"):
         run_ray(double, [("a", {"x": 1, "bug": True})], 1, got.__setitem__)
+
+
+def test_ray_whose_cluster_stops_answering_leaves_the_batch_unrecorded(fake_ray):
+    """A stopped cluster (`ray stop`) ends the batch within seconds, resumable, rather than after the
+    minute Ray itself waits before it ends the driver's process."""
+    ray = fake_ray(cpus=2)
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        ray.gcs_address = f"127.0.0.1:{s.getsockname()[1]}"  # closed once the block ends: nothing answers
+    ray.silent = True
+    with pytest.raises(InfrastructureError, match=r"stopped answering at 127\.0\.0\.1:\d+.*3 run\(s\) were left "
+                       "unrecorded"), open_backend("ray", 2) as backend:
+        backend.run(double, [(str(k), {"x": k}) for k in range(3)], lambda *_: pytest.fail("nothing finished"))
+    assert len(ray.cancelled) == 3
 
 
 def test_ray_keeps_the_command_lines_signal_handlers(fake_ray):

@@ -28,6 +28,7 @@ OnResult = Callable[[str, dict[str, Any]], None]
 BACKENDS = ("local", "ray")
 RAY_RETRIES = 3  # a task whose Ray worker died runs again on another (Ray's own retry)
 CONNECT_TIMEOUT_S = 5.0  # how long --address HOST:PORT may take to answer before it is refused
+HEALTH_EVERY_S = 2.0  # a batch waiting on Ray checks this often that the cluster still answers
 RESUME_HINT = "rerun the same command to resume"
 
 
@@ -127,13 +128,19 @@ def check_address(address: str, timeout: float = CONNECT_TIMEOUT_S) -> None:
     if not sep or not host or not port.isdigit():
         raise PPCError(f"--address: expected HOST:PORT (the head node's GCS address, e.g. 127.0.0.1:6379), "
                        f"'ray://HOST:PORT' or 'auto', got {address!r}")
-    try:
-        with socket.create_connection((host, int(port)), timeout=timeout):
-            pass
-    except OSError as exc:
-        why = f"no answer within {timeout:g} s" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
+    why = _silent(host, int(port), timeout)
+    if why is not None:
         raise PPCError(f"--address {address}: no Ray cluster answers there ({why}); start one with "
-                       "`ray start --head` or give the head node's address") from None
+                       "`ray start --head` or give the head node's address")
+
+
+def _silent(host: str, port: int, timeout: float) -> str | None:
+    """Why nothing answers a TCP connection at ``host:port`` within ``timeout``, or None if something does."""
+    try:
+        with socket.create_connection((host, port), timeout=timeout):
+            return None
+    except OSError as exc:
+        return f"no answer within {timeout:g} s" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
 
 
 class RayCluster:
@@ -202,8 +209,12 @@ class RayCluster:
                         break
                 if not pending:
                     break
-                (ref,), _ = ray.wait(list(pending), num_returns=1)
-                task_id = pending.pop(ref)
+                ready, _ = ray.wait(list(pending), num_returns=1, timeout=HEALTH_EVERY_S)
+                if not ready:  # Ray itself would wait a minute for a cluster that is gone, then end the process
+                    self._check_alive(len(tasks) - done)
+                    continue
+                task_id = pending.pop(ready[0])
+                ref = ready[0]
                 try:
                     row = ray.get(ref)
                 except ray.exceptions.RayTaskError:
@@ -218,6 +229,14 @@ class RayCluster:
                 with contextlib.suppress(Exception):  # the cluster is gone: nothing left to cancel
                     ray.cancel(ref, force=True)
             raise
+
+    def _check_alive(self, left: int) -> None:
+        """An InfrastructureError (``left`` runs unrecorded) if the cluster's GCS no longer answers."""
+        gcs = self.ray.get_runtime_context().gcs_address
+        host, _, port = gcs.rpartition(":")
+        why = _silent(host, int(port), CONNECT_TIMEOUT_S)
+        if why is not None:
+            raise left_unrecorded(f"the Ray cluster stopped answering at {gcs} ({why})", left)
 
     def close(self) -> None:
         if self.started:
