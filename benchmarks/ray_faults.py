@@ -35,6 +35,7 @@ from ppc_mj.studies.sweep import read_results  # noqa: E402
 
 BASE = ROOT / "scenarios" / "scenario2_1khz.yaml"
 TIMING = ("wall_time_s", "cpu_time_s")
+CASES = ("killed", "sigterm", "stopped", "unreachable")
 
 
 # `ray start`, but waiting up to 5 min (not Ray's fixed 30 s) for the raylet to register: on a loaded machine
@@ -215,6 +216,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=int, default=16)
     parser.add_argument("--duration", type=float, default=1.0)
+    parser.add_argument("--cases", nargs="+", choices=CASES, default=list(CASES), help="which failures to try")
     args = parser.parse_args()
     n = args.samples
     work = Path(tempfile.mkdtemp(prefix="ray_faults_"))
@@ -228,45 +230,50 @@ def main() -> int:
         print(f"  exit {code} in {wall:.0f} s\n{tail(text, 3)}")
         reference = work / "reference"
 
-        print("a worker SIGKILLed mid-study")
-        out = work / "killed_worker"
-        driver = start_driver(sweep_command(out, cluster.address, n, args.duration))
-        deadline = time.monotonic() + 900
-        victim = None
-        while victim is None and driver.poll() is None and time.monotonic() < deadline:
-            running = cluster.workers()
-            if running and len(recorded(out)) >= 2:
-                victim = running[0]
-                victim.send_signal(signal.SIGKILL)
-                print(f"  SIGKILL to worker pid {victim.pid} ({' '.join(victim.cmdline())[:40]}) after "
-                      f"{len(recorded(out))} samples")
-            time.sleep(0.1)
-        text = driver.communicate()[0]
-        print(f"  driver exit {driver.returncode}\n{tail(text, 3)}")
-        results.append(rerun("killed worker", out, reference, cluster.address, args))
+        if "killed" in args.cases:
+            print("a worker SIGKILLed mid-study")
+            out = work / "killed_worker"
+            driver = start_driver(sweep_command(out, cluster.address, n, args.duration))
+            deadline = time.monotonic() + 900
+            victim = None
+            while victim is None and driver.poll() is None and time.monotonic() < deadline:
+                running = cluster.workers()
+                if running and len(recorded(out)) >= 2:
+                    victim = running[0]
+                    victim.send_signal(signal.SIGKILL)
+                    print(f"  SIGKILL to worker pid {victim.pid} ({' '.join(victim.cmdline())[:40]}) after "
+                          f"{len(recorded(out))} samples")
+                time.sleep(0.1)
+            text = driver.communicate()[0]
+            print(f"  driver exit {driver.returncode}\n{tail(text, 3)}")
+            results.append(rerun("killed worker", out, reference, cluster.address, args))
 
-        print("SIGTERM to the driver mid-study")
-        out = work / "sigterm"
-        interrupt(out, cluster.address, args, lambda driver: driver.send_signal(signal.SIGTERM), "SIGTERM")
-        results.append(rerun("SIGTERM to the driver", out, reference, cluster.address, args))
+        if "sigterm" in args.cases:
+            print("SIGTERM to the driver mid-study")
+            out = work / "sigterm"
+            interrupt(out, cluster.address, args, lambda driver: driver.send_signal(signal.SIGTERM), "SIGTERM")
+            results.append(rerun("SIGTERM to the driver", out, reference, cluster.address, args))
 
-        print("the cluster stopped mid-study (as `ray stop`), the rerun on a fresh cluster")
-        out = work / "cluster_stopped"
-        interrupt(out, cluster.address, args, lambda driver: cluster.stop(), "cluster stopped")
-        cluster = Cluster()
-        results.append(rerun("cluster stopped", out, reference, cluster.address, args))
+        if "stopped" in args.cases:
+            print("the cluster stopped mid-study (as `ray stop`), the rerun on a fresh cluster")
+            out = work / "cluster_stopped"
+            interrupt(out, cluster.address, args, lambda driver: cluster.stop(), "cluster stopped")
+            cluster = Cluster()
+            results.append(rerun("cluster stopped", out, reference, cluster.address, args))
     finally:
         cluster.stop()
         shutil.rmtree(cluster.temp, ignore_errors=True)
 
-    print("an unreachable address")
-    for address in (f"127.0.0.1:{free_port()}", "10.255.255.1:6379"):  # nothing listens; nothing answers
-        out = work / f"unreachable_{address.replace(':', '_')}"
-        code, text, wall = run(sweep_command(out, address, n, args.duration))
-        ok = code == 2 and wall < 30 and not out.exists()
-        print(f"  --address {address}: exit {code} after {wall:.1f} s (of which ~the interpreter's start-up), "
-              f"folder {'not written' if not out.exists() else 'WRITTEN'}: {'OK' if ok else 'FAILED'}\n{tail(text, 1)}")
-        results.append(ok)
+    if "unreachable" in args.cases:
+        print("an unreachable address")
+        for address in (f"127.0.0.1:{free_port()}", "10.255.255.1:6379"):  # nothing listens; nothing answers
+            out = work / f"unreachable_{address.replace(':', '_')}"
+            code, text, wall = run(sweep_command(out, address, n, args.duration))
+            ok = code == 2 and wall < 30 and not out.exists()
+            print(f"  --address {address}: exit {code} after {wall:.1f} s (the interpreter's start-up included), "
+                  f"folder {'not written' if not out.exists() else 'WRITTEN'}: {'OK' if ok else 'FAILED'}\n"
+                  f"{tail(text, 1)}")
+            results.append(ok)
     print(f"{sum(results)}/{len(results)} checks passed")
     return 0 if all(results) else 1
 
