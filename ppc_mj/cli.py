@@ -1,9 +1,10 @@
 """Command line: ``ppc-mj run|validate|...`` (also ``python -m ppc_mj``).
 
 Exit codes: 0 the command did its job (a run completed, whatever its metrics), 1 a check of
-``check-controller`` failed, or a run left the envelope under ``--require-envelope``, 2 bad input (also a
-run that would not fit in memory or on disk, or an output folder another run is writing into), 3 a run
-ended early (breach, divergence, controller error), 130 interrupted.
+``check-controller`` failed, ``falsify`` found a violation, or a run left the envelope under
+``--require-envelope``, 2 bad input (also a run that would not fit in memory or on disk, or an output folder
+another run is writing into), 3 a run ended early (breach, divergence, controller error), 75 a study's backend
+failed (rerun to resume), 130 interrupted.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import numpy as np
 
 from .api import load_scenario, simulate
 from .controllers import controller_class, granted_rounds, leader_sees, scenario_schema
-from .controllers.sections import SCHEMA_FILES
+from .controllers.sections import FALSIFY_SCHEMA_FILE, SCHEMA_FILES
 from .errors import EXIT_BAD_INPUT, EXIT_EARLY, EXIT_INTERRUPTED, EXIT_LEFT_ENVELOPE, EXIT_OK, PPCError, Terminated
 from .loop.demand import wheel_demand
 from .loop.runner import first_period
@@ -30,12 +31,12 @@ from .outputs.files import clear_outputs, default_output, output_dir, run_lock, 
 from .scenario.analysis import feasibility, noise_floor
 from .scenario.faults import Impairments
 from .scenario.fields import parse_yaml, read_text
-from .studies import compare, contract, sweep
+from .studies import compare, contract, falsify, sweep
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_EARLY", "EXIT_INTERRUPTED", "EXIT_LEFT_ENVELOPE", "EXIT_OK", "build_parser",
            "main"]
 # Modules that add sub-commands of their own through ``register(subparsers)``.
-COMMAND_MODULES = (sweep, recording, figures, compare, contract)
+COMMAND_MODULES = (sweep, falsify, recording, figures, compare, contract)
 # The commands whose runs are judged against the envelope; --require-envelope turns that verdict into an exit code.
 JUDGED_COMMANDS = ("run", "compare", "sweep")
 REQUIRE_ENVELOPE_HELP = ("exit 1 when a run left the envelope (some true |e_ij| >= rho_ij at a control instant), "
@@ -215,8 +216,10 @@ def sink_failed(result: Any, out: Path, why: str) -> None:
 
 
 def cmd_schema(args: argparse.Namespace) -> int:
-    """The JSON Schema of scenario (or sweep) files, for editors; ``--path``: where the package ships it."""
-    print(SCHEMA_FILES[args.sweep] if args.path else scenario_schema(args.sweep), end="\n" if args.path else "")
+    """The JSON Schema of scenario (or sweep, or falsification) files, for editors; ``--path``: where the
+    package ships it."""
+    path = FALSIFY_SCHEMA_FILE if args.falsify else SCHEMA_FILES[args.sweep]
+    print(path if args.path else scenario_schema(args.sweep, args.falsify), end="\n" if args.path else "")
     return EXIT_OK
 
 
@@ -239,7 +242,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_validate)
     p = sub.add_parser("schema", help="print the JSON Schema of scenario files (editors complete and check keys "
                        "with it: see the README)")
-    p.add_argument("--sweep", action="store_true", help="the schema of sweep files instead")
+    study = p.add_mutually_exclusive_group()
+    study.add_argument("--sweep", action="store_true", help="the schema of sweep files instead")
+    study.add_argument("--falsify", action="store_true", help="the schema of falsification files instead")
     p.add_argument("--path", action="store_true", help="print where the package ships the schema file instead")
     p.set_defaults(func=cmd_schema)
     for module in COMMAND_MODULES:
