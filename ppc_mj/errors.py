@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 
 class PPCError(Exception):
     """Base class of every error this package raises on purpose."""
@@ -23,14 +25,21 @@ class ResourceError(PPCError):
     """A run would not fit in memory or on disk, or its output folder is in use; says what to change."""
 
 
+def coordinate_label(j: int, names: Sequence[str] | None = None) -> str:
+    """How a message names coordinate j of x: ``names[j]`` (an agent kind's, e.g. "joint elbow"), else a
+    spacecraft's MRP axis "axis x", "axis y", "axis z", else "coordinate j+1"."""
+    if names is not None:
+        return names[j]
+    return f"axis {'xyz'[j]}" if j < 3 else f"coordinate {j + 1}"
+
+
 class EnvelopeBreach(PPCError):
     """|xi_ij| >= 1: the error left its envelope and the log barrier of eq. (7a) is undefined."""
 
-    def __init__(self, t: float, agent: int, axis: int, xi: float) -> None:
+    def __init__(self, t: float, agent: int, axis: int, xi: float, coordinates: Sequence[str] | None = None) -> None:
         self.t, self.agent, self.axis, self.xi = t, agent, axis, xi
-        super().__init__(
-            f"envelope breached at t = {t:.6f} s: agent {agent + 1} axis {'xyz'[axis]} has |xi| = {abs(xi):.4f} >= 1"
-        )
+        super().__init__(f"envelope breached at t = {t:.6f} s: agent {agent + 1} {coordinate_label(axis, coordinates)} "
+                         f"has |xi| = {abs(xi):.4f} >= 1")
 
 
 class Diverged(PPCError):

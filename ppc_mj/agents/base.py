@@ -103,6 +103,7 @@ class AgentKind(ABC):
     mjcf: Path  # the MJCF file of one agent
     root: str  # the body of that file the physics replicates, with everything below it
     P: int  # width of x
+    coordinate_names: tuple[str, ...]  # how messages name x's coordinates, e.g. "axis x", "joint elbow"
     theta_names: tuple[str, ...]  # the parameters of the model, in the regressor's column order
 
     @abstractmethod

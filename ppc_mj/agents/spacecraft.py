@@ -336,6 +336,7 @@ class SpacecraftKind(AgentKind):
     mjcf = MODEL_PATH
     root = "spacecraft"
     P = 3
+    coordinate_names = ("axis x", "axis y", "axis z")
     theta_names = THETA_NAMES
 
     def __init__(self, mass: float = DEFAULT_MASS) -> None:

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..agents.spacecraft import body_torque_into, coordinate_map_into
 from ..errors import EnvelopeBreach
 from ..maths.attitude import Array, Z
 from ..maths.formation import neighbourhood_error
@@ -71,6 +72,7 @@ class PPCController(PPCBase):
         n = setup.n
         self.span = setup.envelope.rho0 - setup.envelope.rho_inf
         self.rho, self.xi, self.v_d, self.v_d_dot, self.tau, self.u_B = (np.zeros((n, 3)) for _ in range(6))
+        self.A = np.zeros((n, 3, 3))  # Z(x)^-1, the regressor's factor Y = A^T Rb
         self.theta_dot = np.zeros_like(self.theta_hat)
 
     def command(self, t: float, meas: Measurement, inbox: Inbox, leader: LeaderView) -> Command:
@@ -88,9 +90,11 @@ class PPCController(PPCBase):
         # Y = Z^-T Rb: the body-frame part of Pinocchio's regressor, for the shared (7c)-(7d).
         Y = s.model.regressor(x, x_dot, self.v_d, self.v_d_dot, self.coriolis)
         Rb = np.ascontiguousarray(np.swapaxes(Z(x), -1, -2) @ Y)
-        torque_and_estimator_into(Rb, np.ascontiguousarray(x), np.ascontiguousarray(x_dot), self.v_d, self.theta_hat,
+        x = np.ascontiguousarray(x)
+        coordinate_map_into(x, self.A)
+        torque_and_estimator_into(Rb, self.A, np.ascontiguousarray(x_dot), self.v_d, self.theta_hat,
                                   np.ascontiguousarray(inbox["theta_hat"]), np.ascontiguousarray(inbox.weight),
-                                  graph.ptr, g.kv, g.gamma, self.Gamma, s.control_period, self.tau, self.u_B,
-                                  self.theta_dot)
+                                  graph.ptr, g.kv, g.gamma, self.Gamma, s.control_period, self.tau, self.theta_dot)
+        body_torque_into(x, self.tau, self.u_B)
         return Command(self.u_B.copy(), {"e": e, "rho": self.rho.copy(), "xi": self.xi.copy(), "tau": self.tau.copy(),
                                          "theta_hat": self.theta_hat.copy()})

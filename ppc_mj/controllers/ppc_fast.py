@@ -24,6 +24,7 @@ from typing import Any, NamedTuple
 import numba
 import numpy as np
 
+from ..agents.spacecraft import body_torque_into, coordinate_map_into
 from ..errors import EnvelopeBreach, ModelError
 from ..maths.attitude import Array, Z_inv
 from ..maths.formation import neighbourhood_error_into
@@ -59,6 +60,7 @@ FAST = Layout("Fast", ("n", "ne", "agent", "axis"), {
     "v_d_dot": lambda d: 3 * d.n,
     "tau": lambda d: 3 * d.n,
     "Rb": lambda d: RB * d.n,
+    "A": lambda d: 9 * d.n,  # Z(x)^-1 (N, 3, 3), the regressor's factor Y = A^T Rb
     "term_feature": lambda d: RB * TERMS,  # (int64) the feature each term of each entry of Rb takes (RB, TERMS)
     "term_value": lambda d: RB * TERMS,  # their coefficients (RB, TERMS), zero where an entry has fewer
     "params": lambda d: P_GAMMA + Q,
@@ -214,8 +216,11 @@ def compiled_law(F: Array, x: Array, x_dot: Array, inbox: Array, weight: Array, 
     Rb = flat(F, Fast.Rb, n * RB).reshape((n, 3, Q))
     regressor_into(F, x, x_dot, v_d, v_d_dot, Rb)
     th = grid(F, Fast.theta_hat, n, Q)
-    torque_and_estimator_into(Rb, x, x_dot, v_d, th, inbox[:, 6:6 + Q], weight, ptr, params[S_KV], params[S_GAMMA],
-                              params[P_GAMMA:], params[S_DT], tau, u_B, grid(F, Fast.theta_dot, n, Q))
+    A = flat(F, Fast.A, 9 * n).reshape((n, 3, 3))
+    coordinate_map_into(x, A)
+    torque_and_estimator_into(Rb, A, x_dot, v_d, th, inbox[:, 6:6 + Q], weight, ptr, params[S_KV], params[S_GAMMA],
+                              params[P_GAMMA:], params[S_DT], tau, grid(F, Fast.theta_dot, n, Q))
+    body_torque_into(x, tau, u_B)
     for i in range(n):
         for c in range(3):
             diag[i, 9 + c] = tau[i, c]

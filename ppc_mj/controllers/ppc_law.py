@@ -1,9 +1,11 @@
-"""Eqs. (7a)-(7d) of Theorem 1, written once and compiled: both PPC backends call these functions; they
-differ only in where the model terms come from (Pinocchio in ``ppc.py``, Pinocchio's tensors contracted
-in compiled code in ``ppc_fast.py``).
+"""Eqs. (7a)-(7d) of Theorem 1 for agents with x in R^P, written once and compiled: both spacecraft PPC backends
+call these functions; they differ only in where the model terms come from (Pinocchio in ``ppc.py``, Pinocchio's
+tensors contracted in compiled code in ``ppc_fast.py``), and any other kind of agent (``ppc_mj.agents``) calls
+the same ones.
 
-The regressor enters as its body-frame part: Y(x, x_dot, v, v_dot) = Z(x)^-T Rb with Rb (3, Q), so that
-Y theta_hat = Z^-T (Rb theta_hat) and Y^T s = Rb^T (Z^-1 s).
+The regressor enters factored, Y(x, x_dot, v, v_dot) = A^T Rb with A (P, P) per agent, so that
+Y theta_hat = A^T (Rb theta_hat) and Y^T s = Rb^T (A s): for the spacecraft A = Z(x)^-1 and Rb (3, Q) the
+body-frame part of the regressor (``agents.spacecraft.coordinate_map_into``), for a chain A = I and Rb = Y.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import numpy as np
 
 from ..maths.attitude import Array
 from ..maths.envelope import envelope_rho
-from ..maths.kernels import JIT, Z_entries, Z_inv_entries
+from ..maths.kernels import JIT
 
 
 def reference_velocity(e: Array, e_dot: Array, rho: Array, rho_dot: Array, kp: float) -> tuple[Array, Array, Array]:
@@ -38,13 +40,14 @@ _envelope_rho = numba.njit(inline="always", **JIT)(envelope_rho)
 @numba.njit(**JIT)
 def envelope_velocity_into(e: Array, e_dot: Array, span: Array, rho_inf: float, decay: float, t: float, kp: float,
                            rho: Array, xi: Array, v_d: Array, v_d_dot: Array) -> tuple:
-    """rho(t) = span exp(-l t) + rho_inf, xi = e / rho and eq. (7a) for all agents and axes. Returns
-    (flat index of the worst |xi| as np.argmax finds it (first NaN wins), that xi, max |xi|). Where
-    |xi| >= 1, v_d is NaN and unused: the period ends in a breach."""
+    """rho(t) = span exp(-l t) + rho_inf, xi = e / rho and eq. (7a) for all agents and coordinates, each (N, P).
+    Returns (flat index P i + j of the worst |xi| as np.argmax finds it (first NaN wins), that xi, max |xi|).
+    Where |xi| >= 1, v_d is NaN and unused: the period ends in a breach."""
     f = math.exp(-decay * t)
+    p = e.shape[1]
     best, worst, nan_seen = -1.0, 0, False
     for i in range(e.shape[0]):
-        for c in range(3):
+        for c in range(p):
             r = _envelope_rho(span[i, c], rho_inf, f)
             r_dot = -decay * span[i, c] * f
             x, v_d[i, c], v_d_dot[i, c] = _reference_velocity(e[i, c], e_dot[i, c], r, r_dot, kp)
@@ -52,44 +55,52 @@ def envelope_velocity_into(e: Array, e_dot: Array, span: Array, rho_inf: float, 
             mag = abs(x)
             if not nan_seen:
                 if mag != mag:
-                    nan_seen, worst = True, 3 * i + c
+                    nan_seen, worst = True, p * i + c
                 elif mag > best:
-                    best, worst = mag, 3 * i + c
-    return worst, xi[worst // 3, worst % 3], best
+                    best, worst = mag, p * i + c
+    return worst, xi[worst // p, worst % p], best
+
+
+@numba.njit(inline="always", **JIT)
+def _feedforward(Rb: Array, theta_hat: Array, i: int, r: int) -> float:
+    """(Rb theta_hat)_r of agent i."""
+    y = 0.0
+    for m in range(theta_hat.shape[1]):
+        y += Rb[i, r, m] * theta_hat[i, m]
+    return y
+
+
+@numba.njit(inline="always", **JIT)
+def _mapped_s(A: Array, x_dot: Array, v_d: Array, i: int, r: int) -> float:
+    """(A s)_r of agent i, s = x_dot - v_d (7b)."""
+    acc = A[i, r, 0] * (x_dot[i, 0] - v_d[i, 0])
+    for c in range(1, x_dot.shape[1]):
+        acc += A[i, r, c] * (x_dot[i, c] - v_d[i, c])
+    return acc
 
 
 @numba.njit(**JIT)
-def torque_and_estimator_into(Rb: Array, x: Array, x_dot: Array, v_d: Array, theta_hat: Array, nb_theta_hat: Array,
+def torque_and_estimator_into(Rb: Array, A: Array, x_dot: Array, v_d: Array, theta_hat: Array, nb_theta_hat: Array,
                               weight: Array, ptr: Array, kv: float, gamma: float, Gamma: Array, dt: float, tau: Array,
-                              u_B: Array, theta_dot: Array) -> None:
+                              theta_dot: Array) -> None:
     """Eqs. (7b) s = x_dot - v_d, (7c) tau = Y theta_hat - K_v s, (7d) theta_hat_dot = -Gamma (Y^T s +
-    gamma sum_j a_ij (theta_hat_i - theta_hat_j)); u_B = Z^T tau (tau = Z^-T u_B). theta_hat advances one
-    explicit-Euler period after every agent's rate is formed."""
+    gamma sum_j a_ij (theta_hat_i - theta_hat_j)) with Y = A^T Rb (module docstring): Rb (N, P, Q), A (N, P, P),
+    tau (N, P). theta_hat advances one explicit-Euler period after every agent's rate is formed."""
     n, q = theta_hat.shape
+    p = x_dot.shape[1]
     for i in range(n):
-        z = Z_entries(x[i, 0], x[i, 1], x[i, 2])
-        zi = Z_inv_entries(z, x[i, 0], x[i, 1], x[i, 2])
-        s0, s1, s2 = x_dot[i, 0] - v_d[i, 0], x_dot[i, 1] - v_d[i, 1], x_dot[i, 2] - v_d[i, 2]
-        y0 = y1 = y2 = 0.0
-        for m in range(q):
-            y0 += Rb[i, 0, m] * theta_hat[i, m]
-            y1 += Rb[i, 1, m] * theta_hat[i, m]
-            y2 += Rb[i, 2, m] * theta_hat[i, m]
-        t0 = zi[0] * y0 + zi[3] * y1 + zi[6] * y2 - kv * s0
-        t1 = zi[1] * y0 + zi[4] * y1 + zi[7] * y2 - kv * s1
-        t2 = zi[2] * y0 + zi[5] * y1 + zi[8] * y2 - kv * s2
-        tau[i, 0], tau[i, 1], tau[i, 2] = t0, t1, t2
-        u_B[i, 0] = z[0] * t0 + z[3] * t1 + z[6] * t2
-        u_B[i, 1] = z[1] * t0 + z[4] * t1 + z[7] * t2
-        u_B[i, 2] = z[2] * t0 + z[5] * t1 + z[8] * t2
-        zs0 = zi[0] * s0 + zi[1] * s1 + zi[2] * s2
-        zs1 = zi[3] * s0 + zi[4] * s1 + zi[5] * s2
-        zs2 = zi[6] * s0 + zi[7] * s1 + zi[8] * s2
+        for r in range(p):
+            acc = A[i, 0, r] * _feedforward(Rb, theta_hat, i, 0)
+            for c in range(1, p):
+                acc += A[i, c, r] * _feedforward(Rb, theta_hat, i, c)
+            tau[i, r] = acc - kv * (x_dot[i, r] - v_d[i, r])
         for m in range(q):
             cons = 0.0
             for k in range(ptr[i], ptr[i + 1]):
                 cons += weight[k] * (theta_hat[i, m] - nb_theta_hat[k, m])
-            yts = Rb[i, 0, m] * zs0 + Rb[i, 1, m] * zs1 + Rb[i, 2, m] * zs2
+            yts = Rb[i, 0, m] * _mapped_s(A, x_dot, v_d, i, 0)
+            for r in range(1, p):
+                yts += Rb[i, r, m] * _mapped_s(A, x_dot, v_d, i, r)
             theta_dot[i, m] = -Gamma[m] * (yts + gamma * cons)
     for i in range(n):
         for m in range(q):

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..errors import ScenarioError
+from ..errors import ScenarioError, coordinate_label
 from .attitude import Array
 
 DEFAULT_RHO0_FACTOR = 2.0  # rho_ij(0) = max(factor |e_ij(0)|, floor) unless given explicitly
@@ -24,17 +25,17 @@ def envelope_rho(span: ArrayLike, rho_inf: float, f: ArrayLike) -> Array:
 class Envelope:
     """rho_ij(t) = (rho0_ij - rho_inf) exp(-l t) + rho_inf, per agent i and axis j."""
 
-    rho0: Array  # (N, 3)
+    rho0: Array  # (N, P)
     rho_inf: float
     decay: float  # l [1/s]
 
     def rho(self, t: ArrayLike) -> Array:
-        """rho(t), shape t.shape + (N, 3)."""
+        """rho(t), shape t.shape + (N, P)."""
         return envelope_rho(self.rho0 - self.rho_inf, self.rho_inf,
                             np.exp(-self.decay * np.asarray(t, dtype=float))[..., None, None])
 
     def rho_dot(self, t: ArrayLike) -> Array:
-        """d rho / dt, shape t.shape + (N, 3)."""
+        """d rho / dt, shape t.shape + (N, P)."""
         f = np.exp(-self.decay * np.asarray(t, dtype=float))[..., None, None]
         return -self.decay * (self.rho0 - self.rho_inf) * f
 
@@ -46,10 +47,12 @@ def initial_rho(
     factor: float = DEFAULT_RHO0_FACTOR,
     floor: float = DEFAULT_RHO0_FLOOR,
     where: str = "controller.performance.rho0",
+    coordinates: Sequence[str] | None = None,
 ) -> Array:
     """rho_ij(0): the explicit value(s) if given (checked against |e_ij(0)|), else the default rule
     max(factor |e_ij(0)|, floor, rho_inf). A generous rho(0) keeps s(0) = -v_d(0) and the initial
-    torque small; a tight one gives torque spikes (see the README)."""
+    torque small; a tight one gives torque spikes (see the README). ``coordinates`` name x's coordinates in
+    messages (the agent kind's; by default a spacecraft's axes x, y, z)."""
     e0 = np.abs(np.asarray(e0, dtype=float))
     if rho0 is None:
         return np.maximum(np.maximum(factor * e0, floor), rho_inf)
@@ -59,6 +62,6 @@ def initial_rho(
         i, j = bad[0]
         raise ScenarioError(
             f"{where}: rho0 = {r[i, j]:.6g} does not exceed |e| = {e0[i, j]:.6g} of agent {i + 1} "
-            f"axis {'xyz'[j]} at t = 0; raise rho0 or use 'auto'"
+            f"{coordinate_label(j, coordinates)} at t = 0; raise rho0 or use 'auto'"
         )
     return r

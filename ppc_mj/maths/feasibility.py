@@ -117,7 +117,7 @@ _BATCH = 256  # time samples per batch of dense eigenvalue problems (bounded mem
 
 def closed_loop_rate(graph: Graph, envelope: Envelope, kp: float, kap: float, t: Array,
                      criterion: str = "exact") -> Array:
-    """Fastest sampled_rate of Lambda(t) = 4 K_p kappa (L + A0) diag(1/rho_j(t)^2) over axes j.
+    """Fastest sampled_rate of Lambda(t) = 4 K_p kappa (L + A0) diag(1/rho_j(t)^2) over the coordinates j of x.
 
     Up to EXACT_MAX_AGENTS agents the eigenvalues are computed; for larger formations the column
     Gershgorin bound max_i (1/rho_i^2) sum_k |W_ki| (W = L + A0) is used for both criteria. It is
@@ -134,8 +134,8 @@ def _rates(graph: Graph, envelope: Envelope, kp: float, kap: float, t: Array, cr
     out = np.zeros((len(criteria), len(t)))
     for start in range(0, len(t), _BATCH):
         part = slice(start, start + _BATCH)
-        inv2 = 1.0 / envelope.rho(t[part]) ** 2  # (T, N, 3)
-        for axis in range(3):
+        inv2 = 1.0 / envelope.rho(t[part]) ** 2  # (T, N, P)
+        for axis in range(inv2.shape[-1]):
             if W is None:
                 lam = np.max(inv2[:, :, axis] * column, axis=-1)
                 out[:, part] = np.maximum(out[:, part], lam)
@@ -169,7 +169,7 @@ def assess(graph: Graph, envelope: Envelope, kp: float, kap: float, control_peri
     dt_safe = STABILITY_LIMIT / (SAFETY * lam_max)
     # At steady state rho = rho_inf on every axis and the rate is (rate at rho = 1) / rho_inf^2, linear in
     # kp: solve for rho_inf and kp with the same criterion.
-    unit = float(closed_loop_rate(graph, Envelope(np.ones((graph.n, 3)), 1.0, 0.0), kp, kap, np.zeros(1))[0])
+    unit = float(closed_loop_rate(graph, Envelope(np.ones_like(envelope.rho0), 1.0, 0.0), kp, kap, np.zeros(1))[0])
     rho_needed = float(np.sqrt(SAFETY * unit * control_period / STABILITY_LIMIT))
     kp_needed = STABILITY_LIMIT * rho_end**2 * kp / (SAFETY * unit * control_period)
     return Feasibility(

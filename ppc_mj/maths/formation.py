@@ -1,8 +1,9 @@
 """The neighbourhood error of eq. (3) and its rate, written once for every controller and backend.
 
-Agents are rows; the graph's edges are in CSR order (edge k carries agent ``src[k]``'s broadcast to
-agent ``dst[k]``, the edges of agent i are ``ptr[i]:ptr[i + 1]``). The compiled form is called from
-NumPy code and from the compiled control period alike, so both backends sum in the same order.
+Agents are rows of width P (x in R^P: a spacecraft's MRP, a chain's joints); the graph's edges are in CSR
+order (edge k carries agent ``src[k]``'s broadcast to agent ``dst[k]``, the edges of agent i are
+``ptr[i]:ptr[i + 1]``). The compiled form is called from NumPy code and from the compiled control period
+alike, so both backends sum in the same order.
 """
 
 from __future__ import annotations
@@ -23,10 +24,10 @@ def neighbourhood_error_into(x: Array, x_dot: Array, nb_x: Array, nb_x_dot: Arra
                              offsets: Array, a0: Array, offsets0: Array, x0: Array, x0_dot: Array, e: Array,
                              e_dot: Array) -> None:
     """Eq. (3) e_i = sum_j a_ij (x_i - x_j + c_ij) + a_i0 (x_i - x0 + c_i0) and its rate (offsets are
-    constant), into ``e`` and ``e_dot`` (N, 3); nb_* are the received rows (E, 3), x0 rows (N, 3), read
+    constant), into ``e`` and ``e_dot`` (N, P); nb_* are the received rows (E, P), x0 rows (N, P), read
     only where a_i0 > 0."""
     for i in range(x.shape[0]):
-        for c in range(3):
+        for c in range(x.shape[1]):
             acc = accd = 0.0
             for k in range(ptr[i], ptr[i + 1]):
                 acc += weight[k] * ((x[i, c] - nb_x[k, c]) + offsets[k, c])
@@ -39,17 +40,18 @@ def neighbourhood_error_into(x: Array, x_dot: Array, nb_x: Array, nb_x_dot: Arra
 
 def neighbourhood_error(graph: Graph, x: Array, x_dot: Array, nb_x: Array, nb_x_dot: Array, weight: Array,
                         x0: Array, x0_dot: Array) -> tuple[Array, Array]:
-    """Eq. (3) and its rate for all agents: (e, e_dot), each (N, 3)."""
-    e, e_dot = np.empty((graph.n, 3)), np.empty((graph.n, 3))
-    x0 = np.broadcast_to(np.asarray(x0, dtype=float), (graph.n, 3))
-    x0_dot = np.broadcast_to(np.asarray(x0_dot, dtype=float), (graph.n, 3))
+    """Eq. (3) and its rate for all agents: (e, e_dot), each (N, P)."""
+    p = np.shape(x)[-1]
+    e, e_dot = np.empty((graph.n, p)), np.empty((graph.n, p))
+    x0 = np.broadcast_to(np.asarray(x0, dtype=float), (graph.n, p))
+    x0_dot = np.broadcast_to(np.asarray(x0_dot, dtype=float), (graph.n, p))
     neighbourhood_error_into(_f(x), _f(x_dot), _f(nb_x), _f(nb_x_dot), _f(weight), graph.ptr, graph.offsets,
                              graph.a0, graph.offsets0, _f(x0), _f(x0_dot), e, e_dot)
     return e, e_dot
 
 
 def formation_edge_offsets(c: Array, neighbors: Mapping[int, Sequence[int]]) -> dict[tuple[int, int], list[float]]:
-    """Eq. (5)'s feasible formation from per-agent offsets c (N, 3): c_ij = c_i - c_j, c_i0 = c_i on every
+    """Eq. (5)'s feasible formation from per-agent offsets c (N, P): c_ij = c_i - c_j, c_i0 = c_i on every
     edge of the augmented neighbour sets (0 = leader), so the offsets sum to zero around every cycle.
     Agent numbers outside 0..N are left out: building the graph refuses them, naming the key."""
     n = len(c)
@@ -58,8 +60,8 @@ def formation_edge_offsets(c: Array, neighbors: Mapping[int, Sequence[int]]) -> 
 
 
 def target_attitude(x0: Array, c: Array) -> Array:
-    """Where eq. (5)'s formation puts agent i (delta_i = x_i - x0 + c_i = 0): x0 - c_i, (..., N, 3) from the
-    leader's x0 (..., 3) and c (N, 3)."""
+    """Where eq. (5)'s formation puts agent i (delta_i = x_i - x0 + c_i = 0): x0 - c_i, (..., N, P) from the
+    leader's x0 (..., P) and c (N, P)."""
     return np.asarray(x0, dtype=float)[..., None, :] - np.asarray(c, dtype=float)
 
 

@@ -26,8 +26,8 @@ class Graph:
     dst: np.ndarray  # (E,) receiving agent, sorted
     ptr: np.ndarray  # (N+1,) CSR pointer: edges of agent i are ptr[i]:ptr[i+1]
     a0: Array  # (N,) 1 where the agent sees the leader
-    offsets: Array = field(repr=False)  # (E,3) c_ij of follower edges
-    offsets0: Array = field(repr=False)  # (N,3) c_i0 (zero where a0 = 0)
+    offsets: Array = field(repr=False)  # (E, P) c_ij of follower edges
+    offsets0: Array = field(repr=False)  # (N, P) c_i0 (zero where a0 = 0)
 
     @classmethod
     def from_neighbors(
@@ -36,9 +36,11 @@ class Graph:
         n: int,
         offsets: Mapping[tuple[int, int], Sequence[float]] | None = None,
         where: str = "graph",
+        p: int = 3,
     ) -> Graph:
         """Build from augmented neighbour sets {i: [j, ...]} (1-based, 0 = leader) and optional
-        formation offsets {(i, j): c_ij}; raises GraphError naming the key path."""
+        formation offsets {(i, j): c_ij}, each of the agents' width p (x in R^p); raises GraphError naming
+        the key path."""
         for i in neighbors:
             if not isinstance(i, int) or not 1 <= i <= n:
                 raise GraphError(f"{where}.neighbors.{i}: agent {i} does not exist ({n} followers)")
@@ -64,14 +66,15 @@ class Graph:
         dst = np.array([e[0] for e in edges], dtype=np.int64)
         src = np.array([e[1] for e in edges], dtype=np.int64)
         ptr = np.searchsorted(dst, np.arange(n + 1)).astype(np.int64)
-        c = np.zeros((len(edges), 3))
-        c0 = np.zeros((n, 3))
+        c = np.zeros((len(edges), p))
+        c0 = np.zeros((n, p))
         index = {(int(d) + 1, int(s) + 1): k for k, (d, s) in enumerate(edges)}
         for (i, j), value in (offsets or {}).items():
             key = f"{where}.offsets.{i},{j}"
             vec = np.asarray(value, dtype=float)
-            if vec.shape != (3,) or not np.all(np.isfinite(vec)):
-                raise GraphError(f"{key}: expected three finite numbers, got {value!r}")
+            if vec.shape != (p,) or not np.all(np.isfinite(vec)):
+                count = "three" if p == 3 else str(p)
+                raise GraphError(f"{key}: expected {count} finite numbers, got {value!r}")
             if j == 0 and 1 <= i <= n and a0[i - 1]:
                 c0[i - 1] = vec
             elif (i, j) in index:
@@ -195,7 +198,7 @@ class Graph:
             )
 
     def formation_offsets(self) -> Array:
-        """c_i of eq. (5): each agent's offset with respect to the leader, (N, 3)."""
+        """c_i of eq. (5): each agent's offset with respect to the leader, (N, P)."""
         rhs = self.offsets0.copy()
         np.add.at(rhs, self.dst, self.offsets)
         return np.linalg.solve(self.L_plus_A0, rhs)
