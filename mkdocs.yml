@@ -85,6 +85,7 @@ nav:
       - ppc_mj.api: reference/api.md
       - ppc_mj.controllers: reference/controllers.md
       - ppc_mj.maths: reference/maths.md
+      - ppc_mj.agents: reference/agents.md
       - ppc_mj.scenario: reference/scenario.md
       - ppc_mj.loop: reference/loop.md
       - ppc_mj.metrics: reference/metrics.md

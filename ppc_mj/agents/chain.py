@@ -1,0 +1,252 @@
+"""The chain kind of agent: a fixed-base kinematic chain of hinge and slide joints from an MJCF file.
+
+x is the chain's joint positions (qpos, P = its number of joints), x_dot its joint velocities (qvel), and tau
+its joint torques, which the MJCF's motors apply one per joint in joint order with gear 1 (ctrl = tau). The
+physics replicates the file's ``root`` body N times (``ppc_mj.physics.chains``); Pinocchio builds the
+controller's model from the same file (``pin.buildModelFromMJCF``, which reads the inertial elements, the
+joints' ``damping`` and ``armature`` and the gravity of ``<option>``).
+
+The model of eq. (1): M(x) from ``crba`` (the links and the armature), G(x) from
+``computeGeneralizedGravity``, the viscous friction D(x_dot) = diag(damping) x_dot of the joints, and the
+Christoffel-symbol C(x, x_dot). That C is the one whose regressor follows from Pinocchio's joint-torque
+regressor: it is symmetric in its two velocity arguments, C(a, b) c = C(a, c) b, so C(a, b) c is the
+polarisation (h(b + c) - h(b - c)) / 4 of the Coriolis term h(v) = C(a, v) v that
+``computeJointTorqueRegressor`` gives, linear in theta as eq. (2) needs, and M_dot - 2C is skew (Property 2).
+For a chain of one-degree-of-freedom joints Pinocchio's ``computeCoriolisMatrix`` returns this same matrix
+(the tests measure it), but as a matrix for the parameters the model holds, not in regressor form, and the
+estimator (7d) needs Y^T s, hence C(a, b) c column by column in theta. The spacecraft's Christoffel form
+(``agents.spacecraft``, ``coriolis="christoffel"``) is built the same way.
+
+The regressor of eq. (2), Y(a, b, c, d) theta = M(a) d + C(a, b) c + D(b) + G(a), from three Pinocchio calls
+R(q, v, acc) theta = M_links acc + h(v) + G per agent:
+Y = (R(a, b + c, 2d) - R(a, b - c, -2d)) / 4 + R(a, 0, 0), then diag(d) for the armature and diag(b) for the
+damping. Parameters theta (``theta_names``): for every moving body Pinocchio's ten, [m, m c_x, m c_y, m c_z,
+I_xx, I_xy, I_yy, I_xz, I_yz, I_zz] (c the centre of mass and I the rotational inertia about the origin of the
+body's joint frame, both in that frame), then each joint's armature, then each joint's damping: Q = 10 bodies
++ 2 P. Only some combinations of them act on the joints (the base parameters); ``identifiability`` counts
+them from the regressor's rank over random arguments.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import scipy.linalg
+from numpy.typing import ArrayLike
+
+from ..errors import ModelError
+from ..maths.attitude import Array
+from .base import AGENT_KINDS, MODELS_DIR, AgentKind, LagrangianModel
+
+BODY_PARAMETERS = ("m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")  # Pinocchio's order
+DEFAULT_ROOT = "arm"
+
+
+def _batch(*arrays: ArrayLike) -> list[Array]:
+    return [np.atleast_2d(np.asarray(a, dtype=float)) for a in arrays]
+
+
+class ChainModel(LagrangianModel):
+    """M, C, G, D and the regressor of eqs. (1)-(2) for one fixed-base chain, from Pinocchio on its MJCF, batched
+    over agents (module docstring). One single-chain Pinocchio model serves every agent."""
+
+    def __init__(self, path: str | Path, theta: ArrayLike | None = None) -> None:
+        self.path = Path(path)
+        try:
+            self.pin_model = pin.buildModelFromMJCF(str(self.path))
+        except Exception as exc:  # Pinocchio's parser raises bare RuntimeErrors/ValueErrors
+            raise ModelError(f"{self.path}: Pinocchio cannot build a model from it ({exc})") from exc
+        m = self.pin_model
+        self.joint_names = tuple(m.names[j] for j in range(1, m.njoints))
+        for j, name in enumerate(self.joint_names, start=1):
+            if m.joints[j].nq != 1 or m.joints[j].nv != 1:
+                raise ModelError(f"{self.path}: joint '{name}' has {m.joints[j].nv} degrees of freedom; a fixed-base "
+                                 "chain has hinge and slide joints only (no free or ball joint)")
+        self.P = m.nv
+        if self.P == 0:
+            raise ModelError(f"{self.path}: the model has no joint; a chain needs at least one hinge or slide joint")
+        self.body_names = tuple(self._body_name(j) for j in range(1, m.njoints))
+        self.theta_names = (tuple(f"{b}.{p}" for b in self.body_names for p in BODY_PARAMETERS)
+                            + tuple(f"{j}.armature" for j in self.joint_names)
+                            + tuple(f"{j}.damping" for j in self.joint_names))
+        self._links = 10 * len(self.body_names)  # the regressor's columns from Pinocchio
+        self.pin_data = m.createData()
+        self.theta_true = self._parameters()
+        self.set_parameters(self.theta_true if theta is None else theta)
+
+    def _body_name(self, joint: int) -> str:
+        """The body a joint moves (the first body frame on it), for the parameters' names."""
+        for frame in self.pin_model.frames:
+            if frame.type == pin.FrameType.BODY and frame.parentJoint == joint:
+                return frame.name
+        return self.pin_model.names[joint]
+
+    def _parameters(self) -> Array:
+        """theta of the Pinocchio model as it stands (theta_names order)."""
+        m = self.pin_model
+        links = [m.inertias[j].toDynamicParameters() for j in range(1, m.njoints)]
+        return np.concatenate([*links, m.armature, m.damping])
+
+    def set_parameters(self, theta: ArrayLike) -> None:
+        """Evaluate M, C, G and D with the parameters theta (theta_names order); the regressor does not depend
+        on them."""
+        theta = np.asarray(theta, dtype=float)
+        if theta.shape != (self.Q,) or not np.all(np.isfinite(theta)):
+            raise ModelError(f"{self.path}: expected {self.Q} finite parameters {self.theta_names[:3]}..., got "
+                             f"shape {theta.shape}")
+        m = self.pin_model
+        for k in range(len(self.body_names)):
+            m.inertias[k + 1] = pin.Inertia.FromDynamicParameters(theta[10 * k:10 * k + 10])
+        m.armature = theta[self._links:self._links + self.P].copy()
+        m.damping = theta[self._links + self.P:].copy()
+        self.theta = theta.copy()
+
+    # --- eq. (1) ----------------------------------------------------------------------------------------
+    def mass_matrix(self, x: ArrayLike) -> Array:
+        """M(x) (N, P, P): the links' inertia and the armature, by the composite-rigid-body algorithm."""
+        (x,) = _batch(x)
+        m, d = self.pin_model, self.pin_data
+        out = np.empty((len(x), self.P, self.P))
+        for i, q in enumerate(x):  # Pinocchio evaluates one configuration per call
+            M = pin.crba(m, d, q)
+            out[i] = np.triu(M) + np.triu(M, 1).T  # crba's contract is the upper triangle
+        return out
+
+    def coriolis_matrix(self, x: ArrayLike, x_dot: ArrayLike) -> Array:
+        """The Christoffel-symbol C(x, x_dot) (N, P, P): column k is the regressor's C(x, x_dot) e_k."""
+        x, x_dot = _batch(x, x_dot)
+        zero = np.zeros_like(x)
+        cols = [self._links_regressor(x, x_dot, np.broadcast_to(e, x.shape), zero) @ self.theta[:self._links]
+                for e in np.eye(self.P)]
+        return np.stack(cols, axis=-1)
+
+    def gravity(self, x: ArrayLike) -> Array:
+        """G(x) (N, P): the joint torques that gravity (the MJCF's option) exerts on the links."""
+        (x,) = _batch(x)
+        m, d = self.pin_model, self.pin_data
+        return np.stack([pin.computeGeneralizedGravity(m, d, q) for q in x])
+
+    def friction(self, x_dot: ArrayLike) -> Array:
+        """D(x_dot) = diag(damping) x_dot (N, P): the joints' viscous friction."""
+        (x_dot,) = _batch(x_dot)
+        return x_dot * self.pin_model.damping
+
+    # --- eq. (2) ----------------------------------------------------------------------------------------
+    def _links_regressor(self, a: Array, b: Array, c: Array, d: Array) -> Array:
+        """The links' columns of M(a) d + C(a, b) c (N, P, 10 bodies) by polarisation of Pinocchio's
+        joint-torque regressor (its gravity cancels between the two halves)."""
+        m, data, reg = self.pin_model, self.pin_data, pin.computeJointTorqueRegressor
+        out = np.empty((len(a), self.P, self._links))
+        for i in range(len(a)):  # Pinocchio evaluates one state per call
+            out[i] = 0.25 * (reg(m, data, a[i], b[i] + c[i], 2.0 * d[i]) - reg(m, data, a[i], b[i] - c[i], -2.0 * d[i]))
+        return out
+
+    def regressor(self, a: ArrayLike, b: ArrayLike, c: ArrayLike, d: ArrayLike) -> Array:
+        """Eq. (2): Y(a, b, c, d) (N, P, Q) with Y theta = M(a) d + C(a, b) c + D(b) + G(a)."""
+        a, b, c, d = _batch(a, b, c, d)
+        n, p, links = len(a), self.P, self._links
+        m, data, reg = self.pin_model, self.pin_data, pin.computeJointTorqueRegressor
+        zero = np.zeros(p)
+        Y = np.zeros((n, p, self.Q))
+        Y[:, :, :links] = self._links_regressor(a, b, c, d)
+        for i in range(n):
+            Y[i, :, :links] += reg(m, data, a[i], zero, zero)  # G(a)
+        joints = np.arange(p)
+        Y[:, joints, links + joints] = d  # the armature's M d
+        Y[:, joints, links + p + joints] = b  # D(b)
+        return Y
+
+    # --- the parameters ---------------------------------------------------------------------------------
+    def perturbed(self, spread: float, rng: np.random.Generator) -> Array:
+        """A physically consistent estimate of the true parameters: each body's mass, centre-of-mass
+        coordinates and inertia about its centre of mass, and each joint's armature and damping, scaled by
+        independent factors 1 + u with u uniform in (-spread, spread), spread < 1 (the inertia by one factor,
+        so that it stays a rigid body's)."""
+        if not 0.0 <= spread < 1.0:
+            raise ModelError(f"spread: must lie in [0, 1), got {spread}")
+
+        def factor(*shape: int) -> Array:
+            return 1.0 + rng.uniform(-spread, spread, size=shape)
+
+        out = []
+        for k in range(len(self.body_names)):
+            body = pin.Inertia.FromDynamicParameters(self.theta_true[10 * k:10 * k + 10])
+            scaled = pin.Inertia(body.mass * float(factor()), body.lever * factor(3), body.inertia * float(factor()))
+            out.append(scaled.toDynamicParameters())
+        tail = self.theta_true[self._links:]
+        return np.concatenate([*out, tail * factor(len(tail))])
+
+    def identifiability(self, rng: np.random.Generator, samples: int = 64, tol: float = 1e-9) -> Identifiability:
+        """How many parameters the regressor can tell apart: its rank over ``samples`` random arguments (joint
+        positions uniform in (-pi, pi), the three vectors standard normal), with a maximal set of independent
+        columns by pivoted QR and the columns that never act."""
+        P = self.P
+        a = rng.uniform(-np.pi, np.pi, size=(samples, P))
+        b, c, d = rng.normal(size=(3, samples, P))
+        W = self.regressor(a, b, c, d).reshape(samples * P, self.Q)
+        scale = np.linalg.norm(W, axis=0)
+        unused = scale <= tol * scale.max()
+        Wn = W[:, ~unused] / scale[~unused]
+        sv = np.linalg.svd(Wn, compute_uv=False)
+        rank = int(np.sum(sv > tol * sv[0]))
+        _, _, pivots = scipy.linalg.qr(Wn, mode="economic", pivoting=True)
+        used = np.flatnonzero(~unused)
+        names = self.theta_names
+        return Identifiability(rank, tuple(names[k] for k in sorted(used[pivots[:rank]])),
+                               tuple(names[k] for k in np.flatnonzero(unused)), sv)
+
+
+@dataclass(frozen=True)
+class Identifiability:
+    """The regressor's rank over random arguments (``ChainModel.identifiability``): ``rank`` base parameters;
+    ``independent`` names a set of columns that spans the others (the base parameters are these plus linear
+    combinations of the rest folded in); ``unused`` the parameters that never act on the joints;
+    ``singular_values`` of the column-normalised regressor."""
+
+    rank: int
+    independent: tuple[str, ...]
+    unused: tuple[str, ...]
+    singular_values: Array
+
+
+@AGENT_KINDS.register("chain")
+class ChainKind(AgentKind):
+    """A fixed-base kinematic chain from an MJCF file (module docstring): x = qpos, x_dot = qvel, ctrl = tau."""
+
+    name = "chain"
+
+    def __init__(self, model: str | Path = MODELS_DIR / "arm2.xml", root: str = DEFAULT_ROOT) -> None:
+        path = Path(model)
+        if not path.is_absolute() and not path.exists() and (MODELS_DIR / path).exists():
+            path = MODELS_DIR / path
+        if not path.exists():
+            raise ModelError(f"agents.model: {model} does not exist (the shipped arms are in {MODELS_DIR})")
+        self.mjcf, self.root = path.resolve(), root
+        self._true = ChainModel(self.mjcf)
+        self.P, self.theta_names = self._true.P, self._true.theta_names
+        self.joint_names = self._true.joint_names
+        self.coordinate_names = tuple(f"joint {name}" for name in self.joint_names)
+
+    @property
+    def theta_true(self) -> Array:
+        """The MJCF's parameters (theta_names order): the truth the physics simulates."""
+        return self._true.theta_true.copy()
+
+    def model(self, theta: ArrayLike | None = None) -> ChainModel:
+        """The chain's Pinocchio model with parameters ``theta`` (the MJCF's by default)."""
+        return ChainModel(self.mjcf, theta)
+
+    def state(self, qpos: ArrayLike, qvel: ArrayLike, reference: ArrayLike | None = None) -> tuple[Array, Array]:
+        """x = qpos, x_dot = qvel (each agent's rows are its joints in order); one branch, no reference needed."""
+        qpos, qvel = _batch(qpos, qvel)
+        return qpos.copy(), qvel.copy()
+
+    def actuator_commands(self, x: ArrayLike, tau: ArrayLike) -> Array:
+        """ctrl = tau: one motor per joint in joint order, gear 1 (the physics checks the MJCF)."""
+        return _batch(tau)[0].copy()
+
+
+__all__ = ["BODY_PARAMETERS", "ChainKind", "ChainModel", "Identifiability"]
