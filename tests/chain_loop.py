@@ -128,7 +128,7 @@ def run(cfg: ChainLoop) -> ChainRun:
     A = np.broadcast_to(np.eye(P), (n, P, P)).copy()  # a chain's regressor needs no factor: Y = A^T Rb, A = I
     span = envelope.rho0 - envelope.rho_inf
     rho, xi, v_d, v_d_dot, tau, e, e_dot = (np.zeros((n, P)) for _ in range(7))
-    theta_dot = np.zeros((n, Q))
+    theta_dot, work = np.zeros((n, Q)), np.zeros(2 * P)
     sees = graph.a0[:, None] > 0
     weight = np.ones(len(graph.src))
     periods = int(round(cfg.duration / dt))
@@ -151,7 +151,7 @@ def run(cfg: ChainLoop) -> ChainRun:
             break
         Y = model.regressor(x, x_dot, v_d, v_d_dot)
         torque_and_estimator_into(Y, A, x_dot, v_d, theta_hat, nb_theta, weight, graph.ptr, cfg.kv, cfg.gamma, Gamma,
-                                  dt, tau, theta_dot)
+                                  dt, tau, theta_dot, work)
         if k % cfg.record_every == 0:
             for key, value in (("t", t), ("xi", referee.xi()), ("tau", tau), ("theta_hat", theta_hat), ("x", x),
                                ("x_dot", x_dot), ("s", x_dot - v_d)):

@@ -135,7 +135,8 @@ def test_torque_and_estimator_is_eqs_7b_to_7d():
     np.testing.assert_allclose(A, np.linalg.inv(Z(x)), rtol=1e-13, atol=1e-14)
     th = theta_hat.copy()
     tau, u_B, theta_dot = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, q))
-    torque_and_estimator_into(Rb, A, x_dot, v_d, th, nb_theta, weight, ptr, kv, gamma, Gamma, dt, tau, theta_dot)
+    torque_and_estimator_into(Rb, A, x_dot, v_d, th, nb_theta, weight, ptr, kv, gamma, Gamma, dt, tau, theta_dot,
+                              np.zeros(6))
     body_torque_into(x, tau, u_B)
 
     Y = np.swapaxes(np.linalg.inv(Z(x)), -1, -2) @ Rb  # Y = Z^-T Rb
@@ -155,7 +156,8 @@ def test_torque_and_estimator_in_P_with_the_identity_factor(p, q):
     A = np.broadcast_to(np.eye(p), (n, p, p)).copy()
     th = theta_hat.copy()
     tau, theta_dot = np.zeros((n, p)), np.zeros((n, q))
-    torque_and_estimator_into(Y, A, x_dot, v_d, th, nb_theta, weight, ptr, kv, gamma, Gamma, dt, tau, theta_dot)
+    torque_and_estimator_into(Y, A, x_dot, v_d, th, nb_theta, weight, ptr, kv, gamma, Gamma, dt, tau, theta_dot,
+                              np.zeros(2 * p))
     tau_ref, dot_ref = _law_reference(Y, x_dot, v_d, theta_hat, Gamma, ptr, weight, nb_theta, kv, gamma)
     np.testing.assert_allclose(tau, tau_ref, rtol=1e-12, atol=1e-13)
     np.testing.assert_allclose(theta_dot, dot_ref, rtol=1e-12, atol=1e-13)
@@ -174,6 +176,6 @@ def test_estimator_reads_its_neighbours_estimates_from_before_the_period():
     zeros = np.zeros((n, 3))
     theta_dot = np.zeros((n, q))
     torque_and_estimator_into(np.zeros((n, 3, q)), np.zeros((n, 3, 3)), zeros, zeros, th, nb, np.ones(2), ptr, 1.0,
-                              1.0, np.ones(q), 0.1, np.zeros((n, 3)), theta_dot)
+                              1.0, np.ones(q), 0.1, np.zeros((n, 3)), theta_dot, np.zeros(6))
     np.testing.assert_allclose(theta_dot[0], -(theta_hat[0] - theta_hat[1]), rtol=1e-14)
     np.testing.assert_allclose(theta_dot[1], -(theta_hat[1] - theta_hat[0]), rtol=1e-14)

@@ -73,6 +73,7 @@ class PPCController(PPCBase):
         self.span = setup.envelope.rho0 - setup.envelope.rho_inf
         self.rho, self.xi, self.v_d, self.v_d_dot, self.tau, self.u_B = (np.zeros((n, 3)) for _ in range(6))
         self.A = np.zeros((n, 3, 3))  # Z(x)^-1, the regressor's factor Y = A^T Rb
+        self.work = np.zeros(6)  # the law's scratch
         self.theta_dot = np.zeros_like(self.theta_hat)
 
     def command(self, t: float, meas: Measurement, inbox: Inbox, leader: LeaderView) -> Command:
@@ -94,7 +95,8 @@ class PPCController(PPCBase):
         coordinate_map_into(x, self.A)
         torque_and_estimator_into(Rb, self.A, np.ascontiguousarray(x_dot), self.v_d, self.theta_hat,
                                   np.ascontiguousarray(inbox["theta_hat"]), np.ascontiguousarray(inbox.weight),
-                                  graph.ptr, g.kv, g.gamma, self.Gamma, s.control_period, self.tau, self.theta_dot)
+                                  graph.ptr, g.kv, g.gamma, self.Gamma, s.control_period, self.tau, self.theta_dot,
+                                  self.work)
         body_torque_into(x, self.tau, self.u_B)
         return Command(self.u_B.copy(), {"e": e, "rho": self.rho.copy(), "xi": self.xi.copy(), "tau": self.tau.copy(),
                                          "theta_hat": self.theta_hat.copy()})

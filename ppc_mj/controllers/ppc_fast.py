@@ -61,6 +61,7 @@ FAST = Layout("Fast", ("n", "ne", "agent", "axis"), {
     "tau": lambda d: 3 * d.n,
     "Rb": lambda d: RB * d.n,
     "A": lambda d: 9 * d.n,  # Z(x)^-1 (N, 3, 3), the regressor's factor Y = A^T Rb
+    "work": lambda d: 6,  # the law's scratch
     "term_feature": lambda d: RB * TERMS,  # (int64) the feature each term of each entry of Rb takes (RB, TERMS)
     "term_value": lambda d: RB * TERMS,  # their coefficients (RB, TERMS), zero where an entry has fewer
     "params": lambda d: P_GAMMA + Q,
@@ -219,7 +220,7 @@ def compiled_law(F: Array, x: Array, x_dot: Array, inbox: Array, weight: Array, 
     A = flat(F, Fast.A, 9 * n).reshape((n, 3, 3))
     coordinate_map_into(x, A)
     torque_and_estimator_into(Rb, A, x_dot, v_d, th, inbox[:, 6:6 + Q], weight, ptr, params[S_KV], params[S_GAMMA],
-                              params[P_GAMMA:], params[S_DT], tau, grid(F, Fast.theta_dot, n, Q))
+                              params[P_GAMMA:], params[S_DT], tau, grid(F, Fast.theta_dot, n, Q), flat(F, Fast.work, 6))
     body_torque_into(x, tau, u_B)
     for i in range(n):
         for c in range(3):

@@ -62,46 +62,54 @@ def envelope_velocity_into(e: Array, e_dot: Array, span: Array, rho_inf: float, 
 
 
 @numba.njit(inline="always", **JIT)
-def _feedforward(Rb: Array, theta_hat: Array, i: int, r: int) -> float:
-    """(Rb theta_hat)_r of agent i."""
-    y = 0.0
-    for m in range(theta_hat.shape[1]):
-        y += Rb[i, r, m] * theta_hat[i, m]
-    return y
-
-
-@numba.njit(inline="always", **JIT)
-def _mapped_s(A: Array, x_dot: Array, v_d: Array, i: int, r: int) -> float:
-    """(A s)_r of agent i, s = x_dot - v_d (7b)."""
-    acc = A[i, r, 0] * (x_dot[i, 0] - v_d[i, 0])
-    for c in range(1, x_dot.shape[1]):
-        acc += A[i, r, c] * (x_dot[i, c] - v_d[i, c])
-    return acc
+def _agent_law(Rb: Array, A: Array, x_dot: Array, v_d: Array, theta_hat: Array, nb_theta_hat: Array, weight: Array,
+               ptr: Array, kv: float, gamma: float, Gamma: Array, tau: Array, theta_dot: Array, work: Array, i: int,
+               p: int) -> None:
+    """(7b)-(7d) for agent i: tau_i and theta_hat_dot_i, with work[:p] = Rb theta_hat and work[p:2p] = A s."""
+    q = theta_hat.shape[1]
+    for r in range(p):
+        work[r] = 0.0
+    for m in range(q):
+        th = theta_hat[i, m]
+        for r in range(p):
+            work[r] += Rb[i, r, m] * th
+    for r in range(p):
+        acc = A[i, r, 0] * (x_dot[i, 0] - v_d[i, 0])
+        for c in range(1, p):
+            acc += A[i, r, c] * (x_dot[i, c] - v_d[i, c])
+        work[p + r] = acc
+    for c in range(p):  # (7c): tau = A^T (Rb theta_hat) - K_v s
+        acc = A[i, 0, c] * work[0]
+        for r in range(1, p):
+            acc += A[i, r, c] * work[r]
+        tau[i, c] = acc - kv * (x_dot[i, c] - v_d[i, c])
+    for m in range(q):  # (7d) with Y^T s = Rb^T (A s)
+        cons = 0.0
+        for k in range(ptr[i], ptr[i + 1]):
+            cons += weight[k] * (theta_hat[i, m] - nb_theta_hat[k, m])
+        yts = Rb[i, 0, m] * work[p]
+        for r in range(1, p):
+            yts += Rb[i, r, m] * work[p + r]
+        theta_dot[i, m] = -Gamma[m] * (yts + gamma * cons)
 
 
 @numba.njit(**JIT)
 def torque_and_estimator_into(Rb: Array, A: Array, x_dot: Array, v_d: Array, theta_hat: Array, nb_theta_hat: Array,
                               weight: Array, ptr: Array, kv: float, gamma: float, Gamma: Array, dt: float, tau: Array,
-                              theta_dot: Array) -> None:
+                              theta_dot: Array, work: Array) -> None:
     """Eqs. (7b) s = x_dot - v_d, (7c) tau = Y theta_hat - K_v s, (7d) theta_hat_dot = -Gamma (Y^T s +
     gamma sum_j a_ij (theta_hat_i - theta_hat_j)) with Y = A^T Rb (module docstring): Rb (N, P, Q), A (N, P, P),
-    tau (N, P). theta_hat advances one explicit-Euler period after every agent's rate is formed."""
+    tau (N, P), ``work`` a scratch of at least 2P. theta_hat advances one explicit-Euler period after every
+    agent's rate is formed. The spacecraft's width P = 3 is compiled as a constant (its loops unrolled)."""
     n, q = theta_hat.shape
     p = x_dot.shape[1]
     for i in range(n):
-        for r in range(p):
-            acc = A[i, 0, r] * _feedforward(Rb, theta_hat, i, 0)
-            for c in range(1, p):
-                acc += A[i, c, r] * _feedforward(Rb, theta_hat, i, c)
-            tau[i, r] = acc - kv * (x_dot[i, r] - v_d[i, r])
-        for m in range(q):
-            cons = 0.0
-            for k in range(ptr[i], ptr[i + 1]):
-                cons += weight[k] * (theta_hat[i, m] - nb_theta_hat[k, m])
-            yts = Rb[i, 0, m] * _mapped_s(A, x_dot, v_d, i, 0)
-            for r in range(1, p):
-                yts += Rb[i, r, m] * _mapped_s(A, x_dot, v_d, i, r)
-            theta_dot[i, m] = -Gamma[m] * (yts + gamma * cons)
+        if p == 3:
+            _agent_law(Rb, A, x_dot, v_d, theta_hat, nb_theta_hat, weight, ptr, kv, gamma, Gamma, tau, theta_dot, work,
+                       i, 3)
+        else:
+            _agent_law(Rb, A, x_dot, v_d, theta_hat, nb_theta_hat, weight, ptr, kv, gamma, Gamma, tau, theta_dot, work,
+                       i, p)
     for i in range(n):
         for m in range(q):
             theta_hat[i, m] = theta_hat[i, m] + dt * theta_dot[i, m]

@@ -131,9 +131,20 @@ def judge(R: Array, quat: Array, omega: Array, x_sensed: Array, x_dot_sensed: Ar
 def judge_state(R: Array, x: Array, x_dot: Array, lead: Array, t: float) -> None:
     """Eq. (3) e_i on the true x and x_dot (N, P) with the scenario's graph and the true leader (lead: x0 (P),
     x0_dot (P), ...), rho(t) of the scenario's envelope and xi = e / rho; updates the running max |xi| and the
-    first instant outside (some |xi_ij| >= 1, NaN included)."""
+    first instant outside (some |xi_ij| >= 1, NaN included). The spacecraft's width P = 3 is compiled as a
+    constant (its loops unrolled)."""
+    p = R.view(np.int64)[Ref.p]
+    if p == 3:
+        _judge(R, x, x_dot, lead, t, 3)
+    else:
+        _judge(R, x, x_dot, lead, t, p)
+
+
+@numba.njit(inline="always", **JIT)
+def _judge(R: Array, x: Array, x_dot: Array, lead: Array, t: float, p: int) -> None:
+    """``judge_state`` for x of width p."""
     h = R.view(np.int64)
-    n, ne, p = h[Ref.n], h[Ref.ne], h[Ref.p]
+    n, ne = h[Ref.n], h[Ref.ne]
     src = h[h[Ref.src]:h[Ref.src] + ne]
     nb_x, nb_x_dot = grid(R, Ref.nb_x, ne, p), grid(R, Ref.nb_x_dot, ne, p)
     x0, x0_dot = grid(R, Ref.x0, n, p), grid(R, Ref.x0_dot, n, p)

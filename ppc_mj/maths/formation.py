@@ -19,23 +19,34 @@ from .graph import Graph
 JIT = {"cache": True, "fastmath": False, "error_model": "numpy"}
 
 
+@numba.njit(inline="always", **JIT)
+def _agent_error(x: Array, x_dot: Array, nb_x: Array, nb_x_dot: Array, weight: Array, ptr: Array, offsets: Array,
+                 a0: Array, offsets0: Array, x0: Array, x0_dot: Array, e: Array, e_dot: Array, i: int, p: int) -> None:
+    """Eq. (3) and its rate for agent i."""
+    for c in range(p):
+        acc = accd = 0.0
+        for k in range(ptr[i], ptr[i + 1]):
+            acc += weight[k] * ((x[i, c] - nb_x[k, c]) + offsets[k, c])
+            accd += weight[k] * (x_dot[i, c] - nb_x_dot[k, c])
+        if a0[i] != 0.0:  # an agent without the leader has NaN rows for it
+            acc += a0[i] * ((x[i, c] - x0[i, c]) + offsets0[i, c])
+            accd += a0[i] * (x_dot[i, c] - x0_dot[i, c])
+        e[i, c], e_dot[i, c] = acc, accd
+
+
 @numba.njit(**JIT)
 def neighbourhood_error_into(x: Array, x_dot: Array, nb_x: Array, nb_x_dot: Array, weight: Array, ptr: Array,
                              offsets: Array, a0: Array, offsets0: Array, x0: Array, x0_dot: Array, e: Array,
                              e_dot: Array) -> None:
     """Eq. (3) e_i = sum_j a_ij (x_i - x_j + c_ij) + a_i0 (x_i - x0 + c_i0) and its rate (offsets are
     constant), into ``e`` and ``e_dot`` (N, P); nb_* are the received rows (E, P), x0 rows (N, P), read
-    only where a_i0 > 0."""
+    only where a_i0 > 0. The spacecraft's width P = 3 is compiled as a constant (its loop unrolled)."""
+    p = x.shape[1]
     for i in range(x.shape[0]):
-        for c in range(x.shape[1]):
-            acc = accd = 0.0
-            for k in range(ptr[i], ptr[i + 1]):
-                acc += weight[k] * ((x[i, c] - nb_x[k, c]) + offsets[k, c])
-                accd += weight[k] * (x_dot[i, c] - nb_x_dot[k, c])
-            if a0[i] != 0.0:  # an agent without the leader has NaN rows for it
-                acc += a0[i] * ((x[i, c] - x0[i, c]) + offsets0[i, c])
-                accd += a0[i] * (x_dot[i, c] - x0_dot[i, c])
-            e[i, c], e_dot[i, c] = acc, accd
+        if p == 3:
+            _agent_error(x, x_dot, nb_x, nb_x_dot, weight, ptr, offsets, a0, offsets0, x0, x0_dot, e, e_dot, i, 3)
+        else:
+            _agent_error(x, x_dot, nb_x, nb_x_dot, weight, ptr, offsets, a0, offsets0, x0, x0_dot, e, e_dot, i, p)
 
 
 def neighbourhood_error(graph: Graph, x: Array, x_dot: Array, nb_x: Array, nb_x_dot: Array, weight: Array,
