@@ -306,7 +306,7 @@ def closed_form_paper_regressor(q: ArrayLike, q_dot: ArrayLike, v: ArrayLike, v_
 
 
 # --- the kind ---------------------------------------------------------------------------------------------
-@numba.njit(**JIT)
+@numba.njit(inline="always", **JIT)
 def coordinate_map_into(x: Array, A: Array) -> None:
     """A = Z(x)^-1 (N, 3, 3): the regressor factors as Y = A^T Rb with Rb its body-frame part (``ppc_law``)."""
     for i in range(x.shape[0]):
@@ -317,7 +317,7 @@ def coordinate_map_into(x: Array, A: Array) -> None:
                 A[i, r, c] = zi[3 * r + c]
 
 
-@numba.njit(**JIT)
+@numba.njit(inline="always", **JIT)
 def body_torque_into(x: Array, tau: Array, u_B: Array) -> None:
     """u_B = Z(x)^T tau (tau = Z^-T u_B of eq. 20): the body torque that applies the MRP torque tau, (N, 3)."""
     for i in range(x.shape[0]):

@@ -37,27 +37,42 @@ _reference_velocity = numba.njit(inline="always", **JIT)(reference_velocity)  # 
 _envelope_rho = numba.njit(inline="always", **JIT)(envelope_rho)
 
 
+@numba.njit(inline="always", **JIT)
+def _agent_envelope(e: Array, e_dot: Array, span: Array, rho_inf: float, decay: float, f: float, kp: float, rho: Array,
+                    xi: Array, v_d: Array, v_d_dot: Array, i: int, p: int, best: float, worst: int,
+                    nan_seen: bool) -> tuple:
+    """rho, xi and eq. (7a) for agent i; the running (best, worst, nan_seen) of ``envelope_velocity_into``."""
+    for c in range(p):
+        r = _envelope_rho(span[i, c], rho_inf, f)
+        r_dot = -decay * span[i, c] * f
+        x, v_d[i, c], v_d_dot[i, c] = _reference_velocity(e[i, c], e_dot[i, c], r, r_dot, kp)
+        rho[i, c], xi[i, c] = r, x
+        mag = abs(x)
+        if not nan_seen:
+            if mag != mag:
+                nan_seen, worst = True, p * i + c
+            elif mag > best:
+                best, worst = mag, p * i + c
+    return best, worst, nan_seen
+
+
 @numba.njit(**JIT)
 def envelope_velocity_into(e: Array, e_dot: Array, span: Array, rho_inf: float, decay: float, t: float, kp: float,
                            rho: Array, xi: Array, v_d: Array, v_d_dot: Array) -> tuple:
     """rho(t) = span exp(-l t) + rho_inf, xi = e / rho and eq. (7a) for all agents and coordinates, each (N, P).
     Returns (flat index P i + j of the worst |xi| as np.argmax finds it (first NaN wins), that xi, max |xi|).
-    Where |xi| >= 1, v_d is NaN and unused: the period ends in a breach."""
+    Where |xi| >= 1, v_d is NaN and unused: the period ends in a breach. The spacecraft's width P = 3 is compiled
+    as a constant (its loop unrolled)."""
     f = math.exp(-decay * t)
     p = e.shape[1]
     best, worst, nan_seen = -1.0, 0, False
     for i in range(e.shape[0]):
-        for c in range(p):
-            r = _envelope_rho(span[i, c], rho_inf, f)
-            r_dot = -decay * span[i, c] * f
-            x, v_d[i, c], v_d_dot[i, c] = _reference_velocity(e[i, c], e_dot[i, c], r, r_dot, kp)
-            rho[i, c], xi[i, c] = r, x
-            mag = abs(x)
-            if not nan_seen:
-                if mag != mag:
-                    nan_seen, worst = True, p * i + c
-                elif mag > best:
-                    best, worst = mag, p * i + c
+        if p == 3:
+            best, worst, nan_seen = _agent_envelope(e, e_dot, span, rho_inf, decay, f, kp, rho, xi, v_d, v_d_dot, i, 3,
+                                                    best, worst, nan_seen)
+        else:
+            best, worst, nan_seen = _agent_envelope(e, e_dot, span, rho_inf, decay, f, kp, rho, xi, v_d, v_d_dot, i, p,
+                                                    best, worst, nan_seen)
     return worst, xi[worst // p, worst % p], best
 
 
