@@ -307,14 +307,18 @@ def closed_form_paper_regressor(q: ArrayLike, q_dot: ArrayLike, v: ArrayLike, v_
 
 # --- the kind ---------------------------------------------------------------------------------------------
 @numba.njit(inline="always", **JIT)
+def store_coordinate_map(zi: tuple, A: Array, i: int) -> None:
+    """Row i of A from the entries of Z^-1 (row-major, ``kernels.Z_inv_entries``)."""
+    for r in range(3):
+        for c in range(3):
+            A[i, r, c] = zi[3 * r + c]
+
+
+@numba.njit(inline="always", **JIT)
 def coordinate_map_into(x: Array, A: Array) -> None:
     """A = Z(x)^-1 (N, 3, 3): the regressor factors as Y = A^T Rb with Rb its body-frame part (``ppc_law``)."""
     for i in range(x.shape[0]):
-        z = Z_entries(x[i, 0], x[i, 1], x[i, 2])
-        zi = Z_inv_entries(z, x[i, 0], x[i, 1], x[i, 2])
-        for r in range(3):
-            for c in range(3):
-                A[i, r, c] = zi[3 * r + c]
+        store_coordinate_map(Z_inv_entries(Z_entries(x[i, 0], x[i, 1], x[i, 2]), x[i, 0], x[i, 1], x[i, 2]), A, i)
 
 
 @numba.njit(inline="always", **JIT)

@@ -24,7 +24,7 @@ from typing import Any, NamedTuple
 import numba
 import numpy as np
 
-from ..agents.spacecraft import body_torque_into, coordinate_map_into
+from ..agents.spacecraft import body_torque_into, store_coordinate_map
 from ..errors import EnvelopeBreach, ModelError
 from ..maths.attitude import Array, Z_inv
 from ..maths.formation import neighbourhood_error_into
@@ -156,10 +156,11 @@ def _paper_features(zi: tuple, q0: float, q1: float, q2: float, d0: float, d1: f
 
 
 @numba.njit(**JIT)
-def regressor_into(F: Array, x: Array, x_dot: Array, v: Array, v_dot: Array, Rb: Array) -> None:
+def regressor_into(F: Array, x: Array, x_dot: Array, v: Array, v_dot: Array, Rb: Array, A: Array) -> None:
     """Property 1 (model.regressor_from_tensors): Rb (N, 3, Q) with Y(x, x_dot, v, v_dot) = Z^-T Rb, the features
     of the Christoffel C (by polarisation) or of the corrected eq. (20) contracted with the nonzero terms of
-    the feature tensor in F."""
+    the feature tensor in F; and the factor A = Z^-1 (N, 3, 3) it computes on the way (as
+    ``agents.spacecraft.coordinate_map_into``), for the law's Y = A^T Rb."""
     h = F.view(np.int64)
     paper = F[h[Fast.params] + S_CORIOLIS] != 0.0
     feature, value = flat(h, Fast.term_feature, RB * TERMS), flat(F, Fast.term_value, RB * TERMS)
@@ -168,6 +169,7 @@ def regressor_into(F: Array, x: Array, x_dot: Array, v: Array, v_dot: Array, Rb:
         d0, d1, d2, v0, v1, v2 = x_dot[i, 0], x_dot[i, 1], x_dot[i, 2], v[i, 0], v[i, 1], v[i, 2]
         a0, a1, a2 = v_dot[i, 0], v_dot[i, 1], v_dot[i, 2]
         zi = Z_inv_entries(Z_entries(q0, q1, q2), q0, q1, q2)
+        store_coordinate_map(zi, A, i)
         if paper:
             g = _paper_features(zi, q0, q1, q2, d0, d1, d2, v0, v1, v2, a0, a1, a2)
         else:
@@ -215,10 +217,9 @@ def compiled_law(F: Array, x: Array, x_dot: Array, inbox: Array, weight: Array, 
         h[Fast.agent], h[Fast.axis], params[S_BREACH_XI] = worst // 3, worst % 3, xi_worst
         return BREACH
     Rb = flat(F, Fast.Rb, n * RB).reshape((n, 3, Q))
-    regressor_into(F, x, x_dot, v_d, v_d_dot, Rb)
-    th = grid(F, Fast.theta_hat, n, Q)
     A = flat(F, Fast.A, 9 * n).reshape((n, 3, 3))
-    coordinate_map_into(x, A)
+    regressor_into(F, x, x_dot, v_d, v_d_dot, Rb, A)
+    th = grid(F, Fast.theta_hat, n, Q)
     torque_and_estimator_into(Rb, A, x_dot, v_d, th, inbox[:, 6:6 + Q], weight, ptr, params[S_KV], params[S_GAMMA],
                               params[P_GAMMA:], params[S_DT], tau, grid(F, Fast.theta_dot, n, Q), flat(F, Fast.work, 6))
     body_torque_into(x, tau, u_B)
@@ -296,7 +297,7 @@ class FastPPCController(PPCBase):
         """Y(q, q_dot, v, v_dot) (N, 3, Q) of Property 1 as the compiled law computes it from the tensors."""
         q, q_dot, v, v_dot = (np.atleast_2d(_f64(a)) for a in (q, q_dot, v, v_dot))
         Rb = np.zeros((len(q), 3, Q))
-        regressor_into(self.F, q, q_dot, v, v_dot, Rb)
+        regressor_into(self.F, q, q_dot, v, v_dot, Rb, np.zeros((len(q), 3, 3)))
         return np.swapaxes(Z_inv(q), -1, -2) @ Rb
 
 

@@ -178,9 +178,19 @@ def _judge(R: Array, x: Array, x_dot: Array, lead: Array, t: float, p: int) -> N
 
 @numba.njit(**JIT)
 def compare_reported(R: Array, reported_xi: Array) -> None:
-    """The largest |reported xi - true xi| so far, over the entries the controller reported (finite)."""
-    h = R.view(np.int64)
-    n, p = h[Ref.n], h[Ref.p]
+    """The largest |reported xi - true xi| so far, over the entries the controller reported (finite). The
+    spacecraft's width P = 3 is compiled as a constant."""
+    p = R.view(np.int64)[Ref.p]
+    if p == 3:
+        _compare(R, reported_xi, 3)
+    else:
+        _compare(R, reported_xi, p)
+
+
+@numba.njit(inline="always", **JIT)
+def _compare(R: Array, reported_xi: Array, p: int) -> None:
+    """``compare_reported`` for x of width p."""
+    n = R.view(np.int64)[Ref.n]
     xi, fig = grid(R, Ref.xi, n, p), flat(R, Ref.figures, len(FIGURES))
     for i in range(n):
         for c in range(p):
