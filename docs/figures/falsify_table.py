@@ -16,13 +16,14 @@ import tempfile
 import time
 from pathlib import Path
 
-from _common import scenario, table
+from _common import SIMULATION, STUDIES, scenario, table
 
 from ppc_mj.api import load_scenario, scenario_from_dict
 from ppc_mj.scenario.analysis import feasibility
 from ppc_mj.studies.backends import open_backend
 from ppc_mj.studies.falsify import _trial_folders, falsify, make_search, report
 
+MEASURES = (*SIMULATION, *STUDIES, "scenarios/scenario2_1khz.yaml", "scenarios/baselines")
 CHEAP = False  # about 30 min: the page names this command, the date and the machine
 BUDGET, REPEAT, WORKERS = 20, 5, 2
 DURATION, DECAY = 4.0, 1.6  # [s], [1/s]: the paper's decay is 0.16
