@@ -113,11 +113,13 @@ class CompiledPeriod:
     def __init__(self, controller: Any, plant: Plant, graph: Any, x_init: Array, sees: Array, dt: float,
                  imp: Impairments, log: Log, control_per_log: int, referee: Referee,
                  hw: HardwareBlocks | None = None, tables: SensorTables | None = None) -> None:
-        """``tables``: the sensors' tables of a scenario with navigation (None: the sensor block)."""
+        """``tables``: the sensors' tables of a scenario with navigation (None: the sensor block). A
+        ``controller`` without ``kernels`` gets no native callback: the learning environment steps the
+        period's blocks (``native.sense``, ``exchange``, ``act``) itself."""
         self.controller, self.plant, self.imp, self.log, self.referee = controller, plant, imp, log, referee
         self.tables = tables
         hw = HardwareBlocks.of(plant, np.eye(3), None) if hw is None else hw
-        self.callback = native_callback(*controller.kernels())
+        self.callback = native_callback(*controller.kernels()) if hasattr(controller, "kernels") else None
         self.F = controller.F
         n, ne = plant.n, len(graph.src)
         dims = lay.Dims(n, ne, controller.broadcast_width, imp.delay_controls, hw.wheels, hw.table.size,
@@ -169,26 +171,33 @@ class CompiledPeriod:
             L[o:o + table.size] = table.ravel()
             o += table.size
 
+    def log_addresses(self) -> dict[str, int]:
+        """The ``Slot`` entries ``native.log_row`` reads: the log's series and the plant's sensor data."""
+        d, log = self.plant.data, self.log
+        hardware = log.hardware_arrays()
+        for name, array in (("sensordata", d.sensordata), ("log_navigation", log.navigation),
+                            *zip(LOG_SLOTS, log.arrays() + hardware, strict=True)):
+            if not (array.flags.c_contiguous and array.dtype == np.float64):
+                raise TypeError(f"{name}: the native period needs contiguous float64 arrays")
+        return {"rows": len(log.t), "sensor": d.sensordata.ctypes.data,
+                **{key: a.ctypes.data for key, a in zip(LOG_SLOTS, log.arrays() + hardware, strict=True)},
+                "log_navigation": log.navigation.ctypes.data}
+
     @contextlib.contextmanager
     def installed(self) -> Iterator[None]:
         """The native callback installed, reaching this run's buffers; the table is cleared after."""
-        d, log = self.plant.data, self.log
-        hardware = log.hardware_arrays()
+        d = self.plant.data
         for name, array in (("qpos", d.qpos), ("qvel", d.qvel), ("ctrl", d.ctrl), ("xfrc_applied", d.xfrc_applied),
-                            ("referee", self.referee.R), ("sensordata", d.sensordata),
-                            ("log_navigation", log.navigation),
-                            *zip(LOG_SLOTS, log.arrays() + hardware, strict=True)):
+                            ("referee", self.referee.R)):
             if not (array.flags.c_contiguous and array.dtype == np.float64):
                 raise TypeError(f"{name}: the native callback needs contiguous float64 arrays")
         n = self.plant.n
         addresses = {"L": self.L.ctypes.data, "L_len": len(self.L), "F": self.F.ctypes.data, "F_len": len(self.F),
                      "qpos": d.qpos.ctypes.data, "qpos_width": len(d.qpos) // n, "qvel": d.qvel.ctypes.data,
                      "qvel_width": len(d.qvel) // n, "ctrl": d.ctrl.ctypes.data, "ctrl_width": len(d.ctrl) // n,
-                     "time": self.plant.time_address(), "rows": len(log.t), "xfrc": d.xfrc_applied.ctypes.data,
+                     "time": self.plant.time_address(), "xfrc": d.xfrc_applied.ctypes.data,
                      "n_body": len(d.xfrc_applied), "R": self.referee.R.ctypes.data, "R_len": len(self.referee.R),
-                     "sensor": d.sensordata.ctypes.data,
-                     **{key: a.ctypes.data for key, a in zip(LOG_SLOTS, log.arrays() + hardware, strict=True)},
-                     "log_navigation": log.navigation.ctypes.data}
+                     **self.log_addresses()}
         SLOTS[[Slot[key] for key in addresses]] = list(addresses.values())
         try:
             with control_callback(self.callback.ctypes):

@@ -45,13 +45,11 @@ XI0 = REPORTED_XI.start  # the reported xi's first column in a diagnostics row
 
 
 @numba.njit(**JIT)
-def period(F: Array, L: Array, R: Array, quat: Array, omega: Array, speed: Array, ctrl: Array, xfrc: Array, j: int,
-           t: float) -> int:
-    """One control period at chunk instant j: the referee, the disturbance, sensors (or the navigation),
-    broadcast and network, the law, actuators (through the wheel allocation with wheels), effort."""
+def sense(L: Array, R: Array, quat: Array, omega: Array, xfrc: Array, j: int, t: float) -> None:
+    """The blocks of a control period before the broadcast, at chunk instant j: the disturbance, the
+    sensors (or the navigation) and the referee's judgement of the instant before the controller acts."""
     h = L.view(np.int64)
-    n, ne, bw = h[Loop.n], h[Loop.ne], h[Loop.bw]
-    impaired = h[Loop.impaired] != 0
+    n = h[Loop.n]
     lead = flat(L, Loop.leader, 9, j)
     if h[Loop.gravity] != 0:
         disturb_into(quat, flat(L, Loop.J, 9 * n).reshape((n, 3, 3)), t, L[h[Loop.altitude]], MU_EARTH, R_EARTH,
@@ -63,30 +61,48 @@ def period(F: Array, L: Array, R: Array, quat: Array, omega: Array, speed: Array
                       grid(L, Loop.star, n, 4, j), grid(L, Loop.nav_scale, n, 3), grid(L, Loop.nav_init_error, n, 3),
                       flat(L, Loop.nav_params, NP), flat(L, Loop.nav_ring, d1 * n * RW).reshape((d1, n, RW)),
                       flat(L, Loop.nav_scratch, SCRATCH), x, x_dot, omega_B, grid(L, Loop.nav_row, n, NW))
-    elif impaired:
+    elif h[Loop.impaired] != 0:
         sense_into(quat, omega, grid(L, Loop.att_noise, n, 3, j), grid(L, Loop.rate_noise, n, 3, j), True, x, x_dot,
                    omega_B)
     else:
         sense_into(quat, omega, x, x, False, x, x_dot, omega_B)
     judge(R, quat, omega, x, x_dot, lead, t)  # the referee sees the instant before the controller acts
-    send, inbox = grid(L, Loop.send, n, bw), grid(L, Loop.inbox, ne, bw)
-    broadcast(F, x, x_dot, send)
+
+
+@numba.njit(**JIT)
+def exchange(L: Array, j: int) -> None:
+    """The network block at chunk instant j: this period's broadcasts (the ``send`` region) through the
+    links into the inbox, and the leader's rows for the agents the scenario grants it (NaN for the others)."""
+    h = L.view(np.int64)
+    n, ne, bw = h[Loop.n], h[Loop.ne], h[Loop.bw]
     c = h[Loop.count]
     h[Loop.count] = c + 1
     D = h[Loop.delay]
-    deliver_into(flat(L, Loop.history, (D + 1) * n * bw).reshape((D + 1, n, bw)), c, send,
-                 h[h[Loop.src]:h[Loop.src] + ne], inbox)
-    weight = flat(L, Loop.edge_weight, ne, j) if impaired else flat(L, Loop.ones, ne)
-    # The leader's rows, for the agents the scenario grants it only (NaN for the others).
+    deliver_into(flat(L, Loop.history, (D + 1) * n * bw).reshape((D + 1, n, bw)), c, grid(L, Loop.send, n, bw),
+                 h[h[Loop.src]:h[Loop.src] + ne], grid(L, Loop.inbox, ne, bw))
+    lead = flat(L, Loop.leader, 9, j)
     x0, x0_dot, sees = grid(L, Loop.leader_x, n, 3), grid(L, Loop.leader_x_dot, n, 3), flat(L, Loop.sees, n)
     for i in range(n):
         for k in range(3):
             x0[i, k] = lead[k] if sees[i] > 0.0 else np.nan
             x0_dot[i, k] = lead[3 + k] if sees[i] > 0.0 else np.nan
+
+
+@numba.njit(**JIT)
+def weights(L: Array, j: int) -> Array:
+    """The links' weights a_ij at chunk instant j (0 while a link is down), one per edge."""
+    h = L.view(np.int64)
+    return flat(L, Loop.edge_weight, h[Loop.ne], j) if h[Loop.impaired] != 0 else flat(L, Loop.ones, h[Loop.ne])
+
+
+@numba.njit(**JIT)
+def act(L: Array, R: Array, speed: Array, ctrl: Array, j: int) -> int:
+    """The blocks of a control period after the law, at chunk instant j: the reported xi beside the
+    referee's, the actuators on the commanded ``u_B`` (through the wheel allocation with wheels) and the
+    effort figures. NONFINITE, leaving the actuators as they were, for a torque that is not finite."""
+    h = L.view(np.int64)
+    n, impaired = h[Loop.n], h[Loop.impaired] != 0
     u_B, diag = grid(L, Loop.u_B, n, 3), grid(L, Loop.diag, n, h[Loop.dw])
-    code = law(F, x, x_dot, inbox, weight, x0, x0_dot, t, u_B, diag)
-    if code != OK:
-        return code
     compare_reported(R, diag[:, XI0:XI0 + 3])
     alive = flat(L, Loop.alive, n, j) if impaired else flat(L, Loop.ones, n)
     w = h[Loop.wheels]
@@ -100,8 +116,26 @@ def period(F: Array, L: Array, R: Array, quat: Array, omega: Array, speed: Array
     if not ok:
         return NONFINITE
     effort = flat(L, Loop.effort, NE + 1)
-    accumulate_into(effort[:NE], u_B, grid(L, Loop.u_prev, n, 3), effort[NE], c == 0)
+    accumulate_into(effort[:NE], u_B, grid(L, Loop.u_prev, n, 3), effort[NE], h[Loop.count] == 1)
     return OK
+
+
+@numba.njit(**JIT)
+def period(F: Array, L: Array, R: Array, quat: Array, omega: Array, speed: Array, ctrl: Array, xfrc: Array, j: int,
+           t: float) -> int:
+    """One control period at chunk instant j: ``sense``, the broadcast, ``exchange``, the law and ``act``."""
+    sense(L, R, quat, omega, xfrc, j, t)
+    h = L.view(np.int64)
+    n, ne, bw = h[Loop.n], h[Loop.ne], h[Loop.bw]
+    x, x_dot = grid(L, Loop.x, n, 3), grid(L, Loop.x_dot, n, 3)
+    broadcast(F, x, x_dot, grid(L, Loop.send, n, bw))
+    exchange(L, j)
+    u_B, diag = grid(L, Loop.u_B, n, 3), grid(L, Loop.diag, n, h[Loop.dw])
+    code = law(F, x, x_dot, grid(L, Loop.inbox, ne, bw), weights(L, j), grid(L, Loop.leader_x, n, 3),
+               grid(L, Loop.leader_x_dot, n, 3), t, u_B, diag)
+    if code != OK:
+        return code
+    return act(L, R, speed, ctrl, j)
 
 
 @numba.njit(**JIT)
