@@ -81,12 +81,15 @@ def simulate(scenario: Scenario, controller: Controller | None = None, quiet: bo
 
 def as_run(scenario: Scenario, controller: Controller, result: RunResult) -> Scenario:
     """The scenario as it ran with an instance: controller.type is the instance's class ('module:Class', or
-    'file.py:Class' for one loaded from a file) and its gains are the instance's."""
+    'file.py:Class' for one loaded from a file), its gains are the instance's and controller.decision_period
+    its hold, where it holds each torque longer than a control period."""
     raw = copy.deepcopy(dict(scenario.raw))
     gains = controller.setup.gains
     raw["controller"] = {**dict(raw.get("controller") or {}), "type": result.loop["controller"],
                          "gains": dataclasses.asdict(gains) if dataclasses.is_dataclass(gains) else dict(gains or {})}
     raw["controller"].pop("backend", None)
+    if result.loop["decision_period"] != scenario.control_period:  # a policy's hold, so the file runs it again
+        raw["controller"]["decision_period"] = result.loop["decision_period"]
     return dataclasses.replace(scenario, raw=raw)
 
 

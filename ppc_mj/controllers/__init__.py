@@ -111,7 +111,8 @@ def controller_setup(scn: Any, envelope: Envelope | None = None) -> ControllerSe
     _, gains, options = check_controller(scn.controller)
     envelope = initial_envelope(scn) if envelope is None else envelope
     return ControllerSetup(scn.n, scn.graph, leader_sees(scn), scn.control_period, gains, options,
-                           AttitudeModel(NOMINAL_THETA), scn.controller.theta_hat0, envelope)
+                           AttitudeModel(NOMINAL_THETA), scn.controller.theta_hat0, envelope,
+                           scn.controller.decision_period)
 
 
 def build_controller(scn: Any, envelope: Envelope | None = None) -> Controller:

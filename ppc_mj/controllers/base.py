@@ -105,6 +105,7 @@ class ControllerSetup:
     model: AttitudeModel
     theta_hat0: Array  # (N, Q) initial estimates, THETA_NAMES order
     envelope: Envelope  # the scenario's performance specification rho(t)
+    decision_period: float | None = None  # [s] controller.decision_period: a learned policy's hold (None: not set)
 
 
 @dataclass(frozen=True)

@@ -267,6 +267,20 @@ def sensor_tables(scn: Scenario, block: int | None = None) -> SensorTables | Non
     return None if scn.navigation is None else SensorTables(scn.navigation, scn.n, scn.seed, block)
 
 
+def decision_period(scn: Scenario, controller: Controller, name: str) -> float:
+    """How long ``controller`` holds a command [s]: a learned policy's hold (its ``decision_period``, as
+    ``envs.PolicyController`` declares it), else one control period. A ControllerError when the scenario's
+    controller.decision_period says otherwise."""
+    held = float(getattr(controller, "decision_period", scn.control_period))
+    wanted = scn.controller.decision_period
+    if wanted is not None and abs(wanted - held) > 1e-9 * held:
+        does = (f"holds each torque {held:g} s" if hasattr(controller, "decision_period") else
+                f"acts every control period ({held:g} s); the key sets a learned policy's hold")
+        raise ControllerError(f"controller.decision_period: {wanted:g} s, but controller.type '{name}' {does}: "
+                              f"set controller.decision_period: {held:g} or remove it")
+    return held
+
+
 def run_name(scn: Scenario, controller: Controller | None) -> str:
     """The controller of a run as the user named it: controller.type, or an instance's reference."""
     return scn.controller.type if controller is None else controller_reference(type(controller))[0]
@@ -297,6 +311,7 @@ one log period each), before a drain.
     if controller is not None:  # an instance runs from the state it was built with, every time
         guarded("reset()", type(controller), controller.reset, name=name)
     plant, envelope, controller, sees = loop_parts(scn, controller)
+    decision = decision_period(scn, controller, name)
     layout = diagnostic_layout(type(controller).diagnostics, f"controller.type '{name}'")
     spc, spl = scn.steps_per_control, scn.steps_per_log
     control_per_log = spl // spc
@@ -424,6 +439,7 @@ one log period each), before a drain.
             "end_time": state.end_time, "controller": reference, "reproducible": reproducible,
             "backend": controller.backend, "leader_access": scn.controller.leader_access,
             "leader_agents": [int(i) + 1 for i in np.flatnonzero(sees)], "exchange_rounds": int(controller.rounds),
+            "decision_period": decision,
             "faults": imp.report(), "mujoco_warnings": mujoco_warnings[:10]}
     if plant.wheels is not None:  # control periods in which a wheel was at a limit / the torque off its command
         loop["wheel_saturation_s"] = {"torque": float(saturated[0]) * dt_c, "speed": float(saturated[1]) * dt_c,

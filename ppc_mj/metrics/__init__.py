@@ -137,6 +137,12 @@ for _name, _fn in (("scenario", lambda r: r.scn.name), ("controller", lambda r: 
     METRICS.add(_name, Metric(_name, "", "run", _name.replace("_", " "), _fn))
 
 
+@metric("decision_period", "s", "run", "how long the controller holds each command: a learned policy's "
+        "controller.decision_period, else the control period")
+def _decision_period(r: Run) -> float:
+    return r.result.loop["decision_period"]
+
+
 @metric("real_time_factor", "", "run", "simulated time / wall time of the stepping loop")
 def _rtf(r: Run) -> float | None:
     wall = r.result.loop["wall_time_s"]

@@ -54,6 +54,7 @@ class ControllerSpec:
     theta_hat0: Array  # (N, 6)
     options: Mapping[str, Any] = field(default_factory=dict)
     leader_access: str = schema.LEADER_ACCESS[0]  # granted: "graph" (a_i0 > 0) or "all"
+    decision_period: float | None = None  # [s] a learned policy's hold, a whole number of control periods
 
 
 @dataclass(frozen=True)
@@ -163,6 +164,8 @@ def build(doc: schema.Scenario, raw: dict, source_dir: Path | None = None) -> Sc
     graph = Graph.from_neighbors(neighbors, n, offsets, where="graph")
 
     controller = _controller(doc.controller, n, theta, rng)
+    if controller.decision_period is not None:
+        decision_periods(controller.decision_period, steps_per_control * timestep)
     if is_file_reference(controller.type):  # absolute, so that derived files (sweep samples) still find it
         controller = dataclasses.replace(controller, type=resolve_file(controller.type, source_dir))
         raw["controller"]["type"] = controller.type
@@ -336,7 +339,21 @@ def _controller(spec: schema.Controller, n: int, theta: Array, rng: np.random.Ge
         theta_hat0 = theta * (1.0 + rng.uniform(-rel, rel, size=(n, 6)))
     performance = Performance(perf.decay, perf.rho_inf, rho0, perf.rho0_factor, perf.rho0_floor)
     return ControllerSpec(spec.type, spec.backend, dict(spec.gains), performance, theta_hat0, spec.options,
-                          spec.leader_access)
+                          spec.leader_access, spec.decision_period)
+
+
+def decision_periods(decision_period: float | None, control_period: float,
+                     key: str = "controller.decision_period") -> int:
+    """Control periods per decision: 1 for None, else ``decision_period`` [s] as a whole number (>= 1) of
+    control periods; a ScenarioError naming ``key`` otherwise."""
+    if decision_period is None:
+        return 1
+    m = decision_period / control_period
+    if not (math.isfinite(m) and m >= 1 - 1e-9 and abs(m - round(m)) <= 1e-6 * m):
+        raise ScenarioError(f"{key}: {decision_period!r} s is not a whole number (>= 1) of control periods "
+                            f"({control_period:g} s); use e.g. {max(1, round(m)) * control_period:g}"
+                            if math.isfinite(m) else f"{key}: {decision_period!r} is not a number of seconds")
+    return int(round(m))
 
 
 __all__ = ["Scenario", "ScenarioError", "initial_envelope", "load_scenario", "scenario_from_dict", "set_path"]

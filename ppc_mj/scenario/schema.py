@@ -286,6 +286,11 @@ class Controller(Section):
     leader_access: Choice(LEADER_ACCESS) = Field(LEADER_ACCESS[0], description=(
         "Who knows the virtual leader: 'graph', the agents with a_i0 > 0, or 'all', every agent (granted "
         "to a controller whose law needs it, and recorded with the results)"))
+    decision_period: Number(positive=True, max=MAX_DURATION) | None = Field(None, description=(
+        "[s] How long a learned policy holds each torque, a whole number of control periods (default: one): "
+        "the step of the learning environment (ppc_mj.envs) and a PolicyController's hold, recorded with the "
+        "run; sensors, network and referee still run every control period. A law that acts every period "
+        "refuses another value"))
     performance: Performance = Performance()
     initial_estimate: InitialEstimate = InitialEstimate()
 
