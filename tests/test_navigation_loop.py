@@ -4,15 +4,15 @@ estimator's series logged, the referee judging the truth, and the run without se
 from __future__ import annotations
 
 import numpy as np
-import pytest
 from conftest import paper_raw
 from test_compiled import _CompiledPD, _PythonPD
 
 from ppc_mj.api import scenario_from_dict, simulate
 from ppc_mj.controllers.base import ControllerSetup
 from ppc_mj.envs.engine import Engine
-from ppc_mj.errors import ScenarioError
 from ppc_mj.loop.navigation import NAV_SERIES
+from ppc_mj.maths.attitude import Z, quat_to_mrp
+from ppc_mj.maths.formation import neighbourhood_error
 from ppc_mj.scenario.sensors import ARCSEC
 
 SENSORS = {"spacecraft.sensors": {"star_tracker": {"rate_hz": 10.0, "latency": 0.02, "outages": [
@@ -41,10 +41,20 @@ def test_both_loop_paths_navigate_alike_and_log_the_estimate():
     assert sig[-1] < sig[np.searchsorted(t, 0.49)]
 
 
-def test_the_learning_environment_refuses_a_scenario_with_sensors():
-    """Its agents observe the true state: a scenario with navigation says so instead of ignoring it."""
-    with pytest.raises(ScenarioError, match=r"^spacecraft\.sensors"):
-        Engine(scenario_from_dict(paper_raw(1, {"duration": 0.02, **SENSORS})))
+def test_the_learning_environment_observes_the_estimate_and_is_judged_on_the_truth():
+    """Its agents observe what the navigation gives the controller (the MEKF's attitude, off the truth by
+    the estimation error), while the referee judges the true state."""
+    scn = scenario_from_dict(paper_raw(1, {"duration": 0.05, **SENSORS}))
+    engine = Engine(scn)
+    obs = engine.reset([scn.seed]).copy()
+    truth = quat_to_mrp(engine.plant.quat, scn.x_init)
+    assert 0.0 < np.abs(obs[:, 0:3] - truth).max() < 100 * ARCSEC  # x is the estimate, not the truth
+    engine.step(np.zeros((scn.n, 3)))
+    x = quat_to_mrp(engine.plant.quat, scn.x_init)
+    x_dot = np.einsum("nij,nj->ni", Z(x), engine.plant.omega)
+    e, _ = neighbourhood_error(scn.graph, x, x_dot, x[scn.graph.src], x_dot[scn.graph.src],
+                               np.ones(len(scn.graph.src)), *scn.leader.evaluate(engine.t)[:2])
+    np.testing.assert_allclose(engine.referee.xi(), e / engine.episodes[0].envelope.rho(engine.t), rtol=1e-9)
 
 
 def test_without_sensors_the_series_have_no_navigation():

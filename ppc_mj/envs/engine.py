@@ -1,16 +1,18 @@
-"""B copies of a scenario stepped one control period at a time through the loop's own blocks.
+"""B copies of a scenario stepped one decision at a time on the compiled loop's blocks, each copy with its
+own clock, seed and episode.
 
-The loop's Python period (``loop.runner.PythonPeriod``) is split into its two halves: ``sense`` (the
-disturbance block, the sensors with their noise, the referee's judgement of the true state, every
-exchange round through the network with its delay and lost links) and ``actuate`` (the actuator blocks,
-failed agents, wheels, the effort figures, the log row). A run calls the controller between them from
-MuJoCo's control callback; the engine returns the observation there and takes the action as the command,
-then steps MuJoCo one control period with no callback installed. The same blocks, in the same order, on
-the same plant: an episode driven by a policy is the run of that policy as a ``PolicyController``.
+The run's control period is split where the law sits (``loop.native``: ``sense`` and ``exchange`` before
+it, ``act`` after): the engine returns the observation at that point and takes the action as the command.
+Each copy has the loop buffer of a compiled period (``loop.compiled.CompiledPeriod``, which lays out its
+sensors or navigation, network, actuators and tables exactly as a run's) and a referee of its own; the
+decision step runs in native code (``envs.period``), MuJoCo's ``mj_step`` included. The same blocks, in the
+same order, on the same plant: an episode driven by a policy is the run of that policy as a
+``PolicyController`` (the Python loop path, whose blocks are the same compiled functions).
 
-Several copies share one MuJoCo model: the scenario's formation repeated B times (graph block-diagonal,
-faults repeated per copy, each copy's initial state and noise stream from its own seed), so one Python
-period and one ``mj_step`` serve all of them. Copies share the clock: they reset together.
+The copies share one MuJoCo model: the scenario's formation repeated B times (one body tree per
+spacecraft, no contacts), so one ``mj_step`` serves all of them. Each copy reads its own tables (faults,
+sensors, the leader) at its own control instants, from its own seed: a copy whose episode ended is
+restarted alone (``restart``), and the others' episodes go on unchanged.
 """
 
 from __future__ import annotations
@@ -20,28 +22,34 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
 
-from ..controllers import controller_setup, leader_sees
-from ..controllers.base import Command, Controller
-from ..errors import ControllerError, Diverged, ScenarioError
+from ..controllers import leader_sees
+from ..errors import Diverged, ScenarioError
+from ..loop.compiled import CompiledPeriod
+from ..loop.layout import LOOP, OK, Slot
 from ..loop.log import Log, diagnostic_layout
 from ..loop.referee import Referee
-from ..loop.runner import PythonPeriod, leader_table, loop_parts
-from ..maths.attitude import Array, quat_to_mrp
+from ..loop.runner import hardware_blocks, leader_table, loop_parts, sensor_tables
+from ..maths.attitude import Array, mrp_to_quat, quat_to_mrp
+from ..maths.envelope import Envelope
 from ..maths.graph import Graph
-from ..physics.plant import captured_warnings, control_callback
-from ..scenario.build import Scenario, initial_envelope, scenario_from_dict
+from ..physics.plant import Plant
+from ..scenario.build import Scenario, decision_periods, initial_envelope, scenario_from_dict
 from ..scenario.faults import Impairments
 from ..scenario.schema import MAX_SPACECRAFT
+from ..scenario.sensors import SensorTables
+from . import period as native
 from .observation import Layout
+from .period import BAD_ACTION, DIVERGED, ENV, LEFT, MJ_STEP, NEED_TABLES, RUNNING, Env
 from .policy import DEFAULT_TORQUE_BOUND
 
-NAME = "ppc_mj.envs"  # the controller's name in the loop's messages
-CHUNK_INSTANTS = 1024  # control instants of fault and leader tables prepared at a time (whole log periods)
+CHUNK_INSTANTS = 1024  # control instants of fault, sensor and leader tables prepared at a time (whole log periods)
+LEADER_CHUNKS = 8  # chunks of the leader's table kept for copies at the same instants (it depends on no seed)
+WHY = {LEFT: "left the envelope", DIVERGED: "diverged"}
 
 
 @dataclass(frozen=True)
@@ -62,13 +70,22 @@ class Reward:
                 raise ScenarioError(f"Reward.{name}: must be a finite number >= 0, got {value!r}")
 
 
-class Held(Controller):
-    """The engine's stand-in for a law: agents broadcast their x and x_dot (the default); the torques come
-    from outside, through ``PythonPeriod.actuate``."""
+class Held:
+    """What a compiled period needs of a controller that has no kernels: its broadcast is the default
+    (x, x_dot), and its torques come from outside, through ``native.act``."""
 
-    def command(self, t: float, meas: Any, inbox: Any, leader: Any) -> Command:
-        """Never called: the engine takes the command from the action."""
-        raise ControllerError("the environment's torques come from its actions, not from command()")
+    broadcast_width = 6
+    F = np.zeros(1)
+
+
+@dataclass(frozen=True)
+class CopyPlant:
+    """Copy b's spacecraft of the batch's plant, as a compiled period reads them."""
+
+    model: Any
+    data: Any
+    n: int
+    n_panels: int
 
 
 def torque_bound(scn: Scenario, bound: float | None = None) -> float:
@@ -107,8 +124,8 @@ def block_graph(graph: Graph, copies: int) -> Graph:
 def replicate(copies: Sequence[Scenario]) -> Scenario:
     """One scenario holding the formations of ``copies`` (scenarios of one structure, differing in their
     seeds) side by side: agents of copy b are b N + 1 .. (b + 1) N, the graph block-diagonal, the initial
-    states and estimates each copy's own. Its faults are the first copy's: the engine draws each copy's
-    fault tables from that copy's own scenario (``StackedImpairments``)."""
+    states and estimates each copy's own; its faults and sensors are the first copy's (the engine draws
+    each copy's tables from that copy's own scenario)."""
     if len(copies) == 1:
         return copies[0]
     first, n, count = copies[0], copies[0].n, len(copies)
@@ -125,179 +142,276 @@ def replicate(copies: Sequence[Scenario]) -> Scenario:
                                graph=block_graph(first.graph, count), controller=controller)
 
 
-class StackedImpairments:
-    """The fault tables of several copies side by side (agents and edges of copy b after those of b - 1),
-    each copy's drawn from its own seed: what ``Impairments`` gives the loop's blocks, for the batch."""
-
-    def __init__(self, parts: Sequence[Impairments]) -> None:
-        self.parts = list(parts)
-        head = self.parts[0]
-        self.active, self.measured = head.active, head.measured
-        self.delay_controls, self.torque_limit = head.delay_controls, head.torque_limit
-        self.chunk(np.zeros(0))
-
-    def chunk(self, t: Array) -> None:
-        """Every copy's tables at the control instants ``t``, concatenated along agents and edges."""
-        for p in self.parts:
-            p.chunk(t)
-        cat = lambda name: np.concatenate([getattr(p, name) for p in self.parts], axis=1)  # noqa: E731
-        self.att_noise, self.rate_noise = cat("att_noise"), cat("rate_noise")
-        self.edge_weight, self.alive = cat("edge_weight"), cat("alive")
-
-    def report(self) -> dict[str, Any]:
-        """The first copy's faults (the others' are the same)."""
-        return self.parts[0].report()
-
-
 @dataclass
-class Transition:
-    """What one decision step gave, per agent of the batch (B N rows) and per copy (B)."""
+class Episode:
+    """One copy's episode: its scenario (from its seed), fault and sensor tables, referee and loop buffer."""
 
-    obs: Array  # (B N, size)
-    reward: Array  # (B N,)
-    terminated: Array  # (B,) bool: left the envelope or diverged (this step or before)
-    truncated: bool  # the duration is reached
-    info: dict[str, Any]  # t, max |xi| (B,), why each copy terminated (B, None where it did not)
+    seed: int
+    scn: Scenario
+    envelope: Envelope
+    imp: Impairments
+    tables: SensorTables | None
+    referee: Referee
+    period: CompiledPeriod
+    loaded: int = 0  # control instants whose tables have been prepared
+
+
+class EnvDims(NamedTuple):
+    """The sizes the engine's buffer is laid out for: copies, agents per copy, slots and row length."""
+
+    copies: int
+    n: int
+    slots: int
+    size: int
 
 
 class Engine:
-    """B copies of a scenario, stepped decision by decision (``decision_periods`` control periods each)."""
+    """B copies of a scenario, stepped decision by decision (``decision`` control periods each: the
+    scenario's ``controller.decision_period``, unless ``decision_periods`` is given)."""
 
-    def __init__(self, scn: Scenario, copies: int = 1, decision_periods: int = 1, bound: float | None = None,
-                 reward: Reward | None = None, terminate_on_exit: bool = True, log_rows: int = 0) -> None:
-        """``log_rows``: room for that many log rows between two ``drain`` calls (0: no log, nothing
-        recorded)."""
-        if not isinstance(copies, int) or copies < 1:
+    def __init__(self, scn: Scenario, copies: int = 1, decision_periods: int | None = None,
+                 bound: float | None = None, reward: Reward | None = None, terminate_on_exit: bool = True,
+                 log_rows: int = 0) -> None:
+        """``log_rows``: keep each step's log rows for a recording (one copy only; 0: no log)."""
+        if isinstance(copies, bool) or not isinstance(copies, int) or copies < 1:
             raise ScenarioError(f"copies: need a whole number >= 1, got {copies!r}")
-        if not isinstance(decision_periods, int) or decision_periods < 1:
+        self.decision = _decisions(scn) if decision_periods is None else decision_periods
+        if isinstance(self.decision, bool) or not isinstance(self.decision, int) or self.decision < 1:
             raise ScenarioError(f"decision_periods: need a whole number of control periods >= 1, got "
-                                f"{decision_periods!r}")
-        if scn.navigation is not None:
-            raise ScenarioError("spacecraft.sensors: the environment's agents observe the true state (or "
-                                "faults.sensor_noise's), not an estimator's; remove the sensors, or run the "
-                                "scenario with ppc-mj run")
-        self.scn, self.copies, self.decision = scn, copies, decision_periods
-        self.n, self.bound = scn.n, torque_bound(scn, bound)
-        self.reward_spec = reward or Reward()
+                                f"{self.decision!r}")
+        if log_rows and copies != 1:
+            raise ScenarioError("log_rows: an engine of one copy only keeps a log (a recording is one episode)")
+        self.scn, self.copies, self.n = scn, copies, scn.n
+        self.bound, self.reward_spec = torque_bound(scn, bound), reward or Reward()
         self.terminate_on_exit = terminate_on_exit
-        self.batch = replicate([scn] * copies)
-        self.held = Held(controller_setup(self.batch))
-        self.plant = loop_parts(self.batch, self.held)[0]
-        self.layout = Layout.of(self.batch.graph)
-        self.spc, self.steps, self.dt = scn.steps_per_control, scn.steps, scn.control_period
-        self.per_log = scn.steps_per_log // scn.steps_per_control
+        self.spc, self.dt = scn.steps_per_control, scn.control_period
+        self.instants = -(-scn.steps // self.spc)  # control periods of an episode (the last stepped whole)
+        self.per_log = scn.steps_per_log // self.spc
         self.chunk = self.per_log * max(1, CHUNK_INSTANTS // self.per_log)
-        self.log_rows = log_rows
-        self.path: PythonPeriod | None = None
+        self.batch = replicate([scn] * copies)
+        self.plant: Plant = loop_parts(self.batch, Held())[0]
+        self.hw = hardware_blocks(self.plant, self.batch)
+        self.layout = Layout.of(scn.graph)
+        self.logging = log_rows > 0
+        self.log_capacity = max(log_rows, self.decision // self.per_log + 2)  # a whole step's rows
+        self._allocate()
+        self.episodes: list[Episode | None] = [None] * copies
+        self.seeds = np.zeros(copies, dtype=np.int64)
+        self._leaders: dict[int, Array] = {}
         self.warnings: list[str] = []
+        self._warned = self.warnings.append
+        self.log: Log | None = None
+        self.started = False
+
+    def _allocate(self) -> None:
+        """The engine's buffer E (``period.ENV``) and its constant parts."""
+        b, n, lay = self.copies, self.n, self.layout
+        E = self.E = ENV.allocate(EnvDims(b, n, lay.slots, lay.size))
+        h = E.view(np.int64)
+        d = self.plant.data
+        warnings = d.warning.number  # a view into mjData: the count of each kind of warning
+        for key, value in (("copies", b), ("n", n), ("ne", len(self.scn.graph.src)), ("size", lay.size),
+                           ("slots", lay.slots), ("spc", self.spc), ("decision", self.decision),
+                           ("instants", self.instants), ("per_log", self.per_log), ("logging", int(self.logging)),
+                           ("terminate", int(self.terminate_on_exit)), ("mj_step", MJ_STEP),
+                           ("model", self.plant.model._address), ("data", d._address),
+                           ("warnings", warnings.ctypes.data), ("n_warnings", len(warnings))):
+            h[Env[key]] = value
+        s, env = self.reward_spec, initial_envelope(self.scn)
+        ENV.view(E, "scalars", 8)[:] = (s.xi_weight, s.torque_weight, s.exit_cost, self.dt, self.scn.duration,
+                                        self.bound, env.rho_inf, env.decay)
+        ENV.view(h, "edge", (n, lay.slots))[:] = lay.edge
+        ENV.view(E, "mask", (n, lay.slots))[:] = lay.mask
+        ENV.view(E, "offsets", (n, lay.slots, 3))[:] = lay.offsets
+        ENV.view(E, "a0", n)[:] = lay.a0
+        ENV.view(E, "offsets0", (n, 3))[:] = lay.offsets0
+        view = lambda key, *shape: ENV.view(E, key, shape)  # noqa: E731
+        self.u, self.reward, self.obs = view("u", b * n, 3), view("reward", b * n), view("obs", b * n, lay.size)
+        self.max_xi = view("max_xi", b)
+        self.k, self.state, self.ended = (ENV.view(h, key, b) for key in ("k", "state", "ended"))
+        self.pending = ENV.view(h, "pending", b)
+        self.addresses = {key: ENV.view(h, key, (b, 2)) for key in ("Ls", "Rs")}
+        p = self.plant
+        width = lambda a: a.size // p.n  # noqa: E731
+        self.qpos, self.qvel = d.qpos.reshape(p.n, width(d.qpos)), d.qvel.reshape(p.n, width(d.qvel))
+        self.ctrl, self.xfrc = d.ctrl.reshape(p.n, width(d.ctrl)), d.xfrc_applied
+        self.warmstart = d.qacc_warmstart.reshape(p.n, width(d.qvel))
+        for key, a in (("qpos", self.qpos), ("qvel", self.qvel), ("ctrl", self.ctrl), ("xfrc", self.xfrc)):
+            h[Env[key]] = a.ctypes.data
+        h[[Env.qpos_width, Env.qvel_width, Env.ctrl_width, Env.n_body]] = (self.qpos.shape[1], self.qvel.shape[1],
+                                                                           self.ctrl.shape[1], len(self.xfrc))
 
     @property
     def size(self) -> int:
         """Length of one agent's observation row."""
         return self.layout.size
 
+    @property
+    def t(self) -> float:
+        """Copy 0's time [s] (``times()``: every copy's)."""
+        return float(self.k[0]) * self.dt
+
+    def times(self) -> Array:
+        """Every copy's time [s] (B,)."""
+        return self.k * self.dt
+
+    @property
+    def episode(self) -> Scenario:
+        """The scenario of the episodes under way (the copies side by side)."""
+        return replicate([e.scn for e in self.episodes])
+
+    @property
+    def referee(self) -> Referee:
+        """Copy 0's referee."""
+        return self.episodes[0].referee
+
     def reset(self, seeds: Sequence[int], state: tuple[Array, Array] | None = None) -> Array:
         """Start every copy from its seed's scenario (``state``: attitudes as MRP and body rates, (B N, 3)
         each, instead of the seeds' initial ones); returns the first observation rows (B N, size)."""
         if len(seeds) != self.copies:
             raise ScenarioError(f"seeds: need one per copy ({self.copies}), got {len(seeds)}")
-        parts = [with_seed(self.scn, int(s)) for s in seeds]
-        batch = replicate(parts) if self.copies > 1 else parts[0]
         if state is not None:
-            x, w = (np.asarray(a, dtype=float).reshape(batch.n, 3) for a in state)
-            if not (np.all(np.isfinite(x)) and np.all(np.isfinite(w))):
+            state = tuple(np.asarray(a, dtype=float).reshape(self.copies, self.n, 3) for a in state)
+            if not all(np.all(np.isfinite(a)) for a in state):
                 raise ScenarioError("options['state']: attitudes and rates must be finite numbers")
-            batch = dataclasses.replace(batch, x_init=x.copy(), omega_init=w.copy())
-        self.episode = batch
-        plant = self.plant
-        mujoco.mj_resetData(plant.model, plant.data)
-        plant.set_attitude(batch.x_init, batch.omega_init)
-        self.envelope = initial_envelope(batch)
-        per = [Impairments(p.faults, p.graph, p.n, self.dt, p.seed, block=self.per_log) for p in parts]
-        self.imp: Any = per[0] if self.copies == 1 else StackedImpairments(per)
-        referee = self.referee = Referee(batch.graph, self.envelope, batch.x_init, sense=self.imp.measured)
-        self.xi = referee.xi()  # a view: judged anew every period
-        layout = diagnostic_layout({})
-        self.log = Log.allocate(max(1, self.log_rows), batch.n, plant.n_wheels, plant.n_panels, layout)
-        self.path = PythonPeriod(self.held, batch, referee, leader_sees(batch), self.imp, plant, self.log, NAME)
-        self.k, self.done, self.loaded = 0, 0, 0
-        self.exited = np.zeros(self.copies, dtype=bool)
-        self.why: list[str] = [""] * self.copies
-        self.end_time: list[float | None] = [None] * self.copies
-        self.warnings = []
-        self.obs = self._sense()
+        mujoco.mj_resetData(self.plant.model, self.plant.data)
+        ENV.view(self.E.view(np.int64), "pending", self.copies)[:] = 0
+        self.E.view(np.int64)[[Env.warning_count, Env.warned, Env.period, Env.resume]] = 0
+        self.warnings.clear()
+        for b, seed in enumerate(seeds):
+            self.restart(b, int(seed), None if state is None else (state[0][b], state[1][b]), forward=False)
+        mujoco.mj_forward(self.plant.model, self.plant.data)  # sensors' data of the first state, as a run's
+        self.started = True
         return self.obs
 
-    @property
-    def t(self) -> float:
-        """The time of the current control instant [s]."""
-        return self.k * self.dt
+    def restart(self, b: int, seed: int, state: tuple[Array, Array] | None = None, forward: bool = True) -> Array:
+        """Copy b anew from ``seed`` (``state``: its MRP and rates (N, 3) instead), the others untouched;
+        returns its first observation rows (N, size)."""
+        scn = with_seed(self.scn, seed)
+        if state is not None:
+            scn = dataclasses.replace(scn, x_init=np.array(state[0], dtype=float), omega_init=np.array(state[1]))
+        n, lo = self.n, b * self.n
+        envelope = initial_envelope(scn)
+        imp = Impairments(scn.faults, scn.graph, n, self.dt, scn.seed, block=self.per_log)
+        tables = sensor_tables(scn, block=self.per_log)
+        referee = Referee(scn.graph, envelope, scn.x_init, sense=imp.measured or tables is not None)
+        log = self._log(tables is not None)
+        hw = dataclasses.replace(self.hw, J=self.hw.J[lo:lo + n], bus_ids=self.hw.bus_ids[lo:lo + n])
+        view = CopyPlant(self.plant.model, self.plant.data, n, self.plant.n_panels)
+        period = CompiledPeriod(Held(), view, scn.graph, scn.x_init, leader_sees(scn), self.dt, imp, log, self.per_log,
+                                referee, hw, tables)
+        LOOP.view(period.L, "diag", (n, log.diag.shape[2]))[:] = np.nan  # the environment reports no diagnostics
+        self.episodes[b] = Episode(seed, scn, envelope, imp, tables, referee, period)
+        self.seeds[b] = seed
+        self.addresses["Rs"][b] = referee.R.ctypes.data, len(referee.R)
+        self._load(b)
+        if self.logging:
+            self.log = log
+            slots = ENV.view(self.E.view(np.int64), "slots_table", len(Slot))
+            for key, value in period.log_addresses().items():
+                slots[Slot[key]] = value
+        ENV.view(self.E, "span", (self.copies, n, 3))[b] = envelope.rho0 - envelope.rho_inf
+        self.k[b], self.state[b], self.pending[b] = 0, RUNNING, 0
+        rows = slice(lo, lo + n)
+        p = self.plant
+        self.qpos[rows] = p.model.qpos0.reshape(self.qpos.shape)[rows]
+        self.qpos[rows, 3:7] = mrp_to_quat(scn.x_init)
+        self.qvel[rows] = 0.0
+        self.qvel[rows, 3:6] = scn.omega_init
+        self.warmstart[rows] = 0.0
+        self.ctrl[rows] = 0.0
+        self.xfrc[self.hw.bus_ids[rows]] = 0.0
+        if forward:
+            mujoco.mj_forward(p.model, p.data)
+        if native.start(self.E, b) != OK:
+            raise RuntimeError(f"copy {b}: its first chunk of tables is not loaded")
+        return self.obs[rows]
 
-    @property
-    def truncated(self) -> bool:
-        """Whether the episode has reached the scenario's duration."""
-        return self.done >= self.steps
+    def _log(self, navigation: bool) -> Log:
+        """The log a copy's compiled period writes (rows only with logging)."""
+        p = self.plant
+        return Log.allocate(self.log_capacity if self.logging else 1, self.n, p.n_wheels, p.n_panels,
+                            diagnostic_layout({}), p.angular_momentum.shape[1], navigation=navigation)
 
-    def _sense(self) -> Array:
-        """The first half of period k: its observation rows."""
-        if self.k >= self.loaded:  # the next chunk of fault and leader tables
-            tk = (self.k + np.arange(self.chunk)) * self.dt
-            self.imp.chunk(tk)
-            self.path.load_chunk(self.k, leader_table(self.episode, tk))
-            self.loaded = self.k + self.chunk
-        meas, inbox, leader = self.path.sense(self.k, self.t)
-        return self.layout.build(self.t, meas, inbox, leader, self.envelope)
+    def _load(self, b: int) -> None:
+        """Copy b's next chunk of tables (its faults, sensors and the leader at its next control instants)."""
+        ep = self.episodes[b]
+        k0 = ep.loaded
+        tk = (k0 + np.arange(self.chunk)) * self.dt
+        ep.imp.chunk(tk)  # before load_chunk: the compiled period copies these tables
+        if ep.tables is not None:
+            ep.tables.chunk(tk)
+        ep.period.load_chunk(k0, self._leader(ep.scn, k0, tk))
+        ep.loaded = k0 + self.chunk
+        self.addresses["Ls"][b] = ep.period.L.ctypes.data, len(ep.period.L)
 
-    def step(self, action: Array) -> Transition:
-        """Hold the torques ``action`` (B N, 3), clipped to the bound, for one decision step."""
-        if self.path is None:
+    def _leader(self, scn: Scenario, k0: int, tk: Array) -> Array:
+        """The leader's table at the instants tk (from k0), shared by copies at the same instants."""
+        if scn.leader != self.scn.leader:
+            return leader_table(scn, tk)
+        if k0 not in self._leaders:
+            if len(self._leaders) >= LEADER_CHUNKS:
+                del self._leaders[next(k for k in self._leaders if k)]  # the first chunk stays: every copy starts there
+            self._leaders[k0] = leader_table(self.scn, tk)
+        return self._leaders[k0]
+
+    def step(self, action: Array) -> int:
+        """Hold the torques ``action`` (B N, 3), clipped to the bound, for one decision step of every running
+        copy (a copy whose episode ended holds zero torque until it is restarted); returns how many copies'
+        episodes ended in it (``ended`` says how, per copy; ``obs``, ``reward`` hold the step's rows)."""
+        if not self.started:
             raise ScenarioError("reset() the environment before step()")
-        n, b = self.n, self.copies
-        u = np.clip(np.asarray(action, dtype=float).reshape(b * n, 3), -self.bound, self.bound)
-        u = np.ascontiguousarray(np.where(np.repeat(self.exited, n)[:, None], 0.0, u))
-        if not np.all(np.isfinite(u)):
-            bad = np.argwhere(~np.isfinite(u))[0]
-            raise Diverged(f"action: agent {bad[0] % n + 1} (copy {bad[0] // n}) axis {'xyz'[bad[1]]} is not finite")
-        spec, before = self.reward_spec, self.exited.copy()
-        live = ~np.repeat(before, n)
-        reward = np.zeros(b * n)
-        cost_u = spec.torque_weight * np.sum(u * u, axis=1)
-        for _ in range(self.decision):
-            if self.truncated or self.exited.all():
-                break
-            self.path.actuate(self.k, self.t, u, self.log_rows > 0 and self.k % self.per_log == 0)
-            chunk = min(self.spc, self.steps - self.done)
-            with control_callback(None), captured_warnings(self.warnings.append):
-                self.plant.step(chunk)
-            self.done += chunk
-            self.k += 1
-            self.obs = self._sense()
-            xi = self.xi
-            reward -= np.where(live, spec.xi_weight * np.sum(xi * xi, axis=1) + cost_u, 0.0) * self.dt
-            self._judge(xi)
-            live = ~np.repeat(self.exited, n)
-        reward += self.exit_penalty(self.exited & ~before)
-        info = {"t": self.t, "max_abs_xi": np.max(np.abs(self.xi).reshape(b, 3 * n), axis=1),
-                "terminated_by": [w or None for w in self.why]}
-        return Transition(self.obs, reward, self.exited.copy(), self.truncated, info)
+        self.u[:] = action
+        h = self.E.view(np.int64)
+        previous, callback = mujoco.get_mju_user_warning(), mujoco.get_mjcb_control()
+        mujoco.set_mju_user_warning(self._warned)  # MuJoCo's warnings end the episode, not on the terminal
+        if callback is not None:  # the loop's callbacks are installed only during a run
+            mujoco.set_mjcb_control(None)
+        try:
+            code = native.advance(self.E)
+            while code == NEED_TABLES:
+                for b in np.flatnonzero(self.pending):
+                    if self.k[b] >= self.episodes[b].loaded:
+                        self._load(int(b))
+                code = native.advance(self.E)
+        finally:
+            mujoco.set_mju_user_warning(previous)
+            if callback is not None:
+                mujoco.set_mjcb_control(callback)
+        if code == BAD_ACTION:
+            r, c = divmod(int(h[Env.bad]), 3)
+            raise Diverged(f"action: agent {r % self.n + 1} (copy {r // self.n}) axis {'xyz'[c]} is "
+                           f"{self.u[r, c]}, not a number")
+        h[Env.warned] = 0
+        return int(h[Env.ended_now])
 
-    def _judge(self, xi: Array) -> None:
-        """Copies that left the envelope or diverged this period end, charged the exit cost."""
-        n, b = self.n, self.copies
-        state = np.concatenate([self.plant.quat, self.plant.omega], axis=1).reshape(b, n * 7)
-        bad_state = ~np.all(np.isfinite(state), axis=1) | bool(self.warnings)
-        outside = ~np.all(np.abs(xi.reshape(b, n * 3)) < 1.0, axis=1)
-        for c in np.flatnonzero((bad_state | (outside & self.terminate_on_exit)) & ~self.exited):
-            self.exited[c] = True
-            self.end_time[c] = self.t
-            self.why[c] = ("diverged" + (f" (MuJoCo: {self.warnings[0]})" if self.warnings else "")
-                           if bad_state[c] else "left the envelope")
+    def terminated_by(self, b: int) -> str | None:
+        """Why copy b's episode terminated in the last step (None: it did not, or it was truncated)."""
+        why = WHY.get(int(self.ended[b]))
+        if why is not None and self.ended[b] == DIVERGED and self.warnings:
+            why += f" (MuJoCo: {self.warnings[0]})"
+        return why
 
-    def exit_penalty(self, newly: Array) -> Array:
-        """-exit_cost per second left, per agent of the copies in ``newly`` (B,) bool."""
-        left = max(0.0, self.scn.duration - self.t)
-        return -self.reward_spec.exit_cost * left * np.repeat(newly, self.n).astype(float)
+    def drain(self) -> dict[str, Array] | None:
+        """Copy 0's log rows since the last drain as a block of series (None without any)."""
+        ep = self.episodes[0]
+        if self.log is None or ep is None:
+            return None
+        ep.period.sync()
+        if not self.log.rows:
+            return None
+        block = self.log.drain(ep.scn.x_init)
+        ep.period.drained()
+        return block
 
     def attitudes(self) -> Array:
         """The true attitudes (B N, 3) as MRP (for rendering and tests; no agent observes this)."""
         return quat_to_mrp(self.plant.quat)
+
+
+def _decisions(scn: Scenario) -> int:
+    """Control periods per decision of the scenario's controller.decision_period."""
+    return decision_periods(scn.controller.decision_period, scn.control_period)
+
+
+__all__ = ["Engine", "Reward"]

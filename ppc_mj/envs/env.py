@@ -2,14 +2,18 @@
 what the controller interface gives it and nothing more; and ``JointEnv``, a single-agent Gymnasium view of
 the same episode (one agent commanding every spacecraft, for single-agent tools and ``check_env``).
 
-One env step is one control period of the scenario, or ``decision_period`` seconds (a whole number of
-control periods, the action held in between). Sensors, noise, the network's delay and lost links, failed
-actuators, wheels, panels and the gravity gradient act as in ``ppc-mj run`` (``envs.engine``).
+One env step is one decision: the scenario's ``controller.decision_period`` (default: one control period),
+or the ``decision_period`` given, a whole number of control periods with the action held in between.
+Sensors (the star tracker, gyro and MEKF of ``spacecraft.sensors``, or faults.sensor_noise), the network's
+delay and lost links, failed actuators, wheels, panels and the gravity gradient act as in ``ppc-mj run``
+(``envs.engine``); the observation is what the sensors or the navigation give the controller, the reward
+the referee's judgement of the true state.
 """
 
 from __future__ import annotations
 
-import math
+import copy
+import dataclasses
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -22,10 +26,12 @@ from pettingzoo import ParallelEnv
 from ..errors import PPCError, ScenarioError
 from ..maths.attitude import Array
 from ..scenario.analysis import feasibility
-from ..scenario.build import Scenario, load_scenario
+from ..scenario.build import Scenario, decision_periods, load_scenario
 from .engine import Engine, Reward
+from .period import DIVERGED, LEFT, TRUNCATED
 
 MAX_SEED = 2**63 - 1
+TERMINATED = (LEFT, DIVERGED)
 RENDER_SIZE = (480, 640)  # height, width [px]
 
 
@@ -38,17 +44,16 @@ def scenario_of(scenario: Scenario | str | Path, overrides: Sequence[str] = ()) 
     return load_scenario(scenario, overrides)
 
 
-def decision_periods(scn: Scenario, decision_period: float | None) -> int:
-    """Control periods per env step: 1, or ``decision_period`` [s] as a whole number of control periods."""
+def with_decision(scn: Scenario, decision_period: float | None) -> Scenario:
+    """The scenario with its controller.decision_period set to ``decision_period`` [s] (a whole number of
+    control periods; None: as the scenario has it), so that the scenario says at what rate its policy acts."""
     if decision_period is None:
-        return 1
-    dt = scn.control_period
-    m = decision_period / dt
-    if not (math.isfinite(m) and m >= 1 - 1e-9 and abs(m - round(m)) <= 1e-6 * m):
-        raise ScenarioError(f"decision_period: {decision_period!r} s is not a whole number (>= 1) of control periods "
-                            f"({dt:g} s); use e.g. {max(1, round(m)) * dt:g}" if math.isfinite(m) else
-                            f"decision_period: {decision_period!r} is not a number of seconds")
-    return int(round(m))
+        return scn
+    decision_periods(decision_period, scn.control_period, "decision_period")
+    raw = copy.deepcopy(dict(scn.raw))
+    raw["controller"] = {**dict(raw.get("controller") or {}), "decision_period": float(decision_period)}
+    return dataclasses.replace(scn, raw=raw, controller=dataclasses.replace(scn.controller,
+                                                                          decision_period=float(decision_period)))
 
 
 class Seeds:
@@ -101,7 +106,8 @@ class FormationAttitudeEnv(ParallelEnv):
     ``spacecraft_N``; observations ``envs.observation`` rows; actions body torques [N m] in a Box of the
     actuators' bound (``engine.torque_bound``); rewards ``engine.Reward``; all agents terminate together
     when some |xi| >= 1 on the true state (``terminate_on_exit``) or the state diverges, and are truncated
-    at the scenario's duration. ``record``: write each episode's Rerun recording to that file."""
+    at the scenario's duration. ``decision_period`` [s] overrides the scenario's controller.decision_period
+    (``scenario`` then records it). ``record``: write each episode's Rerun recording to that file."""
 
     metadata = {"name": "ppc_mj_formation_attitude_v0", "render_modes": ["rgb_array"], "is_parallelizable": True}
 
@@ -111,12 +117,14 @@ class FormationAttitudeEnv(ParallelEnv):
                  record: str | Path | None = None, render_size: tuple[int, int] = RENDER_SIZE) -> None:
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ScenarioError(f"render_mode: '{render_mode}' is not one of {self.metadata['render_modes']} or None")
-        scn = self.scenario = scenario_of(scenario, overrides)
+        scn = self.scenario = with_decision(scenario_of(scenario, overrides), decision_period)
         self.record = None if record is None else Path(record)
-        self.engine = Engine(scn, 1, decision_periods(scn, decision_period), torque_bound, reward, terminate_on_exit,
+        self.engine = Engine(scn, 1, None, torque_bound, reward, terminate_on_exit,
                              log_rows=1024 if self.record is not None else 0)
         self.possible_agents = [f"spacecraft_{i + 1}" for i in range(scn.n)]
         self.agents: list[str] = []
+        self._live: set[str] = set()
+        self._u = np.zeros((scn.n, 3))
         self.render_mode, self.render_size = render_mode, render_size
         self.seeds = Seeds(scn.seed)
         self._renderer: Renderer | None = None
@@ -155,38 +163,49 @@ class FormationAttitudeEnv(ParallelEnv):
         options = dict(options or {})  # other keys are ignored, as PettingZoo's API test expects
         obs = self.engine.reset([self.seeds.next(seed)], options.get("state"))
         self.agents = list(self.possible_agents)
+        self._live = set(self.agents)
         if self.record is not None:
             self._start_recording()
         return self._split(obs), {a: {"t": 0.0} for a in self.agents}
 
     def step(self, actions: Mapping[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         """One decision step with every live agent's torque (an agent left out gets zero torque)."""
-        if not self.agents:
-            raise ScenarioError("step(): the episode is over; reset() the environment first")
-        unknown = sorted(set(actions) - set(self.agents))
-        if unknown:
-            raise ScenarioError(f"actions: {unknown} are not live agents ({self.agents[0]} .. {self.agents[-1]})")
-        u = np.zeros((self.scenario.n, 3))
-        for k, agent in enumerate(self.possible_agents):
-            if agent in actions:
-                u[k] = np.asarray(actions[agent], dtype=float).reshape(3)
-        tr = self.engine.step(u)
         agents = self.agents
-        term, trunc = bool(tr.terminated[0]), tr.truncated and not tr.terminated[0]
-        obs = self._split(tr.obs)
-        rewards = {a: float(tr.reward[k]) for k, a in enumerate(self.possible_agents) if a in agents}
-        info = {"t": tr.info["t"], "max_abs_xi": float(tr.info["max_abs_xi"][0]),
-                "terminated_by": tr.info["terminated_by"][0]}
-        infos = {a: dict(info) for a in agents}
+        if not agents:
+            raise ScenarioError("step(): the episode is over; reset() the environment first")
+        if len(actions) > len(agents) or not self._live.issuperset(actions):
+            unknown = sorted(set(actions) - self._live)
+            raise ScenarioError(f"actions: {unknown} are not live agents ({agents[0]} .. {agents[-1]})")
+        u = self._u
+        u[:] = 0.0
+        for k, agent in enumerate(agents):
+            a = actions.get(agent)
+            if a is not None:
+                try:
+                    u[k] = a
+                except (TypeError, ValueError):
+                    raise ScenarioError(f"actions['{agent}']: expected 3 numbers (a body torque [N m]), got "
+                                        f"{np.shape(a)}") from None
+        engine = self.engine
+        term = trunc = False
+        why = None
+        if engine.step(u):
+            term, trunc = engine.ended[0] in TERMINATED, engine.ended[0] == TRUNCATED
+            why = engine.terminated_by(0)
+        obs = engine.obs.copy()
+        info = {"t": engine.t, "max_abs_xi": float(engine.max_xi[0]), "terminated_by": why}
         if self.record is not None:
             self._drain()
             if term or trunc:
-                self._finish_recording("completed" if trunc else "breach", info.get("terminated_by") or "")
-        self.agents = [] if term or trunc else agents
-        return (obs, rewards, {a: term for a in agents}, {a: trunc for a in agents}, infos)
+                self._finish_recording("completed" if trunc else "breach", why or "")
+        if term or trunc:
+            self.agents = []
+        return ({a: obs[k] for k, a in enumerate(agents)}, dict(zip(agents, engine.reward.tolist(), strict=True)),
+                dict.fromkeys(agents, term), dict.fromkeys(agents, trunc), {a: dict(info) for a in agents})
 
     def _split(self, obs: Array) -> dict[str, Array]:
-        return {a: obs[k].copy() for k, a in enumerate(self.possible_agents)}
+        obs = obs.copy()
+        return {a: obs[k] for k, a in enumerate(self.possible_agents)}
 
     def render(self) -> Array | None:
         """An RGB frame (H, W, 3) of the formation (render_mode='rgb_array'), else None."""
@@ -211,8 +230,9 @@ class FormationAttitudeEnv(ParallelEnv):
         self._recording = RecordingFile(scn, self.record, feasibility(scn))
 
     def _drain(self) -> None:
-        if self._recording is not None and self.engine.log.rows:
-            self._recording.append(self.engine.log.drain(self.engine.episode.x_init))
+        block = self.engine.drain() if self._recording is not None else None
+        if block is not None:
+            self._recording.append(block)
 
     def _finish_recording(self, status: str, message: str = "") -> None:
         if self._recording is None:

@@ -10,8 +10,10 @@ any other law.
 and a scenario names it ``controller.type: path/to/my_policy.py:MyPolicy``. The policy receives every
 agent's observation at once, one row per agent (``envs.observation``, the rows the environment gives), and
 returns one row of torque per agent; applied row by row, it keeps each agent's command local. Its torques
-are clipped to ``torque_bound`` as the environment clips its actions, and held for ``decision_periods``
-control periods when it was trained with a coarser decision period.
+are clipped to ``torque_bound`` as the environment clips its actions, and held for its decision period
+(the environment's step it was trained at): ``decision_periods`` control periods if given, else the
+scenario's ``controller.decision_period``, else one control period. A run records it (``decision_period``
+in metrics.json, and in the scenario a run folder keeps).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import numpy as np
 from ..controllers.base import Command, Controller, ControllerSetup, Inbox, LeaderView, Measurement
 from ..errors import ControllerError
 from ..maths.attitude import Array
+from ..scenario.build import decision_periods as decision_periods_of
 from .observation import Layout
 
 Policy = Callable[[Array], Any]
@@ -35,7 +38,7 @@ class PolicyController(Controller):
     (passing ``policy`` to ``__init__``) to load a saved policy from a scenario's controller.type."""
 
     torque_bound: ClassVar[float] = DEFAULT_TORQUE_BOUND
-    decision_periods: ClassVar[int] = 1
+    decision_periods: ClassVar[int | None] = None  # control periods a torque is held (None: the scenario's)
 
     def __init__(self, setup: ControllerSetup, policy: Policy | None = None, torque_bound: float | None = None,
                  decision_periods: int | None = None) -> None:
@@ -45,12 +48,18 @@ class PolicyController(Controller):
                                   "PolicyController.__init__ (a subclass loads its saved policy there)")
         self.policy = policy
         self.bound = float(self.torque_bound if torque_bound is None else torque_bound)
-        self.hold = int(self.decision_periods if decision_periods is None else decision_periods)
+        hold = self.decision_periods if decision_periods is None else decision_periods
+        self.hold = int(decision_periods_of(setup.decision_period, setup.control_period) if hold is None else hold)
         if not self.bound > 0 or self.hold < 1:
             raise ControllerError(f"{type(self).__name__}: torque_bound must be positive and decision_periods at "
                                   f"least 1, got {self.bound} and {self.hold}")
         self.layout = Layout.of(setup.graph)
         self.calls, self.u_B = 0, np.zeros((setup.n, 3))
+
+    @property
+    def decision_period(self) -> float:
+        """How long each torque is held [s] (the run records it)."""
+        return self.hold * self.setup.control_period
 
     def reset(self) -> None:
         """Start again: the held torque and the period count go, the policy stays."""
