@@ -275,18 +275,18 @@ class Engine:
             if not all(np.all(np.isfinite(a)) for a in state):
                 raise ScenarioError("options['state']: attitudes and rates must be finite numbers")
         mujoco.mj_resetData(self.plant.model, self.plant.data)
-        ENV.view(self.E.view(np.int64), "pending", self.copies)[:] = 0
         self.E.view(np.int64)[[Env.warning_count, Env.warned, Env.period, Env.resume]] = 0
         self.warnings.clear()
         for b, seed in enumerate(seeds):
-            self.restart(b, int(seed), None if state is None else (state[0][b], state[1][b]), forward=False)
-        mujoco.mj_forward(self.plant.model, self.plant.data)  # sensors' data of the first state, as a run's
+            self.restart(b, int(seed), None if state is None else (state[0][b], state[1][b]))
+        mujoco.mj_forward(self.plant.model, self.plant.data)  # the momentum sensors' first reading, as a run's
         self.started = True
         return self.obs
 
-    def restart(self, b: int, seed: int, state: tuple[Array, Array] | None = None, forward: bool = True) -> Array:
-        """Copy b anew from ``seed`` (``state``: its MRP and rates (N, 3) instead), the others untouched;
-        returns its first observation rows (N, size)."""
+    def restart(self, b: int, seed: int, state: tuple[Array, Array] | None = None) -> Array:
+        """Copy b anew from ``seed`` (``state``: its MRP and rates (N, 3) instead), the others untouched (its
+        bodies' state is its own: MuJoCo computes the next step from qpos, qvel and ctrl alone, there being
+        no constraints); returns its first observation rows (N, size)."""
         scn = with_seed(self.scn, seed)
         if state is not None:
             scn = dataclasses.replace(scn, x_init=np.array(state[0], dtype=float), omega_init=np.array(state[1]))
@@ -321,8 +321,6 @@ class Engine:
         self.warmstart[rows] = 0.0
         self.ctrl[rows] = 0.0
         self.xfrc[self.hw.bus_ids[rows]] = 0.0
-        if forward:
-            mujoco.mj_forward(p.model, p.data)
         if native.start(self.E, b) != OK:
             raise RuntimeError(f"copy {b}: its first chunk of tables is not loaded")
         return self.obs[rows]

@@ -124,7 +124,6 @@ class FormationAttitudeEnv(ParallelEnv):
         self.possible_agents = [f"spacecraft_{i + 1}" for i in range(scn.n)]
         self.agents: list[str] = []
         self._live: set[str] = set()
-        self._u = np.zeros((scn.n, 3))
         self.render_mode, self.render_size = render_mode, render_size
         self.seeds = Seeds(scn.seed)
         self._renderer: Renderer | None = None
@@ -176,21 +175,22 @@ class FormationAttitudeEnv(ParallelEnv):
         if len(actions) > len(agents) or not self._live.issuperset(actions):
             unknown = sorted(set(actions) - self._live)
             raise ScenarioError(f"actions: {unknown} are not live agents ({agents[0]} .. {agents[-1]})")
-        u = self._u
-        u[:] = 0.0
-        for k, agent in enumerate(agents):
-            a = actions.get(agent)
-            if a is not None:
-                try:
-                    u[k] = a
-                except (TypeError, ValueError):
-                    raise ScenarioError(f"actions['{agent}']: expected 3 numbers (a body torque [N m]), got "
-                                        f"{np.shape(a)}") from None
+        try:
+            u = (np.array([actions[a] for a in agents], dtype=float) if len(actions) == len(agents) else
+                 np.array([actions.get(a, (0.0, 0.0, 0.0)) for a in agents], dtype=float))
+        except (TypeError, ValueError):
+            u = None
+        if u is not None and u.shape != (len(agents), 3) and u.size == 3 * len(agents) and len(u) == len(agents):
+            u = u.reshape(len(agents), 3)  # e.g. (1, 3) or (3, 1) per agent
+        if u is None or u.shape != (len(agents), 3):
+            shapes = {a: np.shape(v) for a, v in actions.items()}
+            raise ScenarioError(f"actions: expected 3 numbers (a body torque [N m]) per agent, got shapes {shapes}")
         engine = self.engine
         term = trunc = False
         why = None
         if engine.step(u):
-            term, trunc = engine.ended[0] in TERMINATED, engine.ended[0] == TRUNCATED
+            how = int(engine.ended[0])
+            term, trunc = how in TERMINATED, how == TRUNCATED
             why = engine.terminated_by(0)
         obs = engine.obs.copy()
         info = {"t": engine.t, "max_abs_xi": float(engine.max_xi[0]), "terminated_by": why}
@@ -200,8 +200,8 @@ class FormationAttitudeEnv(ParallelEnv):
                 self._finish_recording("completed" if trunc else "breach", why or "")
         if term or trunc:
             self.agents = []
-        return ({a: obs[k] for k, a in enumerate(agents)}, dict(zip(agents, engine.reward.tolist(), strict=True)),
-                dict.fromkeys(agents, term), dict.fromkeys(agents, trunc), {a: dict(info) for a in agents})
+        return (dict(zip(agents, obs, strict=True)), dict(zip(agents, engine.reward.tolist(), strict=True)),
+                dict.fromkeys(agents, term), dict.fromkeys(agents, trunc), {a: info.copy() for a in agents})
 
     def _split(self, obs: Array) -> dict[str, Array]:
         obs = obs.copy()

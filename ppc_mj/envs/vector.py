@@ -65,7 +65,6 @@ class VectorFormationEnv:
         self.seeds = [Seeds(scn.seed + c) for c in range(copies)]
         self.ended = np.zeros(copies, dtype=bool)  # copies whose episode has ended (and, NEXT_STEP, not yet reset)
         self.finished = np.zeros(copies, dtype=bool)  # copies that ended an episode since reset()
-        self.episodes = np.zeros(copies, dtype=np.int64)  # episodes each copy has begun since reset()
         self.started = False
 
     @property
@@ -95,7 +94,6 @@ class VectorFormationEnv:
             state = tuple(np.asarray(a, dtype=float).reshape(self.copies * self.n, 3) for a in state)
         obs = self.engine.reset(seeds, state)
         self.ended[:] = self.finished[:] = False
-        self.episodes[:] = 1
         self.started = True
         return self._shape(obs).copy(), {"seeds": list(seeds), "t": self.engine.times()}
 
@@ -137,7 +135,6 @@ class VectorFormationEnv:
         """The copies flagged in ``copies`` (B,) anew from their next seeds, their first rows into obs."""
         for c in np.flatnonzero(copies):
             obs[c] = self.engine.restart(int(c), self.seeds[c].next(None))
-            self.episodes[c] += 1
 
     def _shape(self, obs: Array) -> Array:
         return obs.reshape(self.copies, self.n, -1)
