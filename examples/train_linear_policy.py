@@ -1,19 +1,23 @@
 """Train a small linear feedback policy (examples/linear_policy.py: nine gains) with the cross-entropy method
-on scenario 1 at 1 kHz, then compare it with PPC and PD consensus on the same scenario:
+on scenario 1 at 1 kHz with its sensors (a star tracker, a gyro and the MEKF per spacecraft), then compare it
+with PPC and PD consensus on the same scenario:
 
-    python examples/train_linear_policy.py                 # 7 min 9 s on one core of a loaded 2-core machine
-    ppc-mj compare scenarios/scenario1_1khz.yaml \
+    python examples/train_linear_policy.py
+    ppc-mj compare scenarios/navigation/scenario1_1khz_mekf.yaml \
         --controllers ppc,examples/pd_consensus.py:PDConsensus,examples/linear_policy.py:LearnedLinear
 
-Each generation evaluates its whole population at once, one candidate per copy of a ``VectorFormationEnv``
-over the scenario's full 60 s (all copies from the same initial state, of seed 2, 3 or 4 by generation: seed
-1, the scenario's own and the one ``compare`` runs, is held out; shorter episodes miss the later part of
-the leader's cone, where gains trained on 20 s left the envelope). CEM starts from the mean kp = 1, kd = 2,
-kw = 0.5 on every axis, standard deviation 1, and keeps the best quarter. The policy
-acts every 10 ms (training runs the scenario's controller at 100 Hz; ``LearnedLinear`` holds its torque for
-10 periods of the 1 kHz scenario, the same zero-order hold); the fitness is the environment's reward
-summed over the agents and the episode (``ppc_mj.envs.Reward``: the referee's xi on the true state,
-the torque, the exit cost). The gains are saved to examples/linear_policy.npz, which LearnedLinear loads.
+The policy observes what the navigation gives a controller (the MEKF's attitude and the bias-corrected gyro
+rate) and is rewarded on the truth. Each generation evaluates its whole population at once, one candidate per
+copy of a ``VectorFormationEnv`` over the scenario's full 60 s (all copies from the same initial state, of
+seed 2, 3 or 4 by generation, each copy's sensors drawn from its own seed; seed 1, the scenario's own and the
+one ``compare`` runs, is held out; shorter episodes miss the later part of the leader's cone, where gains
+trained on 20 s left the envelope). A candidate is judged on one whole episode: the copies do not reset
+(``autoreset_mode="Disabled"``), one that leaves the envelope waits, charged the exit cost. CEM starts from
+the mean kp = 1, kd = 2, kw = 0.5 on every axis, standard deviation 1, and keeps the best quarter. The policy
+acts every 10 ms of the 1 kHz scenario (``decision_period``: sensors, network and referee run every 1 ms, the
+torque is held in between, as ``LearnedLinear`` holds it in a run); the fitness is the environment's reward
+summed over the agents and the episode (``ppc_mj.envs.Reward``: the referee's xi on the true state, the
+torque, the exit cost). The gains are saved to examples/linear_policy.npz, which LearnedLinear loads.
 """
 
 from __future__ import annotations
@@ -30,18 +34,19 @@ from linear_policy import SAVED, features
 
 from ppc_mj.envs import VectorFormationEnv
 
-SCENARIO = Path(__file__).parents[1] / "scenarios" / "scenario1_1khz.yaml"
+SCENARIO = Path(__file__).parents[1] / "scenarios" / "navigation" / "scenario1_1khz_mekf.yaml"
 DECISION_PERIOD = 0.01  # [s]
 TRAIN_SEEDS = (2, 3, 4)  # the scenario's own seed, 1, is what `ppc-mj compare` runs: held out
 
 
 def rollout(env: VectorFormationEnv, gains: np.ndarray, seed: int) -> np.ndarray:
-    """Each copy's return with its own gains (B, 3, 3), every copy from the state scenario ``seed`` draws."""
+    """Each copy's return with its own gains (B, 3, 3), every copy from the state scenario ``seed`` draws
+    (copy c's sensors from seed + c)."""
     b, n = env.copies, env.n
     one = VectorFormationEnv(env.scenario, 1)
     one.reset(seed=seed)
     x, w = one.engine.episode.x_init, one.engine.episode.omega_init
-    obs, _ = env.reset(state=(np.tile(x, (b, 1, 1)), np.tile(w, (b, 1, 1))))
+    obs, _ = env.reset(seed=seed, state=(np.tile(x, (b, 1, 1)), np.tile(w, (b, 1, 1))))
     total = np.zeros(b)
     kp, kd, kw = (gains[:, k][:, None, :] for k in range(3))  # (B, 1, 3)
     while not env.done:
@@ -58,9 +63,10 @@ def main() -> None:
     p.add_argument("--duration", type=float, default=60.0, help="training episode length [s]")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=SAVED)
+    p.add_argument("--scenario", type=Path, default=SCENARIO, help="to train on (default: with sensors and MEKF)")
     args = p.parse_args()
-    env = VectorFormationEnv(SCENARIO, args.population, overrides=[f"duration={args.duration}",
-                                                                   f"control_rate={1 / DECISION_PERIOD}"])
+    env = VectorFormationEnv(args.scenario, args.population, overrides=[f"duration={args.duration}"],
+                             decision_period=DECISION_PERIOD, autoreset_mode="Disabled")
     rng = np.random.default_rng(args.seed)
     mean, std = np.array([[1.0] * 3, [2.0] * 3, [0.5] * 3]), np.ones((3, 3))
     elite = max(2, args.population // 4)
@@ -74,7 +80,7 @@ def main() -> None:
         print(f"generation {g:2d}: best return {fitness.max():9.3f}, mean {fitness.mean():9.3f}, "
               f"kp {np.round(mean[0], 2)} kd {np.round(mean[1], 2)} kw {np.round(mean[2], 2)} "
               f"({time.perf_counter() - start:.0f} s)", flush=True)
-    final = rollout(VectorFormationEnv(env.scenario, 1), mean[None], seed=1)[0]
+    final = rollout(VectorFormationEnv(env.scenario, 1, autoreset_mode="Disabled"), mean[None], seed=1)[0]
     np.savez(args.out, gains=mean, torque_bound=env.torque_bound, decision_period=DECISION_PERIOD,
              best_return=np.array(history), final_return=final)
     print(f"gains (rows kp, kd, kw; columns x, y, z):\n{np.round(mean, 3)}\nreturn of the mean on seed 1 (held out): "

@@ -1,5 +1,6 @@
 """The comparison table of docs/learning.md: `ppc-mj compare` of PPC, the PD consensus example and the
-learned linear policy (examples/linear_policy.npz) on scenario 1 at 1 kHz, 60 s (a minute or two).
+learned linear policy (examples/linear_policy.npz) on scenario 1 at 1 kHz with its sensors (star tracker,
+gyro, MEKF: scenarios/navigation/scenario1_1khz_mekf.yaml), 60 s (a minute or two).
 
     python docs/figures/learning_compare.py
 """
@@ -23,7 +24,8 @@ def _f(v, fmt: str) -> str:
 
 def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
-        rows = compare([Path(scenario("scenario1_1khz.yaml"))], CONTROLLERS, Path(tmp) / "compare")["rows"]
+        path = Path(scenario("navigation/scenario1_1khz_mekf.yaml"))
+        rows = compare([path], CONTROLLERS, Path(tmp) / "compare")["rows"]
     out = [[r["controller"].rpartition(":")[2], "yes" if r["envelope_respected"] else "no",
             _f(r["first_violation_time"], ".2f"), _f(r["max_abs_xi"], ".3f"), _f(r["settling_time"], ".2f"),
             _f(r["rms_error_after_transient"], ".3g"), _f(r["max_norm_u_B"], ".3g"), _f(r["control_effort"], ".3g"),

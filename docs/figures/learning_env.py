@@ -1,6 +1,7 @@
-"""The env steps per second of docs/learning.md: benchmarks/bench_env.py's episodes (1 s of scenario 1 at
-1 kHz) for one FormationAttitudeEnv and VectorFormationEnv with 8 and 32 copies. A benchmark: the figures
-depend on the machine and its load.
+"""The environment's speed on docs/learning.md: benchmarks/bench_env.py's episodes (1 s of scenario 1 at 1 kHz,
+without sensors and with the star tracker, gyro and MEKF) for one FormationAttitudeEnv and VectorFormationEnv
+with 8 and 32 copies, beside the bare physics of the same copies. A benchmark: the figures depend on the
+machine and its load, the ratios less.
 
     python docs/figures/learning_env.py
 """
@@ -8,7 +9,6 @@ depend on the machine and its load.
 from __future__ import annotations
 
 from _bench import benchmark
-from _common import scenario
 
 CHEAP = False  # a benchmark: the page names the date and the machine
 
@@ -19,16 +19,13 @@ def _n(v: float) -> str:
 
 def main() -> None:
     bench = benchmark("bench_env")
-    path = scenario("scenario1_1khz.yaml")
-    bench.bench_parallel(path, 0.01)  # compile and cache outside the timing
-    n = 6
-    steps, wall = bench.bench_parallel(path, 1.0)
-    rows = [["`FormationAttitudeEnv`", _n(steps / wall), _n(n * steps / wall)]]
-    for b in (8, 32):
-        steps, wall = bench.bench_vector(path, 1.0, b)
-        rows.append([f"`VectorFormationEnv` B = {b}", _n(steps / wall), _n(n * steps / wall)])
-    print("| | env steps/s | agent steps/s |\n|---|---:|---:|")
-    print("\n".join("| " + " | ".join(r) + " |" for r in rows))
+    print("| | environment | copy-steps/s | bare physics | env / bare | (CPU time) |\n|---|---|---:|---:|---:|---:|")
+    for label, path in (("no sensors", bench.DEFAULT), ("sensors + MEKF", bench.SENSORS)):
+        bench.bench_parallel(path, 0.01)  # compile and cache outside the timing
+        rows = [("`FormationAttitudeEnv`", 1, bench.bench_parallel(path, 1.0, 3))]
+        rows += [(f"`VectorFormationEnv` B = {b}", b, bench.bench_vector(path, 1.0, b, 3)) for b in (8, 32)]
+        for name, b, r in rows:
+            print(f"| {label} | {name} | {_n(r.rate)} | {_n(r.bare_rate(b))} | {r.ratio:.2f} | {r.cpu_ratio:.2f} |")
 
 
 if __name__ == "__main__":
