@@ -25,6 +25,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import date
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -96,9 +97,8 @@ def median(runs: list[Timing]) -> Timing:
     return sorted(runs, key=lambda r: r.ratio)[len(runs) // 2]
 
 
-def bench_parallel(scenario: Path, seconds: float, repeat: int = 1) -> Timing:
-    """PettingZoo episodes of ``seconds``: of ``repeat``, the median."""
-    env = FormationAttitudeEnv(scenario, overrides=[f"duration={seconds}"])
+def episodes(env: Any, copies: int, act: Callable[[Any], Any], over: Callable[[], bool], repeat: int) -> Timing:
+    """``repeat`` episodes of ``env`` with the action ``act(obs)`` until ``over()``: the median."""
     runs = []
     for _ in range(repeat):
         obs = env.reset()[0]
@@ -106,32 +106,25 @@ def bench_parallel(scenario: Path, seconds: float, repeat: int = 1) -> Timing:
         def steps(burst: int) -> int:
             nonlocal obs
             for k in range(burst):
-                if not env.agents:
+                if over():
                     return k
-                obs = env.step({a: -0.5 * o[6:9] for a, o in obs.items()})[0]
+                obs = env.step(act(obs))[0]
             return burst
 
-        runs.append(timed(steps, 1, env.engine.plant.model, env.engine.plant.data, env.engine.spc))
+        runs.append(timed(steps, copies, env.engine.plant.model, env.engine.plant.data, env.engine.spc))
     return median(runs)
+
+
+def bench_parallel(scenario: Path, seconds: float, repeat: int = 1) -> Timing:
+    """PettingZoo episodes of ``seconds``: of ``repeat``, the median."""
+    env = FormationAttitudeEnv(scenario, overrides=[f"duration={seconds}"])
+    return episodes(env, 1, lambda obs: {a: -0.5 * o[6:9] for a, o in obs.items()}, lambda: not env.agents, repeat)
 
 
 def bench_vector(scenario: Path, seconds: float, copies: int, repeat: int = 1) -> Timing:
     """Batched episodes of ``seconds`` (until every copy has ended one): of ``repeat``, the median."""
     env = VectorFormationEnv(scenario, copies, overrides=[f"duration={seconds}"])
-    runs = []
-    for _ in range(repeat):
-        obs = env.reset()[0]
-
-        def steps(burst: int) -> int:
-            nonlocal obs
-            for k in range(burst):
-                if env.done:
-                    return k
-                obs = env.step(-0.5 * obs[:, :, 6:9])[0]
-            return burst
-
-        runs.append(timed(steps, copies, env.engine.plant.model, env.engine.plant.data, env.engine.spc))
-    return median(runs)
+    return episodes(env, copies, lambda obs: -0.5 * obs[:, :, 6:9], lambda: env.done, repeat)
 
 
 def machine() -> str:

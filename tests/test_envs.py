@@ -407,3 +407,17 @@ def test_an_episode_is_recorded_on_request(tmp_path: Path):
     temporal, _ = read_rrd(path)
     t = temporal["/agents/sc1/error/x"]["sim_time"]
     np.testing.assert_allclose(t, np.arange(0.0, 0.05, 0.01), atol=1e-9)  # one row per log period
+
+
+def test_an_action_that_is_not_finite_is_refused_before_anything_moves():
+    env = FormationAttitudeEnv(scenario(duration=0.02))
+    env.reset()
+    before = env.engine.plant.data.qpos.copy()
+    u = {a: np.zeros(3) for a in env.agents}
+    u["spacecraft_2"] = np.array([0.0, np.nan, 0.0])
+    with pytest.raises(ppc_mj.errors.Diverged, match=r"agent 2 \(copy 0\) axis y is not finite"):
+        env.step(u)
+    np.testing.assert_array_equal(env.engine.plant.data.qpos, before)
+    assert env.engine.t == 0.0
+    with pytest.raises(ScenarioError, match="3 numbers"):
+        env.step({a: np.zeros(4) for a in env.agents})

@@ -207,7 +207,7 @@ class Engine:
         """The engine's buffer E (``period.ENV``) and its constant parts."""
         b, n, lay = self.copies, self.n, self.layout
         E = self.E = ENV.allocate(EnvDims(b, n, lay.slots, lay.size))
-        h = E.view(np.int64)
+        h = self.h = E.view(np.int64)  # the integer view of E's header and integer regions
         d = self.plant.data
         warnings = d.warning.number  # a view into mjData: the count of each kind of warning
         for key, value in (("copies", b), ("n", n), ("ne", len(self.scn.graph.src)), ("size", lay.size),
@@ -275,7 +275,7 @@ class Engine:
             if not all(np.all(np.isfinite(a)) for a in state):
                 raise ScenarioError("options['state']: attitudes and rates must be finite numbers")
         mujoco.mj_resetData(self.plant.model, self.plant.data)
-        self.E.view(np.int64)[[Env.warning_count, Env.warned, Env.period, Env.resume]] = 0
+        self.h[[Env.warning_count, Env.warned, Env.period, Env.resume]] = 0
         self.warnings.clear()
         for b, seed in enumerate(seeds):
             self.restart(b, int(seed), None if state is None else (state[0][b], state[1][b]))
@@ -307,7 +307,7 @@ class Engine:
         self._load(b)
         if self.logging:
             self.log = log
-            slots = ENV.view(self.E.view(np.int64), "slots_table", len(Slot))
+            slots = ENV.view(self.h, "slots_table", len(Slot))
             for key, value in period.log_addresses().items():
                 slots[Slot[key]] = value
         ENV.view(self.E, "span", (self.copies, n, 3))[b] = envelope.rho0 - envelope.rho_inf
@@ -360,7 +360,7 @@ class Engine:
         if not self.started:
             raise ScenarioError("reset() the environment before step()")
         self.u[:] = action
-        h = self.E.view(np.int64)
+        h = self.h
         previous, callback = mujoco.get_mju_user_warning(), mujoco.get_mjcb_control()
         mujoco.set_mju_user_warning(self._warned)  # MuJoCo's warnings end the episode, not on the terminal
         if callback is not None:  # the loop's callbacks are installed only during a run
@@ -378,8 +378,8 @@ class Engine:
                 mujoco.set_mjcb_control(callback)
         if code == BAD_ACTION:
             r, c = divmod(int(h[Env.bad]), 3)
-            raise Diverged(f"action: agent {r % self.n + 1} (copy {r // self.n}) axis {'xyz'[c]} is "
-                           f"{self.u[r, c]}, not a number")
+            raise Diverged(f"action: agent {r % self.n + 1} (copy {r // self.n}) axis {'xyz'[c]} is not finite "
+                           f"({self.u[r, c]}); nothing was stepped")
         h[Env.warned] = 0
         return int(h[Env.ended_now])
 
