@@ -179,7 +179,7 @@ def controller_setup(scn: Any, envelope: Envelope | None = None) -> ControllerSe
     # The controller's own copies, read-only: nothing it is handed is what the referee or the loop reads.
     return ControllerSetup(scn.n, frozen_copy(scn.graph), read_only(leader_sees(scn)), scn.control_period, gains,
                            dict(options), AttitudeModel(NOMINAL_THETA), read_only(scn.controller.theta_hat0, float),
-                           frozen_copy(envelope))
+                           frozen_copy(envelope), scn.controller.decision_period)
 
 
 def build_controller(scn: Any, envelope: Envelope | None = None) -> Controller:

@@ -325,6 +325,20 @@ def locality_record(cls: type, compiled: bool) -> dict[str, Any] | None:
     return None
 
 
+def decision_period(scn: Scenario, controller: Controller, name: str) -> float:
+    """How long ``controller`` holds a command [s]: a learned policy's hold (its ``decision_period``, as
+    ``envs.PolicyController`` declares it), else one control period. A ControllerError when the scenario's
+    controller.decision_period says otherwise."""
+    held = float(getattr(controller, "decision_period", scn.control_period))
+    wanted = scn.controller.decision_period
+    if wanted is not None and abs(wanted - held) > 1e-9 * held:
+        does = (f"holds each torque {held:g} s" if hasattr(controller, "decision_period") else
+                f"acts every control period ({held:g} s); the key sets a learned policy's hold")
+        raise ControllerError(f"controller.decision_period: {wanted:g} s, but controller.type '{name}' {does}: "
+                              f"set controller.decision_period: {held:g} or remove it")
+    return held
+
+
 def run_name(scn: Scenario, controller: Controller | None) -> str:
     """The controller of a run as the user named it: controller.type, or an instance's reference."""
     return scn.controller.type if controller is None else controller_reference(declared(controller))[0]
@@ -374,6 +388,7 @@ one log period each), before a drain.
         controller = scenario_controller(scn, envelope)
     else:  # an instance runs from the state it was built with, every time
         guarded("reset()", cls, controller.reset, name=name)
+    decision = decision_period(scn, controller, name)
     compiled = hasattr(controller, "kernels")
     probe, locality = None, locality_record(cls, compiled)
     if locality is None:  # a vectorised user controller: probed during the run
@@ -493,6 +508,7 @@ one log period each), before a drain.
             "leader_agents": [int(i) + 1 for i in np.flatnonzero(sees)], "exchange_rounds": rounds,
             "exchange_rounds_granted": granted_rounds(scn.controller, cls),
             "locality": locality if probe is None else probe.record(),
+            "decision_period": decision,
             "faults": imp.report(), "mujoco_warnings": mujoco_warnings[:10]}
     if plant.wheels is not None:  # control periods in which a wheel was at a limit / the torque off its command
         loop["wheel_saturation_s"] = {"torque": float(saturated[0]) * dt_c, "speed": float(saturated[1]) * dt_c,

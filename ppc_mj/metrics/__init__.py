@@ -145,6 +145,12 @@ def _locality(r: Run) -> dict:
     return r.result.loop["locality"]
 
 
+@metric("decision_period", "s", "run", "how long the controller holds each command: a learned policy's "
+        "controller.decision_period, else the control period")
+def _decision_period(r: Run) -> float:
+    return r.result.loop["decision_period"]
+
+
 @metric("real_time_factor", "", "run", "simulated time / wall time of the stepping loop")
 def _rtf(r: Run) -> float | None:
     wall = r.result.loop["wall_time_s"]

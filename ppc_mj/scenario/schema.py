@@ -294,6 +294,11 @@ class Controller(Section):
         "Exchange rounds with the in-neighbours per control period granted to the controller (default 1; a "
         "registered type is granted the rounds its published law uses, chung2009: 2); a controller declaring "
         "more is refused"))
+    decision_period: Number(positive=True, max=MAX_DURATION) | None = Field(None, description=(
+        "[s] How long a learned policy holds each torque, a whole number of control periods (default: one): "
+        "the step of the learning environment (ppc_mj.envs) and a PolicyController's hold, recorded with the "
+        "run; sensors, network and referee still run every control period. A law that acts every period "
+        "refuses another value"))
     performance: Performance = Performance()
     initial_estimate: InitialEstimate = InitialEstimate()
 
