@@ -71,11 +71,12 @@ def main() -> int:
         args.write.write_text(json.dumps(found, indent=1, sort_keys=True))
         print(f"{len(found)} fingerprints written to {args.write}")
         return 0
-    before, changed = json.loads(args.compare.read_text()), 0
+    before, changed, new = json.loads(args.compare.read_text()), 0, 0
     for k, now in found.items():
         old = before.get(k)
         if old is None:
             print(f"{k}: NEW (no earlier fingerprint)")
+            new += 1
             continue
         differ = sorted(n for n in old["series"] if old["series"][n] != now["series"].get(n))
         added = sorted(set(now["series"]) - set(old["series"]))
@@ -83,7 +84,8 @@ def main() -> int:
         changed += not same
         print(f"{k}: {'BIT-IDENTICAL' if same else 'DIFFERS ' + str(differ)}"
               + (f" (new series: {added})" if added else ""))
-    print(f"{len(found) - changed} of {len(found)} bit-identical")
+    compared = len(found) - new
+    print(f"{compared - changed} of {compared} bit-identical" + (f"; {new} new" if new else ""))
     return 1 if changed else 0
 
 

@@ -29,7 +29,7 @@ from typing import Any
 
 from .controllers import check_controller, controller_class, controller_setup, declared
 from .controllers.base import Controller
-from .loop.log import Log, diagnostic_layout
+from .loop.log import Log, scenario_layout
 from .loop.runner import BUFFER_ROWS, RunResult, SeriesSink, log_rows, run, run_name
 from .maths.feasibility import Feasibility
 from .metrics import evaluate
@@ -64,7 +64,7 @@ def simulate(scenario: Scenario, controller: Controller | None = None, quiet: bo
     ``feas`` is the scenario's feasibility estimate where the caller already has it."""
     rows = max(1, min(buffer_rows, log_rows(scenario)))
     cls = controller_class(scenario.controller) if controller is None else declared(controller)
-    layout = diagnostic_layout(cls.diagnostics, f"controller.type '{run_name(scenario, controller)}'")
+    layout = scenario_layout(scenario, cls, f"controller.type '{run_name(scenario, controller)}'")
     store = None if out is None else SeriesFile(Path(out) / SERIES_FILE, scenario, rows, layout)
     try:
         result = run(scenario, controller, quiet, on_sample, store, sinks, buffer_rows)

@@ -84,7 +84,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     cls = controller_class(scn.controller)
     u_B0 = first_period(scn)  # the controller built and one period run on the initial state: its errors are bad input
     feas = feasibility(scn)
-    print(f"{args.scenario}: valid ({scn.n} spacecraft, {scn.steps} steps, controller {scn.controller.type}/"
+    print(f"{args.scenario}: valid ({scn.agents_text}, {scn.steps} steps, controller {scn.controller.type}/"
           f"{cls.backend}, sigma_min(L+A0) = {scn.graph.sigma_min:.4g} "
           f"(topology-free bound {scn.graph.sigma_min_lower_bound:.3g}))")
     print(granted(scn, cls))
@@ -177,7 +177,7 @@ def _run(args: argparse.Namespace, scn: Any, out: Path, backend: str, u_B0: Any)
     for line in warnings(scn, u_B0):
         print(line, file=sys.stderr)
     if not args.quiet:
-        print(f"running {scn.name}: {scn.n} spacecraft, {scn.duration:g} s, timestep {scn.timestep:g} s "
+        print(f"running {scn.name}: {scn.agents_text}, {scn.duration:g} s, timestep {scn.timestep:g} s "
               f"({scn.integrator}), control {scn.control_rate:g} Hz, backend {backend}",
               file=sys.stderr)
     sinks: list[Any] = []

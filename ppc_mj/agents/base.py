@@ -105,19 +105,40 @@ class AgentKind(ABC):
     P: int  # width of x
     coordinate_names: tuple[str, ...]  # how messages name x's coordinates, e.g. "axis x", "joint elbow"
     theta_names: tuple[str, ...]  # the parameters of the model, in the regressor's column order
+    command: ClassVar[str] = "tau"  # the field of ``controllers.base.Command`` its controllers fill: u_B or tau
+
+    def describe(self) -> str:
+        """What the agents are, for messages: "arm2.xml with 2 joints (shoulder, elbow)"."""
+        return f"agents of {self.P} coordinates"
+
+    def _identity(self) -> tuple:
+        """What makes two kinds the same: their class and public attributes (not a built model they hold)."""
+        return type(self), tuple(sorted((k, v) for k, v in vars(self).items() if not k.startswith("_")))
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, AgentKind) and self._identity() == other._identity()
+
+    def __hash__(self) -> int:
+        return hash(self._identity())
 
     @abstractmethod
     def model(self, theta: ArrayLike | None = None) -> LagrangianModel:
         """The Pinocchio model with parameters ``theta`` (the kind's true ones, where it has them, by default)."""
 
     @abstractmethod
+    def structure(self) -> LagrangianModel:
+        """A controller's model: the kind's structure with nominal parameters, holding none of the true ones."""
+
+    @abstractmethod
     def state(self, qpos: ArrayLike, qvel: ArrayLike, reference: ArrayLike | None = None) -> tuple[Array, Array]:
         """(x, x_dot), each (N, P), from each agent's rows of qpos (N, nq) and qvel (N, nv); ``reference`` (N, P)
         is the previous x, for coordinates with more than one branch."""
 
+    @staticmethod
     @abstractmethod
-    def actuator_commands(self, x: ArrayLike, tau: ArrayLike) -> Array:
-        """Each agent's actuator controls (N, nu) that apply the generalised torque tau (N, P) at x (N, P)."""
+    def actuator_commands(x: ArrayLike, tau: ArrayLike) -> Array:
+        """Each agent's actuator controls (N, nu) that apply the generalised torque tau (N, P) at x (N, P): what
+        a controller returns as its Command (its ``command`` field)."""
 
 
 AGENT_KINDS: Registry[type[AgentKind]] = Registry("agent kind")

@@ -25,10 +25,19 @@ I_xx, I_xy, I_yy, I_xz, I_yz, I_zz] (c the centre of mass and I the rotational i
 body's joint frame, both in that frame), then each joint's armature, then each joint's damping: Q = 10 bodies
 + 2 P. Only some combinations of them act on the joints (the base parameters); ``identifiability`` counts
 them from the regressor's rank over random arguments.
+
+The truth and what a controller knows. The MJCF's inertial elements, dampings and armatures are the chain's
+parameters as built (``ChainKind.theta_true``); a scenario may change any of them by name
+(``ChainKind.parameters``, e.g. a heavier forearm ``fore.m``), and the physics simulates that truth
+(``physics.chains`` writes it into the model it replicates). A controller's model (``ChainKind.structure``)
+has the chain's structure (its joints, their axes and placements, gravity) and the nominal parameters
+``nominal_theta`` (each body a unit mass at its joint with a unit inertia, no armature, no damping): it
+holds no true parameter, and its regressor, which does not depend on them, is the one of eq. (2).
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -39,10 +48,15 @@ from numpy.typing import ArrayLike
 
 from ..errors import ModelError
 from ..maths.attitude import Array
+from ..registry import did_you_mean
 from .base import AGENT_KINDS, MODELS_DIR, AgentKind, LagrangianModel
 
 BODY_PARAMETERS = ("m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")  # Pinocchio's order
+UNIT_BODY = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 1.0)  # unit mass at the joint, unit inertia about it
 DEFAULT_ROOT = "arm"
+DEFAULT_SPACING = 1.5  # [m] between neighbouring chains' bases
+MIN_MASS = 1e-9  # [kg] of a body (MuJoCo refuses lighter ones)
+MIN_MOMENT = 1e-12  # [kg m^2] smallest principal moment of a body's inertia about its centre of mass
 
 
 def _batch(*arrays: ArrayLike) -> list[Array]:
@@ -66,6 +80,7 @@ class ChainModel(LagrangianModel):
                 raise ModelError(f"{self.path}: joint '{name}' has {m.joints[j].nv} degrees of freedom; a fixed-base "
                                  "chain has hinge and slide joints only (no free or ball joint)")
         self.P = m.nv
+        self.coordinate_names = tuple(f"joint {name}" for name in self.joint_names)
         if self.P == 0:
             raise ModelError(f"{self.path}: the model has no joint; a chain needs at least one hinge or slide joint")
         self.body_names = tuple(self._body_name(j) for j in range(1, m.njoints))
@@ -161,10 +176,10 @@ class ChainModel(LagrangianModel):
 
     # --- the parameters ---------------------------------------------------------------------------------
     def perturbed(self, spread: float, rng: np.random.Generator) -> Array:
-        """A physically consistent estimate of the true parameters: each body's mass, centre-of-mass
-        coordinates and inertia about its centre of mass, and each joint's armature and damping, scaled by
-        independent factors 1 + u with u uniform in (-spread, spread), spread < 1 (the inertia by one factor,
-        so that it stays a rigid body's)."""
+        """A physically consistent estimate of the parameters the model holds (a truth model's: the true ones):
+        each body's mass, centre-of-mass coordinates and inertia about its centre of mass, and each joint's
+        armature and damping, scaled by independent factors 1 + u with u uniform in (-spread, spread),
+        spread < 1 (the inertia by one factor, so that it stays a rigid body's)."""
         if not 0.0 <= spread < 1.0:
             raise ModelError(f"spread: must lie in [0, 1), got {spread}")
 
@@ -172,12 +187,44 @@ class ChainModel(LagrangianModel):
             return 1.0 + rng.uniform(-spread, spread, size=shape)
 
         out = []
-        for k in range(len(self.body_names)):
-            body = pin.Inertia.FromDynamicParameters(self.theta_true[10 * k:10 * k + 10])
-            scaled = pin.Inertia(body.mass * float(factor()), body.lever * factor(3), body.inertia * float(factor()))
+        for _, mass, com, inertia in self.bodies():
+            scaled = pin.Inertia(mass * float(factor()), com * factor(3), inertia * float(factor()))
             out.append(scaled.toDynamicParameters())
-        tail = self.theta_true[self._links:]
+        tail = self.theta[self._links:]
         return np.concatenate([*out, tail * factor(len(tail))])
+
+    def bodies(self, theta: ArrayLike | None = None) -> list[tuple[str, float, Array, Array]]:
+        """Each moving body's (name, mass, centre of mass (3,), inertia about the centre of mass (3, 3)), in its
+        joint's frame, from the parameters ``theta`` (default: the model's)."""
+        theta = self.theta if theta is None else np.asarray(theta, dtype=float)
+        out = []
+        for k, name in enumerate(self.body_names):
+            body = pin.Inertia.FromDynamicParameters(theta[10 * k:10 * k + 10])
+            out.append((name, float(body.mass), np.array(body.lever), np.array(body.inertia)))
+        return out
+
+    def check_parameters(self, theta: ArrayLike, where: str = "parameters") -> Array:
+        """``theta`` if every body is a rigid body (mass > 0; inertia about its centre of mass positive definite,
+        its principal moments obeying the triangle inequality) and no armature or damping is negative, else a
+        ModelError naming the body or joint under ``where`` and what to change."""
+        theta = np.asarray(theta, dtype=float)
+        if theta.shape != (self.Q,) or not np.all(np.isfinite(theta)):
+            raise ModelError(f"{where}: expected {self.Q} finite parameters, got shape {theta.shape}")
+        for name, mass, _, inertia in self.bodies(theta):
+            if not mass > MIN_MASS:
+                raise ModelError(f"{where}.{name}.m: {mass:g} kg; a body's mass must exceed {MIN_MASS:g} kg")
+            eig = np.linalg.eigvalsh(0.5 * (inertia + inertia.T))
+            if eig[0] <= MIN_MOMENT or eig[0] + eig[1] < eig[2] * (1.0 - 1e-12):
+                raise ModelError(f"{where}.{name}: the inertia about the centre of mass (from {name}.m, "
+                                 f"{name}.mc* and {name}.I*) has principal moments {np.round(eig, 9).tolist()}, "
+                                 "which no rigid body has (they must be positive and obey I1 + I2 >= I3); change "
+                                 "the inertia with the mass and centre of mass")
+        for k, joint in enumerate(self.joint_names):
+            for j, what in ((k, "armature"), (self.P + k, "damping")):
+                if theta[self._links + j] < 0.0:
+                    raise ModelError(f"{where}.{joint}.{what}: {theta[self._links + j]:g} is negative; a joint's "
+                                     f"{what} is >= 0")
+        return theta
 
     def identifiability(self, rng: np.random.Generator, samples: int = 64, tol: float = 1e-9) -> Identifiability:
         """How many parameters the regressor can tell apart: its rank over ``samples`` random arguments (joint
@@ -199,6 +246,21 @@ class ChainModel(LagrangianModel):
                                tuple(names[k] for k in np.flatnonzero(unused)), sv)
 
 
+def find_model(model: str | Path, search: tuple[Path, ...] = ()) -> Path:
+    """The MJCF file ``model`` names: as given (absolute, or from the working directory), else under each of
+    ``search``, else under the shipped ``models/`` folder (or its parent, for a path that starts with models/); a
+    ModelError naming agents.model when it is in none of them."""
+    path = Path(model).expanduser()
+    tried = [path] if path.is_absolute() else [path, *(Path(base) / path for base in search),
+                                                  MODELS_DIR / path, MODELS_DIR.parent / path]
+    found = next((p for p in tried if p.is_file()), None)
+    if found is None:
+        shipped = ", ".join(sorted(p.name for p in MODELS_DIR.glob("arm*.xml")))
+        raise ModelError(f"agents.model: {model} does not exist (looked in {', '.join(str(p.parent) for p in tried)}); "
+                         f"give the path of an MJCF file, or one of the shipped arms: {shipped}")
+    return found.resolve()
+
+
 @dataclass(frozen=True)
 class Identifiability:
     """The regressor's rank over random arguments (``ChainModel.identifiability``): ``rank`` base parameters;
@@ -218,17 +280,33 @@ class ChainKind(AgentKind):
 
     name = "chain"
 
-    def __init__(self, model: str | Path = MODELS_DIR / "arm2.xml", root: str = DEFAULT_ROOT) -> None:
-        path = Path(model)
-        if not path.is_absolute() and not path.exists() and (MODELS_DIR / path).exists():
-            path = MODELS_DIR / path
-        if not path.exists():
-            raise ModelError(f"agents.model: {model} does not exist (the shipped arms are in {MODELS_DIR})")
-        self.mjcf, self.root = path.resolve(), root
+    def __init__(self, model: str | Path = MODELS_DIR / "arm2.xml", root: str = DEFAULT_ROOT,
+                 search: tuple[Path, ...] = (), spacing: float = DEFAULT_SPACING) -> None:
+        """``model``: an MJCF path, found as given, else under each folder of ``search`` (e.g. the scenario's), else
+        under the shipped ``models/`` (and beside it, for a path that starts with models/); ``spacing`` [m] between
+        neighbouring copies' bases in the physics."""
+        path = find_model(model, search)
+        self.mjcf, self.root, self.spacing = path, root, float(spacing)
         self._true = ChainModel(self.mjcf)
         self.P, self.theta_names = self._true.P, self._true.theta_names
         self.joint_names = self._true.joint_names
         self.coordinate_names = tuple(f"joint {name}" for name in self.joint_names)
+
+    def describe(self) -> str:
+        """What the agents are, for messages: "arm2.xml with 2 joints (shoulder, elbow)"."""
+        return f"{self.mjcf.name} with {self.P} joint{'s' * (self.P != 1)} ({', '.join(self.joint_names)})"
+
+    @property
+    def mass(self) -> float:
+        """[kg] of one chain's moving bodies, as the MJCF gives them."""
+        return float(sum(body[1] for body in self._true.bodies()))
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != "_true"}  # Pinocchio's model is rebuilt
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._true = ChainModel(self.mjcf)
 
     @property
     def theta_true(self) -> Array:
@@ -239,14 +317,42 @@ class ChainKind(AgentKind):
         """The chain's Pinocchio model with parameters ``theta`` (the MJCF's by default)."""
         return ChainModel(self.mjcf, theta)
 
+    def nominal_theta(self) -> Array:
+        """The nominal parameters of a controller's model: each body a unit mass at its joint's origin with a
+        unit inertia about it, no armature, no damping (the structure's, none of the truth's)."""
+        return np.concatenate([np.tile(UNIT_BODY, len(self._true.body_names)), np.zeros(2 * self.P)])
+
+    def structure(self) -> ChainModel:
+        """A controller's model: the chain's structure with ``nominal_theta`` and no true parameter kept."""
+        model = ChainModel(self.mjcf, self.nominal_theta())
+        model.theta_true = None
+        return model
+
+    def parameters(self, overrides: Mapping[str, float], where: str = "agents.parameters") -> Array:
+        """The true parameters: the MJCF's with ``overrides`` {name: value} (``theta_names``) in their place,
+        checked to be a rigid chain's (``ChainModel.check_parameters``); a ModelError names the key."""
+        theta = self.theta_true
+        index = {name: k for k, name in enumerate(self.theta_names)}
+        for name, value in overrides.items():
+            if name not in index:
+                bodies = ", ".join(self._true.body_names)
+                hint = did_you_mean(name, list(index))
+                raise ModelError(f"{where}.{name}: not a parameter of {self.mjcf.name}{hint} "
+                                 f"(its parameters are <body>.{{{','.join(BODY_PARAMETERS)}}} for the bodies {bodies} "
+                                 "and <joint>.armature, <joint>.damping for the joints "
+                                 f"{', '.join(self.joint_names)})")
+            theta[index[name]] = value
+        return self._true.check_parameters(theta, where)
+
     def state(self, qpos: ArrayLike, qvel: ArrayLike, reference: ArrayLike | None = None) -> tuple[Array, Array]:
         """x = qpos, x_dot = qvel (each agent's rows are its joints in order); one branch, no reference needed."""
         qpos, qvel = _batch(qpos, qvel)
         return qpos.copy(), qvel.copy()
 
-    def actuator_commands(self, x: ArrayLike, tau: ArrayLike) -> Array:
+    @staticmethod
+    def actuator_commands(x: ArrayLike, tau: ArrayLike) -> Array:
         """ctrl = tau: one motor per joint in joint order, gear 1 (the physics checks the MJCF)."""
         return _batch(tau)[0].copy()
 
 
-__all__ = ["BODY_PARAMETERS", "ChainKind", "ChainModel", "Identifiability"]
+__all__ = ["BODY_PARAMETERS", "ChainKind", "ChainModel", "Identifiability", "find_model"]

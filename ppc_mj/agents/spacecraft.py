@@ -92,6 +92,9 @@ def check_inertia(theta: ArrayLike, where: str = "inertia") -> Array:
 
 
 DEFAULT_MASS = 10.0  # [kg]; rotational dynamics do not depend on it (the free body's translation does)
+# A controller's model knows the structure of the dynamics, not the true inertia: the regressor does not depend
+# on theta, so any valid inertia serves for the Pinocchio body.
+NOMINAL_THETA = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
 
 
 class AttitudeModel(LagrangianModel):
@@ -342,9 +345,18 @@ class SpacecraftKind(AgentKind):
     P = 3
     coordinate_names = ("axis x", "axis y", "axis z")
     theta_names = THETA_NAMES
+    command = "u_B"  # its controllers return the body torque
 
     def __init__(self, mass: float = DEFAULT_MASS) -> None:
         self.mass = float(mass)
+
+    def describe(self) -> str:
+        """What the agents are, for messages."""
+        return "a spacecraft's MRP (x, y, z)"
+
+    def structure(self) -> AttitudeModel:
+        """A controller's model: the attitude model with a unit inertia (its regressor does not depend on it)."""
+        return AttitudeModel(NOMINAL_THETA)
 
     def model(self, theta: ArrayLike | None = None) -> AttitudeModel:
         """The attitude model with inertia ``theta`` (THETA_NAMES order); the spacecraft has no true inertia
@@ -360,7 +372,8 @@ class SpacecraftKind(AgentKind):
         x = quat_to_mrp(qpos[:, 3:7], reference)
         return x, omega_to_qdot(x, qvel[:, 3:6])
 
-    def actuator_commands(self, x: ArrayLike, tau: ArrayLike) -> Array:
+    @staticmethod
+    def actuator_commands(x: ArrayLike, tau: ArrayLike) -> Array:
         """The three body-frame torque motors' controls: u_B = Z(x)^T tau."""
         x, tau = (np.ascontiguousarray(np.atleast_2d(a), dtype=float) for a in (x, tau))
         u_B = np.empty_like(tau)

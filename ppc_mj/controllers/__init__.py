@@ -18,14 +18,12 @@ import numpy as np
 from ..errors import ControllerError, ScenarioError
 from ..maths.attitude import Array
 from ..maths.envelope import Envelope
-from ..maths.model import AttitudeModel
 from ..scenario.build import initial_envelope
 from ..scenario.fields import Section
 from ..scenario.schema import LEADER_ACCESS, MAX_ROUNDS
 from .agent import AgentController, AgentGroup
 from .base import (
     CONTROLLERS,
-    NOMINAL_THETA,
     Controller,
     ControllerSetup,
     Declared,
@@ -50,19 +48,40 @@ def registered() -> dict[str, dict[str, type[Declared]]]:
     return dict(CONTROLLERS.items())
 
 
+def serves(cls: type[Declared], kind: str) -> bool:
+    """Whether ``cls`` declares that it serves agents of ``kind`` (``Declared.kinds``; None: any)."""
+    kinds = getattr(cls, "kinds", None)
+    return kinds is None or kind in kinds
+
+
 def controller_class(spec: Any) -> type[Declared]:
-    """The class a controller section names, with its backend; ScenarioError/ControllerError name the key."""
+    """The class a controller section names, with its backend (by default the type's preferred one among those
+    that serve the scenario's kind of agent); ScenarioError/ControllerError name the key."""
     types = registered()
+    kind = getattr(spec, "agent_kind", "spacecraft")
     if spec.type in types:
         backends = types[spec.type]
-        backend = spec.backend or default_backend(backends)
+        fit = {b: c for b, c in backends.items() if serves(c, kind)}
+        backend = spec.backend or (default_backend(fit) if fit else default_backend(backends))
         if backend not in backends:
             raise ScenarioError(f"controller.backend: '{backend}' is not a backend of {spec.type} (its backends: "
-                                f"{list(backends)}); set controller.backend: {default_backend(backends)}")
+                                f"{list(backends)}); set controller.backend: {default_backend(fit or backends)}")
+        check_kind(backends[backend], kind, f"controller.type '{spec.type}' backend '{backend}'",
+                   f"set controller.backend: {default_backend(fit)}" if fit else "choose another controller.type")
         return backends[backend]
     # A controller from outside the package is its own (single) backend: controller.backend chooses among a
     # registered type's backends only, so a scenario's backend key does not stand in the way of a swap.
-    return load_external(spec.type, list(types))
+    cls = load_external(spec.type, list(types))
+    check_kind(cls, kind, f"controller.type '{spec.type}'", "choose a controller written for them")
+    return cls
+
+
+def check_kind(cls: type[Declared], kind: str, who: str, fix: str) -> None:
+    """A ScenarioError naming ``who`` when ``cls`` does not serve agents of ``kind``; ``fix`` says what to do."""
+    if not serves(cls, kind):
+        why = getattr(cls, "kinds_note", "")
+        raise ScenarioError(f"controller.backend: {who} serves {', '.join(cls.kinds)} agents only{why}, and the "
+                            f"scenario's are agents.kind: {kind}; {fix}")
 
 
 def check_controller(spec: Any) -> tuple[type[Declared], Any, dict[str, Any]]:
@@ -171,15 +190,16 @@ def scenario_schema(sweep: bool = False, falsify: bool = False) -> str:
 def controller_setup(scn: Any, envelope: Envelope | None = None) -> ControllerSetup:
     """What a controller for scenario ``scn`` is built from: its graph, granted leader access, control
     period, the gains and options of its controller section (checked against the controller.type it
-    names), the spacecraft's structure with a nominal inertia, the initial estimates and the envelope
+    names), the agents' structure with nominal parameters, the initial estimates and the envelope
     (default: the scenario's initial one). ``MyController(controller_setup(scn))`` is an instance for
     ``ppc_mj.simulate(scn, controller=...)``."""
     _, gains, options = check_controller(scn.controller)
     envelope = initial_envelope(scn) if envelope is None else envelope
-    # The controller's own copies, read-only: nothing it is handed is what the referee or the loop reads.
+    # The controller's own copies, read-only: nothing it is handed is what the referee or the loop reads; its model
+    # is the kind's structure with nominal parameters (never the truth).
     return ControllerSetup(scn.n, frozen_copy(scn.graph), read_only(leader_sees(scn)), scn.control_period, gains,
-                           dict(options), AttitudeModel(NOMINAL_THETA), read_only(scn.controller.theta_hat0, float),
-                           frozen_copy(envelope), scn.controller.decision_period)
+                           dict(options), scn.kind.structure(), read_only(scn.controller.theta_hat0, float),
+                           frozen_copy(envelope), scn.controller.decision_period, scn.kind.name)
 
 
 def build_controller(scn: Any, envelope: Envelope | None = None) -> Controller:

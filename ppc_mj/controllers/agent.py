@@ -6,13 +6,16 @@ from that agent's own ``AgentSetup`` (its in-edges with their weights and offset
 access, its initial estimate row and its envelope rows), and calls each with that agent's own measurement,
 the inbox rows of its in-edges and its leader view (None where the scenario grants it none). Each array is
 the agent's own read-only copy; nothing it is given holds another agent's state, so no convention or check
-is needed for the law to be distributed. The shapes are one agent's:
+is needed for the law to be distributed. The shapes are one agent's, with P the width of x (3 for a
+spacecraft's MRP, a chain's joints):
 
-    meas.x, meas.x_dot, meas.omega_B      (3,)
+    meas.x, meas.x_dot                    (P,)
+    meas.omega_B                          (3,) a spacecraft's gyro, (0,) for a chain
     inbox.weight, inbox.age               (D,)   D = the agent's in-degree, rows in ``setup.neighbors`` order
     inbox["x"], ...                       (D, k)
-    leader.x0, leader.x0_dot, leader.x0_ddot   (3,), or leader None
-    broadcast returns {name: (k,)}, command returns Command(u_B (3,), {name: (width,)})
+    leader.x0, leader.x0_dot, leader.x0_ddot   (P,), or leader None
+    broadcast returns {name: (k,)}, command returns Command(u_B (3,), {name: (width,)}) for a spacecraft,
+    Command(tau=(P,), diagnostics={name: (width,)}) for a chain
 
 ``AgentGroup`` (built by ``controllers.instantiate``) cuts the views from the loop's arrays and stacks what
 the agents return; it is picklable whenever the agent class and its state are.
@@ -28,13 +31,12 @@ from typing import Any
 
 import numpy as np
 
+from ..agents import LagrangianModel
 from ..errors import ControllerError, PPCError
 from ..maths.attitude import Array
 from ..maths.envelope import Envelope
 from ..maths.formation import neighbourhood_error_into
-from ..maths.model import AttitudeModel
 from .base import (
-    NOMINAL_THETA,
     Command,
     Controller,
     ControllerSetup,
@@ -42,6 +44,8 @@ from .base import (
     Inbox,
     LeaderView,
     Measurement,
+    command_field,
+    command_hint,
     read_only,
 )
 
@@ -50,41 +54,42 @@ AGENT_ATTRIBUTE = "__ppc_agent__"  # set on an exception raised by agent i's cod
 
 @dataclass(frozen=True)
 class AgentSetup:
-    """What one agent's controller is built from: its slice of the scenario, read-only. ``model`` is the
-    spacecraft's structure (Pinocchio-backed) with a nominal inertia, the agent's own instance."""
+    """What one agent's controller is built from: its slice of the scenario, read-only, P wide (the width of x).
+    ``model`` is the agents' structure (Pinocchio-backed, the kind's ``LagrangianModel``) with nominal parameters,
+    the agent's own instance."""
 
     agent: int  # this agent's row, 0-based (agent ``agent + 1`` of the scenario file)
     n: int  # agents in the formation
     neighbors: Array  # (D,) int: the agents it hears from (0-based), in the order of its inbox rows
     weights: Array  # (D,) a_ij of its in-edges as the graph writes them (a down link's inbox weight is 0)
-    offsets: Array  # (D, 3) c_ij of its in-edges
+    offsets: Array  # (D, P) c_ij of its in-edges
     a0: float  # a_i0: 1 where the graph gives it the leader
-    offset0: Array  # (3,) c_i0
-    c: Array  # (3,) c_i of eq. (5): its place in the formation is x0 - c_i
+    offset0: Array  # (P,) c_i0
+    c: Array  # (P,) c_i of eq. (5): its place in the formation is x0 - c_i
     leader_access: bool  # whether the scenario grants it the leader (its ``leader`` argument is None if not)
     control_period: float  # [s]
     gains: Any  # the controller type's Gains dataclass
     options: Mapping[str, Any]
-    model: AttitudeModel
-    theta_hat0: Array  # (Q,) its initial estimate, THETA_NAMES order
-    envelope: Envelope  # its rows: rho0 (3,), rho_inf, decay; envelope.rho(t) is (3,)
+    model: LagrangianModel
+    theta_hat0: Array  # (Q,) its initial estimate, in the model's theta_names order
+    envelope: Envelope  # its rows: rho0 (P,), rho_inf, decay; envelope.rho(t) is (P,)
+    kind: str = "spacecraft"  # what the agents are (agents.kind)
 
     def neighbourhood_error(self, meas: Measurement, inbox: Inbox,
                             leader: LeaderView | None) -> tuple[Array, Array]:
-        """Eq. (3) e_i = sum_j a_ij (x_i - x_j + c_ij) + a_i0 (x_i - x0 + c_i0) and its rate, (3,) each, from
+        """Eq. (3) e_i = sum_j a_ij (x_i - x_j + c_ij) + a_i0 (x_i - x0 + c_i0) and its rate, (P,) each, from
         this agent's measurement, its inbox's x and x_dot rows (the default broadcast) and its leader view
         (read only where a_i0 > 0)."""
-        d = len(self.neighbors)
-        x0, x0_dot = (_NO_LEADER, _NO_LEADER) if leader is None else (_rows(leader.x0, 1), _rows(leader.x0_dot, 1))
-        e, e_dot = np.empty((1, 3)), np.empty((1, 3))
-        neighbourhood_error_into(_rows(meas.x, 1), _rows(meas.x_dot, 1), _rows(inbox["x"], d),
-                                 _rows(inbox["x_dot"], d), _rows(inbox.weight, d, ()), np.array([0, d]),
-                                 _rows(self.offsets, d), np.array([self.a0]), _rows(self.offset0, 1), x0, x0_dot, e,
-                                 e_dot)
+        d, p = len(self.neighbors), len(self.c)
+        no_leader = np.full((1, p), np.nan)
+        x0, x0_dot = ((no_leader, no_leader) if leader is None
+                      else (_rows(leader.x0, 1, (p,)), _rows(leader.x0_dot, 1, (p,))))
+        e, e_dot = np.empty((1, p)), np.empty((1, p))
+        neighbourhood_error_into(_rows(meas.x, 1, (p,)), _rows(meas.x_dot, 1, (p,)), _rows(inbox["x"], d, (p,)),
+                                 _rows(inbox["x_dot"], d, (p,)), _rows(inbox.weight, d, ()), np.array([0, d]),
+                                 _rows(self.offsets, d, (p,)), np.array([self.a0]), _rows(self.offset0, 1, (p,)), x0,
+                                 x0_dot, e, e_dot)
         return e[0], e_dot[0]
-
-
-_NO_LEADER = np.full((1, 3), np.nan)
 
 
 def _rows(a: Array, d: int, width: tuple[int, ...] = (3,)) -> Array:
@@ -107,7 +112,8 @@ class AgentController(Declared, ABC):
 
     @abstractmethod
     def command(self, t: float, meas: Measurement, inbox: Inbox, leader: LeaderView | None) -> Command:
-        """The agent's body torque u_B (3,) for this period, with optional diagnostics {name: (width,)}."""
+        """The agent's command for this period (a spacecraft's body torque u_B (3,), a chain's joint torques
+        tau (P,)), with optional diagnostics {name: (width,)}."""
 
 
 def agent_setups(setup: ControllerSetup) -> list[AgentSetup]:
@@ -121,8 +127,9 @@ def agent_setups(setup: ControllerSetup) -> list[AgentSetup]:
         out.append(AgentSetup(i, setup.n, read_only(g.src[a:b], np.int64), read_only(np.ones(b - a)),
                               read_only(g.offsets[a:b], float), float(g.a0[i]), read_only(g.offsets0[i], float),
                               read_only(c[i]), bool(setup.leader_access[i]), setup.control_period,
-                              copy.deepcopy(setup.gains), dict(setup.options), AttitudeModel(NOMINAL_THETA),
-                              read_only(theta[i]), Envelope(read_only(env.rho0[i], float), env.rho_inf, env.decay)))
+                              copy.deepcopy(setup.gains), dict(setup.options), copy.deepcopy(setup.model),
+                              read_only(theta[i]), Envelope(read_only(env.rho0[i], float), env.rho_inf, env.decay),
+                              setup.kind))
     return out
 
 
@@ -191,15 +198,17 @@ class AgentGroup(Controller):
         """Each agent's measurement and leader view this period (cut once per period, on first use): views
         of one read-only row of its own, so that nothing reachable from them is another agent's."""
         if self._views is None or self._views[0] is not meas or self._views[1] is not leader:
-            rows = np.concatenate([meas.x, meas.x_dot, meas.omega_B, leader.x0, leader.x0_dot, leader.x0_ddot],
-                                  axis=1, dtype=float)
+            parts = [meas.x, meas.x_dot, meas.omega_B, leader.x0, leader.x0_dot, leader.x0_ddot]
+            rows = np.concatenate(parts, axis=1, dtype=float)
+            cut = np.cumsum([0] + [np.shape(a)[1] for a in parts])
             sees = np.asarray(leader.sees, dtype=bool)
             own, lead = [], []
             for i in range(self.setup.n):
                 r = rows[i].copy()
                 r.flags.writeable = False
-                own.append(Measurement(r[0:3], r[3:6], r[6:9]))
-                lead.append(LeaderView(r[9:12], r[12:15], r[15:18], True) if sees[i] else None)
+                v = [r[cut[k]:cut[k + 1]] for k in range(len(parts))]
+                own.append(Measurement(v[0], v[1], v[2]))
+                lead.append(LeaderView(v[3], v[4], v[5], True) if sees[i] else None)
             self._views = (meas, leader, own, lead)
         return self._views[2], self._views[3]
 
@@ -250,7 +259,12 @@ class AgentGroup(Controller):
             if not isinstance(cmd, Command):
                 raise ControllerError(f"controller.type '{self.label}': command() of agent {i + 1} returned "
                                       f"{type(cmd).__name__}, not a ppc_mj.Command")
-        u_B = _stacked([cmd.u_B for cmd in cmds], "Command.u_B", self.label, (3,))
+        field, width = command_field(self.setup.kind), self.setup.model.P
+        for i, cmd in enumerate(cmds):
+            if getattr(cmd, field) is None:
+                raise ControllerError(f"controller.type '{self.label}': command() of agent {i + 1} returned a Command "
+                                      f"without {field}; {command_hint(self.setup.kind, width)}")
+        torque = _stacked([getattr(cmd, field) for cmd in cmds], f"Command.{field}", self.label, (width,))
         names = list(dict.fromkeys(k for cmd in cmds for k in cmd.diagnostics))
         diagnostics = {}
         for name in names:
@@ -259,4 +273,4 @@ class AgentGroup(Controller):
             width = given[0].shape
             diagnostics[name] = _stacked([cmd.diagnostics.get(name, np.full(width, np.nan)) for cmd in cmds],
                                          f"diagnostic '{name}'", self.label, width)
-        return Command(u_B, diagnostics)
+        return Command(**{field: torque}, diagnostics=diagnostics)

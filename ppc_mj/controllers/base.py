@@ -17,9 +17,10 @@ Every period, for all N agents at once (rows are agents, vectorise across them):
    inbox: one row per graph edge ``k``, sent by ``setup.graph.src[k]`` to ``setup.graph.dst[k]``. A link
    that is down delivers nothing: its row keeps the last value delivered before the loss, and
    ``inbox.age`` says how many control periods ago that was.
-2. ``command(t, measurement, inbox, leader)`` returns the body torque per agent and, optionally,
-   diagnostics for the log: the standard ones (e, rho, xi, tau, theta_hat) and those the class declares
-   in ``diagnostics`` (name -> values per agent). They are what the controller believes: the testbed judges
+2. ``command(t, measurement, inbox, leader)`` returns the actuator command per agent (a spacecraft's body
+   torque ``u_B``, a chain's joint torque ``tau``; ``Command``) and, optionally, diagnostics for the log:
+   the standard ones (e, rho, xi, tau, theta_hat) and those the class declares in ``diagnostics`` (name ->
+   values per agent, or "P" / "Q" for the agents' widths). They are what the controller believes: the testbed judges
    every run on its own yardstick from the true state (``loop.referee``) and logs a reported e, rho, xi
    beside it as reported_e, reported_rho, reported_xi.
 
@@ -28,6 +29,10 @@ Access is the scenario's to grant: the agents with a_i0 > 0, or every agent wher
 ``controller.leader_access: all``; a controller whose law needs every agent to know the leader declares it
 (``leader_access``) and is refused where the scenario does not grant it. So are exchange rounds: a class
 declaring more ``rounds`` than ``controller.exchange_rounds`` grants is refused before it runs.
+
+The agents are of one kind (``ControllerSetup.kind``, ``ppc_mj.agents``): x is P wide (a spacecraft's MRP, P = 3;
+a chain's joint positions, P its joints) and theta Q wide (the kind's parameters), and every array above is
+(N, P) or (N, Q) accordingly. A controller declares the kinds it serves (``kinds``; default: any).
 
 Everything a controller is handed is its own: the setup is a frozen copy whose arrays are read-only, and
 each period's measurement, inbox and leader view are fresh read-only arrays. The loop never reads back
@@ -44,17 +49,25 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from ..agents import AGENT_KINDS, LagrangianModel
+from ..agents.spacecraft import NOMINAL_THETA  # noqa: F401 (importable from here, as it always was)
 from ..maths.attitude import Array
 from ..maths.envelope import Envelope
 from ..maths.graph import Graph
-from ..maths.model import THETA_NAMES, AttitudeModel
+from ..maths.model import THETA_NAMES
 from ..registry import Registry
 
-# The controller's model knows the structure of the dynamics, not the true inertia: the regressor does
-# not depend on theta, so any valid inertia serves for the Pinocchio body.
-NOMINAL_THETA = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
-# Diagnostics the log keeps when a controller gives them, with their width per agent.
+# Diagnostics the log keeps when a controller gives them, with their width per agent (a spacecraft's; in general
+# ``standard_diagnostics(P, Q)``).
 DIAGNOSTICS: dict[str, int] = {"e": 3, "rho": 3, "xi": 3, "tau": 3, "theta_hat": len(THETA_NAMES)}
+
+
+def standard_diagnostics(p: int = 3, q: int = len(THETA_NAMES)) -> dict[str, int]:
+    """The standard diagnostics (DIAGNOSTICS' names, in its order) for agents of width p with q parameters:
+    e, rho, xi and tau P wide, theta_hat Q wide."""
+    return {name: q if name == "theta_hat" else p for name in DIAGNOSTICS}
+
+
 # The allowed range of a gain, declared as the metadata of its field in a Gains dataclass (the scenario
 # schema checks it, ``controllers.sections``): ``kp: float = field(default=1.0, metadata=POSITIVE_GAIN)``
 # for a gain the law divides by.
@@ -65,12 +78,12 @@ POSITIVE_GAIN: Mapping[str, float] = {"min": 1e-6, "max": MAX_GAIN}
 
 @dataclass(frozen=True)
 class Measurement:
-    """Each agent's own sensors this period: attitude as an MRP on the continuous branch, its rate, and
-    the gyro's body rate."""
+    """Each agent's own sensors this period: a spacecraft's attitude as an MRP on the continuous branch, its rate
+    and the gyro's body rate; a chain's joint encoders (positions) and joint rates, and no gyro."""
 
-    x: Array  # (N, 3) MRP
-    x_dot: Array  # (N, 3) MRP rate, Z(x) omega_B
-    omega_B: Array  # (N, 3) body rate [rad/s]
+    x: Array  # (N, P): a spacecraft's MRP, a chain's joint positions [rad] ([m] for a slide joint)
+    x_dot: Array  # (N, P): a spacecraft's MRP rate Z(x) omega_B, a chain's joint velocities
+    omega_B: Array  # (N, 3) a spacecraft's body rate [rad/s]; (N, 0) for a chain
 
 
 @dataclass(frozen=True)
@@ -92,25 +105,48 @@ class Inbox:
 class LeaderView:
     """The virtual leader as the agents with access see it (rows of the others are NaN)."""
 
-    x0: Array  # (N, 3) MRP
-    x0_dot: Array  # (N, 3)
-    x0_ddot: Array  # (N, 3)
+    x0: Array  # (N, P): an MRP, or a chain's joint positions
+    x0_dot: Array  # (N, P)
+    x0_ddot: Array  # (N, P)
     sees: Array  # (N,) bool
 
 
 @dataclass
 class Command:
-    """What a controller returns: body torques and optional diagnostics (names in DIAGNOSTICS or in the
-    class's declared ``diagnostics``; any other name is an error)."""
+    """What a controller returns: the actuator command and optional diagnostics (names in DIAGNOSTICS or in the
+    class's declared ``diagnostics``; any other name is an error). The command is the kind's (its ``command``
+    field): a spacecraft's body torques ``u_B`` (positional, as it always was: ``Command(u_B, diagnostics)``), a
+    chain's joint torques ``tau`` (``Command(tau=..., diagnostics=...)``), which its motors apply as they are."""
 
-    u_B: Array  # (N, 3) [N m]
+    u_B: Array | None = None  # (N, 3) [N m] a spacecraft's body torques
     diagnostics: Mapping[str, Array] = field(default_factory=dict)
+    tau: Array | None = None  # (N, P) [N m] (a slide joint's [N]) a chain's joint torques
+
+
+def command_field(kind: str) -> str:
+    """The field of Command that carries the command of agents of ``kind``: "u_B" (spacecraft) or "tau"."""
+    return AGENT_KINDS.get(kind, "agents.kind").command
+
+
+def command_hint(kind: str, width: int) -> str:
+    """What the command of agents of ``kind`` (``width`` values per agent) is, for messages."""
+    if command_field(kind) == "u_B":
+        return f"a spacecraft's command is its body torque: Command(u_B, diagnostics), u_B {width} per agent [N m]"
+    return (f"a {kind}'s command is its joint torques: Command(tau=..., diagnostics=...), {width} per agent [N m] "
+            "(u_B is a spacecraft's body torque)")
+
+
+def command_for(kind: str, x: Array, tau: Array, diagnostics: Mapping[str, Array]) -> Command:
+    """The Command that applies the generalised torque tau (N, P) at x to agents of ``kind``: a spacecraft's
+    u_B = Z(x)^T tau, a chain's tau itself (the kind's ``actuator_commands``)."""
+    cls = AGENT_KINDS.get(kind, "agents.kind")
+    return Command(**{cls.command: cls.actuator_commands(x, tau)}, diagnostics=diagnostics)
 
 
 @dataclass(frozen=True)
 class ControllerSetup:
-    """What a controller is built from. ``model`` is the spacecraft's structure (Pinocchio-backed) with a
-    nominal inertia: never the true one."""
+    """What a controller is built from. ``model`` is the agents' structure (Pinocchio-backed, the kind's
+    ``LagrangianModel``: M, C, G, D and the regressor of eq. 2) with nominal parameters: never the true ones."""
 
     n: int
     graph: Graph  # neighbour lists (CSR), formation offsets c_ij and a_i0
@@ -118,10 +154,11 @@ class ControllerSetup:
     control_period: float  # [s]
     gains: Any  # the controller type's Gains dataclass
     options: Mapping[str, Any]
-    model: AttitudeModel
-    theta_hat0: Array  # (N, Q) initial estimates, THETA_NAMES order
+    model: LagrangianModel
+    theta_hat0: Array  # (N, Q) initial estimates, in the model's theta_names order
     envelope: Envelope  # the scenario's performance specification rho(t)
     decision_period: float | None = None  # [s] controller.decision_period: a learned policy's hold (None: not set)
+    kind: str = "spacecraft"  # what the agents are (agents.kind): "spacecraft" or "chain"
 
 
 @dataclass(frozen=True)
@@ -142,6 +179,7 @@ class Declared:
     backend: ClassVar[str] = "reference"
     preferred: ClassVar[bool] = False  # the type's default backend
     rounds: ClassVar[int] = 1  # exchange rounds per period (granted by controller.exchange_rounds)
+    kinds: ClassVar[tuple[str, ...] | None] = None  # the kinds of agent it serves (agents.kind; None: any)
     diagnostics: ClassVar[Mapping[str, int]] = {}  # the controller's own logged series: name -> values per agent
 
     def option(self, key: str) -> str:
@@ -175,7 +213,8 @@ class Controller(Declared, ABC):
 
     @abstractmethod
     def command(self, t: float, meas: Measurement, inbox: Inbox, leader: LeaderView) -> Command:
-        """Body torques u_B (N, 3) for this period, from local information only."""
+        """The actuator command for this period (body torques u_B (N, 3), or a chain's joint torques tau (N, P)),
+        from local information only."""
 
 
 def read_only(a: Any, dtype: Any = None) -> Array:

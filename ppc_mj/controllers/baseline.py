@@ -21,21 +21,22 @@ import numpy as np
 
 from ..maths.attitude import Array, Z
 from ..maths.formation import neighbourhood_error, segment_sum
-from .base import Command, Controller, ControllerSetup, Inbox, LeaderView, Measurement
+from .base import Command, Controller, ControllerSetup, Inbox, LeaderView, Measurement, command_for
 
 
 class BaselineController(Controller):
     """Common state of a baseline: theta_hat (N, Q), the last period's reference pair q_dot_r, q_ddot_r
-    (N, 3) each, and the yardstick e (eq. 3), rho, xi = e / rho."""
+    (N, P) each, and the yardstick e (eq. 3), rho, xi = e / rho. The laws are Lagrangian: they serve any kind of
+    agent (a chain's regressor has its gravity and joint friction in it)."""
 
-    diagnostics: ClassVar[Mapping[str, int]] = {"qr_dot": 3, "qr_ddot": 3}  # logged beside e, rho, xi, ...
+    diagnostics: ClassVar[Mapping[str, int | str]] = {"qr_dot": "P", "qr_ddot": "P"}  # logged beside e, rho, xi, ...
 
     def __init__(self, setup: ControllerSetup) -> None:
         super().__init__(setup)
         self.theta_hat = np.array(setup.theta_hat0, dtype=float).reshape(setup.n, -1)
-        # What the agents broadcast before their first period: the reference of a spacecraft at rest.
-        self.qr_dot = np.zeros((setup.n, 3))
-        self.qr_ddot = np.zeros((setup.n, 3))
+        # What the agents broadcast before their first period: the reference of an agent at rest.
+        self.qr_dot = np.zeros((setup.n, setup.model.P))
+        self.qr_ddot = np.zeros((setup.n, setup.model.P))
 
     def yardstick(self, t: float, meas: Measurement, inbox: Inbox, leader: LeaderView) -> dict[str, Array]:
         """Eq. (3) e_i and its rate from own and received states, rho(t) and xi = e / rho."""
@@ -65,12 +66,14 @@ class BaselineController(Controller):
         return inv * (rates - lam * e), inv * (accels - lam * e_dot)
 
     def report(self, x: Array, tau: Array, y: Mapping[str, Array], qr_dot: Array, qr_ddot: Array) -> Command:
-        """The period's command: u_B = Z^T tau, with the yardstick, tau, theta_hat and the reference pair
-        (kept as the one the agent broadcasts next period) as diagnostics."""
+        """The period's command (a spacecraft's u_B = Z^T tau, a chain's joint torques tau), with the yardstick,
+        tau, theta_hat and the reference pair (kept as the one the agent broadcasts next period) as diagnostics."""
         self.qr_dot, self.qr_ddot = qr_dot, qr_ddot
-        return Command(self.body_torque(x, tau), {"e": y["e"], "rho": y["rho"], "xi": y["xi"], "tau": tau,
-                                                  "theta_hat": self.theta_hat, "qr_dot": qr_dot,
-                                                  "qr_ddot": qr_ddot})
+        diagnostics = {"e": y["e"], "rho": y["rho"], "xi": y["xi"], "tau": tau, "theta_hat": self.theta_hat,
+                       "qr_dot": qr_dot, "qr_ddot": qr_ddot}
+        if self.setup.kind == "spacecraft":
+            return Command(self.body_torque(x, tau), diagnostics)
+        return command_for(self.setup.kind, x, tau, diagnostics)
 
     @staticmethod
     def body_torque(x: Array, tau: Array) -> Array:

@@ -240,6 +240,8 @@ class FastPPCController(PPCBase):
     backend = "fast"
     preferred = True
     broadcast_width = BW
+    kinds = ("spacecraft",)  # its regressor is compiled from the attitude model's tensors
+    kinds_note = " (its regressor is compiled from the attitude model's tensors; a chain's is Pinocchio's)"
 
     def __init__(self, setup: ControllerSetup) -> None:
         super().__init__(setup)

@@ -23,14 +23,16 @@ FALSIFY_SCHEMA_FILE = SCHEMA_DIR / "falsify.schema.json"  # of falsification fil
 _SECTIONS: dict[tuple[type, str | None], type[Section]] = {}
 
 
-def section_model(cls: type[Controller], name: str | None, backends: tuple[str, ...] = ()) -> type[Section]:
+def section_model(cls: type[Controller], name: str | None, backends: tuple[str, ...] = (),
+                  parameters: tuple[str, ...] = THETA_NAMES) -> type[Section]:
     """``controller`` for the type ``cls``: registered as ``name`` with ``backends``, or (``name`` None)
-    named by a file or module reference."""
-    key = (cls, name)
+    named by a file or module reference; a per-parameter gain has one value per entry of ``parameters`` (the
+    agents' theta_names: by default a spacecraft's)."""
+    key = (cls, name, parameters)
     if key not in _SECTIONS:
         label = name or class_reference(cls)
         title = name.title().replace("_", "") if name else cls.__name__
-        base = params_model(cls.Gains, per_parameter=THETA_NAMES)
+        base = params_model(cls.Gains, per_parameter=parameters)
         gains = section(f"{title}Gains", cls.Gains.__doc__, {}, base=base,
                         unknown=f"not a {label} gain (its gains: {list(base.model_fields)}; write those, or "
                                 "controller.gains: {} for its defaults)")
@@ -57,7 +59,8 @@ def check_section(cls: type[Controller], spec: Any, name: str | None,
     written = {"type": spec.type, "gains": dict(spec.gains), **spec.options}
     if spec.backend is not None:
         written["backend"] = spec.backend
-    doc = validate(section_model(cls, name, backends), written, "controller")
+    parameters = tuple(getattr(spec, "parameter_names", ()) or THETA_NAMES)
+    doc = validate(section_model(cls, name, backends, parameters), written, "controller")
     return to_params(doc.gains), {k: getattr(doc, k) for k in spec.options}
 
 

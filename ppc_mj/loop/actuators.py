@@ -19,16 +19,17 @@ from ..physics.plant import Plant
 
 @numba.njit(**JIT)
 def actuate_into(u_B: Array, alive: Array, impaired: bool, ctrl: Array) -> bool:
-    """ctrl = u_B (times each agent's live flag when impaired); False, leaving ctrl as it was, when a
-    commanded torque is not finite."""
-    n = u_B.shape[0]
+    """ctrl = u_B (N, P) (times each agent's live flag when impaired): a spacecraft's body torques on its three
+    motors, a chain's joint torques on its joint motors; False, leaving ctrl as it was, when a commanded torque
+    is not finite."""
+    n, p = u_B.shape
     for i in range(n):
-        for c in range(3):
+        for c in range(p):
             if not abs(u_B[i, c]) < math.inf:
                 return False
     for i in range(n):
         live = alive[i] if impaired else 1.0
-        for c in range(3):
+        for c in range(p):
             ctrl[i, c] = u_B[i, c] * live
     return True
 
@@ -90,6 +91,13 @@ class HardwareBlocks:
     saturated_periods: Array  # (3,) control periods with some wheel at its torque limit, held, direction lost
     tau_B: Array  # (N, 3) scratch: the last gravity-gradient torques, body and world frame
     tau_W: Array
+
+    @classmethod
+    def none(cls, n: int) -> HardwareBlocks:
+        """No wheels and no gravity gradient: the blocks of a plant without them (a chain's)."""
+        z = np.zeros
+        return cls(0, z((0, 7)), z(3), False, 0.0, z((n, 3, 3)), z(n, dtype=np.int64), z((n, 3)), z((n, 0)),
+                   z((n, 0)), z(n), z(3), z((n, 3)), z((n, 3)))
 
     @classmethod
     def of(cls, plant: Plant, J: Array, gravity: GravityGradient | None) -> HardwareBlocks:

@@ -3,7 +3,12 @@ at every control instant (effort) and every log instant (the row).
 
 The log is a fixed buffer of rows that the runner drains after a chunk when it is (nearly) full: each
 drained block goes to the run's store (memory, or a file that ``outputs.files`` streams to disk), so a
-run's memory does not grow with its duration."""
+run's memory does not grow with its duration.
+
+The rows are P wide (the width of x) and Q wide (the parameters): a spacecraft's row holds its attitude
+quaternion and body rate (the series ``q``, its MRP, and ``omega``), a chain's its joint positions and velocities
+(``q`` and ``q_dot``); ``u`` is the actuator command either way (a spacecraft's body torque u_B, a chain's joint
+torques)."""
 
 from __future__ import annotations
 
@@ -15,12 +20,13 @@ from typing import Protocol
 import numba
 import numpy as np
 
-from ..controllers.base import DIAGNOSTICS
+from ..controllers.base import DIAGNOSTICS, standard_diagnostics
 from ..errors import ControllerError
 from ..maths.attitude import Array, mrp_series
 from ..maths.kernels import JIT
+from ..scenario.build import Scenario
 from .navigation import NAV_SERIES
-from .referee import TRUTH, TW
+from .referee import TRUTH, truth_widths
 
 DW = sum(DIAGNOSTICS.values())  # the standard diagnostics' width; a controller's declared ones follow them
 # Running figures of the commanded torque at the control rate, in order (the envelope's are the referee's).
@@ -32,14 +38,17 @@ ROW_SERIES = ("t", "x0", "quat", "omega", "truth", "diag", "u")  # the arrays wr
 # What a controller reports of the referee's own quantities is logged beside them under these names.
 REPORTED = {name: f"reported_{name}" for name in TRUTH}
 # Series every run has, which a controller's declared diagnostics may not be named.
-RESERVED = {"t", "q", "omega", "u", "q_leader", "theta", "theta_names", "formation", *TRUTH, *REPORTED.values(),
-            *HARDWARE_SERIES, *NAV_SERIES}
+RESERVED = {"t", "q", "omega", "q_dot", "u", "q_leader", "theta", "theta_names", "coordinate_names", "formation",
+            *TRUTH, *REPORTED.values(), *HARDWARE_SERIES, *NAV_SERIES}
 
 
-def diagnostic_layout(declared: Mapping[str, int], who: str = "controller") -> dict[str, int]:
+def diagnostic_layout(declared: Mapping[str, int | str], who: str = "controller", p: int = 3,
+                      q: int | None = None) -> dict[str, int]:
     """The diagnostics a controller's log row holds, with their widths per agent: the standard ones
-    (DIAGNOSTICS), then those the controller declares (its class attribute ``diagnostics``)."""
-    out = dict(DIAGNOSTICS)
+    (DIAGNOSTICS, P and Q wide: ``standard_diagnostics``), then those the controller declares (its class attribute
+    ``diagnostics``: a width, or "P" for the width of x, "Q" for the number of parameters)."""
+    out = dict(DIAGNOSTICS) if q is None else standard_diagnostics(p, q)
+    widths = {"P": p, "Q": DIAGNOSTICS["theta_hat"] if q is None else q}
     if not isinstance(declared, Mapping):
         raise ControllerError(f"{who}: diagnostics must be a mapping of name -> width per agent, e.g. "
                               f"{{'my_signal': 3}}, not {type(declared).__name__}")
@@ -49,15 +58,27 @@ def diagnostic_layout(declared: Mapping[str, int], who: str = "controller") -> d
         if name in out or name in RESERVED:
             raise ControllerError(f"{who}: diagnostic '{name}' is a name the log already has (standard "
                                   f"diagnostics {list(DIAGNOSTICS)}, series {sorted(RESERVED)}); rename it")
+        width = widths.get(width, width) if isinstance(width, str) else width
         if isinstance(width, bool) or not isinstance(width, int | np.integer) or not 1 <= width <= 1024:
             raise ControllerError(f"{who}: diagnostic '{name}' has width {width!r}; give a whole number of "
-                                  "values per agent from 1 to 1024")
+                                  "values per agent from 1 to 1024, or 'P' (the width of x) or 'Q' (the parameters)")
         out[name] = int(width)
     return out
 
 
-_XI = list(DIAGNOSTICS).index("xi")
-REPORTED_XI = slice(sum(list(DIAGNOSTICS.values())[:_XI]), sum(list(DIAGNOSTICS.values())[:_XI + 1]))  # in a diag row
+def scenario_layout(scn: Scenario, cls: type, who: str = "controller") -> dict[str, int]:
+    """The diagnostics row of a scenario's runs with a controller of class ``cls`` (``diagnostic_layout`` in the
+    agents' widths: P and Q)."""
+    return diagnostic_layout(cls.diagnostics, who, scn.p, len(scn.theta))
+
+
+def reported_xi(layout: Mapping[str, int]) -> slice:
+    """The columns of a diagnostics row (``layout``) that hold the reported xi."""
+    start = sum(w for name, w in list(layout.items())[:list(layout).index("xi")])
+    return slice(start, start + layout["xi"])
+
+
+REPORTED_XI = reported_xi(DIAGNOSTICS)  # in a spacecraft's diag row
 
 
 def series_name(diagnostic: str) -> str:
@@ -67,7 +88,11 @@ def series_name(diagnostic: str) -> str:
 
 @numba.njit(**JIT)
 def accumulate_into(acc: Array, u_B: Array, u_prev: Array, dt: float, first: bool) -> None:
-    """Update the running figures (EFFORT order) with this period's commanded torque."""
+    """Update the running figures (EFFORT order) with this period's commanded torque (N, P); a spacecraft's width
+    P = 3 is written out (the sums in the order the figures were always formed)."""
+    if u_B.shape[1] != 3:
+        _accumulate_wide(acc, u_B, u_prev, dt, first)
+        return
     big, top, effort, tv = 0.0, acc[A_MAX_NORM], acc[A_EFFORT], acc[A_TV]
     for i in range(u_B.shape[0]):
         u0, u1, u2 = u_B[i, 0], u_B[i, 1], u_B[i, 2]
@@ -83,11 +108,30 @@ def accumulate_into(acc: Array, u_B: Array, u_prev: Array, dt: float, first: boo
 
 
 @numba.njit(**JIT)
+def _accumulate_wide(acc: Array, u: Array, u_prev: Array, dt: float, first: bool) -> None:
+    """``accumulate_into`` for commands of any width P (a chain's joint torques)."""
+    big, top, effort, tv = 0.0, acc[A_MAX_NORM], acc[A_EFFORT], acc[A_TV]
+    for i in range(u.shape[0]):
+        norm2, step2 = 0.0, 0.0
+        for c in range(u.shape[1]):
+            big = max(big, abs(u[i, c]))
+            norm2 += u[i, c] * u[i, c]
+            d = u[i, c] - u_prev[i, c]
+            step2 += d * d
+            u_prev[i, c] = u[i, c]
+        top = max(top, math.sqrt(norm2))
+        effort += norm2 * dt
+        if not first:
+            tv += math.sqrt(step2)
+    acc[A_MAX_U], acc[A_MAX_NORM], acc[A_EFFORT], acc[A_TV] = max(acc[A_MAX_U], big), top, effort, tv
+
+
+@numba.njit(**JIT)
 def write_row_into(row: int, t: float, x0: Array, quat: Array, omega: Array, truth: Array, diag: Array, u_B: Array,
                    log_t: Array, log_x0: Array, log_quat: Array, log_omega: Array, log_truth: Array, log_diag: Array,
                    log_u: Array) -> None:
-    """Log row ``row``: time, the leader, the true plant attitude and rates, the referee's e, rho, xi, the
-    controller's diagnostics, u_B."""
+    """Log row ``row``: time, the leader, the true plant attitude and rates (a chain's: its joint positions and
+    velocities), the referee's e, rho, xi, the controller's diagnostics, the command."""
     log_t[row] = t
     log_x0[row] = x0
     log_quat[row] = quat
@@ -116,45 +160,51 @@ def write_hardware_row_into(row: int, wheel_speed: Array, wheel_torque: Array, d
 @dataclass
 class Log:
     """A buffer of series rows at the log rate, written from row 0 after every drain; ``start`` counts the
-    rows drained before, ``ref`` is the last drained MRP row (the next block's branch reference)."""
+    rows drained before, ``ref`` is the last drained MRP row (the next block's branch reference). A chain's rows
+    (``chain``) hold its joint positions where a spacecraft's hold its quaternion, its joint velocities where a
+    spacecraft's hold its body rate."""
 
     t: Array
-    x0: Array
-    quat: Array
-    omega: Array
-    truth: Array  # (rows, N, TW): the referee's e, rho, xi
+    x0: Array  # (rows, P)
+    quat: Array  # (rows, N, 4) wxyz; a chain's joint positions (rows, N, P)
+    omega: Array  # (rows, N, 3); a chain's joint velocities (rows, N, P)
+    truth: Array  # (rows, N, 3 P): the referee's e, rho, xi
     diag: Array  # (rows, N, width of ``diagnostics``): what the controller reported
-    u: Array
+    u: Array  # (rows, N, P): the command
     wheel_speed: Array  # (rows, N, W): zero-width without wheels
     wheel_torque: Array  # (rows, N, W)
     panel_deflection: Array  # (rows, N, P): zero-width without panels
     angular_momentum: Array  # (rows, N, 3): zero-width without the plant's momentum sensors
     diagnostics: Mapping[str, int] = field(default_factory=lambda: dict(DIAGNOSTICS))  # name -> width, diag order
     navigation: Array = field(default_factory=lambda: np.zeros((0, 0, 0)))  # (rows, N, NW): NAV_SERIES, or zero-width
+    chain: bool = False  # the rows are a chain's (joint positions and velocities)
     rows: int = 0
     start: int = 0
     ref: Array | None = None
 
     @classmethod
     def allocate(cls, rows: int, n: int, wheels: int = 0, panels: int = 0,
-                 diagnostics: Mapping[str, int] = DIAGNOSTICS, momentum: int = 0, navigation: bool = False) -> Log:
+                 diagnostics: Mapping[str, int] = DIAGNOSTICS, momentum: int = 0, navigation: bool = False,
+                 p: int = 3, chain: bool = False) -> Log:
         """Room for ``rows`` samples of ``n`` agents (with ``wheels`` and ``panels`` each, the controller's
         ``diagnostics`` layout, ``momentum`` = 3 components of angular momentum, or 0, and, with
-        ``navigation``, the estimator's series), NaN until written."""
+        ``navigation``, the estimator's series; of width ``p``, a ``chain``'s or a spacecraft's), NaN until
+        written."""
         full = lambda *shape: np.full(shape, np.nan)  # noqa: E731
         dw = sum(diagnostics.values())
-        return cls(full(rows), full(rows, 3), full(rows, n, 4), full(rows, n, 3), full(rows, n, TW), full(rows, n, dw),
-                   full(rows, n, 3), full(rows, n, wheels), full(rows, n, wheels), full(rows, n, panels),
-                   full(rows, n, momentum), dict(diagnostics),
-                   full(rows, n, sum(NAV_SERIES.values()) if navigation else 0))
+        return cls(full(rows), full(rows, p), full(rows, n, p if chain else 4), full(rows, n, p),
+                   full(rows, n, 3 * p), full(rows, n, dw), full(rows, n, p), full(rows, n, wheels),
+                   full(rows, n, wheels), full(rows, n, panels), full(rows, n, momentum), dict(diagnostics),
+                   full(rows, n, sum(NAV_SERIES.values()) if navigation else 0), chain)
 
     @staticmethod
     def row_bytes(n: int, wheels: int = 0, panels: int = 0, dw: int = DW, momentum: int = 0,
-                  navigation: bool = False) -> int:
+                  navigation: bool = False, p: int = 3, chain: bool = False) -> int:
         """Bytes of one row of ``n`` agents (with ``wheels`` and ``panels`` each, ``dw`` diagnostics,
-        ``momentum`` components and, with ``navigation``, the estimator's series)."""
+        ``momentum`` components and, with ``navigation``, the estimator's series; of width ``p``)."""
         nav = sum(NAV_SERIES.values()) if navigation else 0
-        return 8 * (1 + 3 + n * (4 + 3 + TW + dw + 3 + 2 * wheels + panels + momentum + nav))
+        state = 2 * p if chain else 4 + 3
+        return 8 * (1 + p + n * (state + 3 * p + dw + p + 2 * wheels + panels + momentum + nav))
 
     def arrays(self) -> tuple[Array, ...]:
         """The arrays write_row_into fills, in its order."""
@@ -172,10 +222,12 @@ class Log:
     def trimmed(self, x_init: Array) -> dict[str, Array]:
         """The filled rows by series name, with the true attitude as a continuous MRP series."""
         r = self.rows
-        q = mrp_series(self.quat[:r], x_init)
-        out = {"omega": self.omega[:r], "u": self.u[:r]}
+        if self.chain:
+            q, out = self.quat[:r], {"q_dot": self.omega[:r], "u": self.u[:r]}
+        else:
+            q, out = mrp_series(self.quat[:r], x_init), {"omega": self.omega[:r], "u": self.u[:r]}
         c = 0
-        for name, width in TRUTH.items():
+        for name, width in truth_widths(self.x0.shape[1]).items():
             out[name] = self.truth[:r, :, c:c + width]
             c += width
         c = 0

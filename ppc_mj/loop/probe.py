@@ -38,6 +38,8 @@ from ..controllers.base import (
     Inbox,
     LeaderView,
     Measurement,
+    command_field,
+    command_hint,
     read_only,
 )
 from ..errors import ControllerError, PPCError
@@ -72,7 +74,7 @@ class Period:
     meas: Measurement
     broadcasts: list[dict[str, Array]]  # per exchange round: name -> (N, k)
     command: Command
-    u_B: Array  # (N, 3) floats
+    u_B: Array  # (N, P) floats: the command (a spacecraft's body torques, a chain's joint torques)
 
 
 def user_line(exc: BaseException, cls: type) -> str:
@@ -125,26 +127,33 @@ def undeclared_message(name: str, undeclared: list[str]) -> str:
             f"diagnostics = {{{undeclared[0]!r}: values per agent}}")
 
 
-def command_torque(cmd: Any, n: int, name: str) -> Array:
-    """The command's body torque as (N, 3) floats; anything else is a ControllerError naming ``name``
-    (the controller.type)."""
+def command_torque(cmd: Any, n: int, name: str, kind: str = "spacecraft", p: int = 3) -> Array:
+    """The command as (N, P) floats: a spacecraft's body torque ``u_B`` (N, 3), a chain's joint torques ``tau``
+    (``command_field``); anything else is a ControllerError naming ``name`` (the controller.type)."""
     if not isinstance(cmd, Command):
         raise ControllerError(f"controller.type '{name}': command() returned {type(cmd).__name__}, not a "
                               "ppc_mj.Command")
-    u_B = np.asarray(cmd.u_B, dtype=float)
-    if u_B.shape != (n, 3):
-        raise ControllerError(f"controller.type '{name}': Command.u_B has shape {list(u_B.shape)}, expected "
-                              f"[{n}, 3] (one body torque per agent)")
-    return np.ascontiguousarray(u_B)
+    key = command_field(kind)
+    value = getattr(cmd, key)
+    if value is None:
+        raise ControllerError(f"controller.type '{name}': command() returned a Command without {key}; "
+                              f"{command_hint(kind, p)}")
+    u = np.asarray(value, dtype=float)
+    if u.shape != (n, p):
+        what = "one body torque per agent" if key == "u_B" else f"one torque per joint, {p} per agent"
+        raise ControllerError(f"controller.type '{name}': Command.{key} has shape {list(u.shape)}, expected "
+                              f"[{n}, {p}] ({what})")
+    return np.ascontiguousarray(u)
 
 
 def leader_view(sees: Array, row: Array, handed: Array | None = None) -> LeaderView:
-    """The leader's x0, x0_dot, x0_ddot (``row``, nine numbers) in the rows of agents that see it (``sees``,
+    """The leader's x0, x0_dot, x0_ddot (``row``, 3 P numbers) in the rows of agents that see it (``sees``,
     (N,) bool, the loop's own), NaN in the others, as the controller's own read-only arrays; its ``sees`` is
     ``handed``, a read-only copy made once for the run (default: a new one), which the loop never reads."""
-    mask = sees[:, None]
-    return LeaderView(read_only(np.where(mask, row[0:3], np.nan)), read_only(np.where(mask, row[3:6], np.nan)),
-                      read_only(np.where(mask, row[6:9], np.nan)), read_only(sees) if handed is None else handed)
+    mask, p = sees[:, None], len(row) // 3
+    return LeaderView(read_only(np.where(mask, row[0:p], np.nan)), read_only(np.where(mask, row[p:2 * p], np.nan)),
+                      read_only(np.where(mask, row[2 * p:3 * p], np.nan)),
+                      read_only(sees) if handed is None else handed)
 
 
 def no_leader_note(sees: Array, agents: Array, access: str) -> str:
@@ -182,7 +191,12 @@ def period_of(controller: Controller, cls: type[Declared], graph: Graph, rounds:
         broadcasts.append(network.rows(r, sent))
         inbox = network.exchange(r, broadcasts[-1], None, inbox)
     cmd = guarded("command", cls, controller.command, t, meas, inbox, leader)
-    return Period(meas, broadcasts, cmd, command_torque(cmd, graph.n, name))
+    return Period(meas, broadcasts, cmd, command_torque(cmd, graph.n, name, _kind(controller), meas.x.shape[1]))
+
+
+def _kind(controller: Controller) -> str:
+    """The kind of agent a controller was built for (its setup's; a spacecraft where it keeps none)."""
+    return getattr(getattr(controller, "setup", None), "kind", "spacecraft")
 
 
 # --- locality ---------------------------------------------------------------------------------------

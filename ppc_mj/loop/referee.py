@@ -60,7 +60,14 @@ REFEREE = Layout("Ref", ("n", "ne", "sense", "p"), {
 })
 Ref = REFEREE.index
 E_RHO_INF, E_DECAY = range(2)  # the envelope's scalars
-TRUTH = {"e": 3, "rho": 3, "xi": 3}  # the referee's series per spacecraft, in the order of its log row (3 P each)
+
+
+def truth_widths(p: int = 3) -> dict[str, int]:
+    """The referee's series per agent, in the order of its log row: e, rho, xi, P each."""
+    return {"e": p, "rho": p, "xi": p}
+
+
+TRUTH = truth_widths(3)  # a spacecraft's
 TW = sum(TRUTH.values())
 
 

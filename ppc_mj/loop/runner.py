@@ -1,4 +1,5 @@
-"""The closed loop: MuJoCo steps the spacecraft while the controller runs in its control callback.
+"""The closed loop: MuJoCo steps the agents (spacecraft, or kinematic chains) while the controller runs in its
+control callback.
 
 Per control period the blocks run in order: sensors -> (broadcast -> network) per exchange round ->
 controller -> actuators -> effort figures (and the log row at log instants). A controller that offers
@@ -9,6 +10,11 @@ and about CHUNK_WALL of wall time takes; after a chunk the log buffer is drained
 sinks when it cannot take another row (or, when a file or viewer follows the run, FLUSH_PERIOD of wall
 time has passed), so memory does not grow with the duration. The drains count in the loop's wall time. A run
 that goes wrong ends with a status, never an exception.
+
+The plant is the kind's (``physics.plant`` for spacecraft, ``physics.chains`` for chains); the blocks are the
+same, in P: a chain's sensors are its joint encoders and rate sensors (``sensors.JointSensors``), the referee
+judges its true joint state (``referee.judge_state``), its actuators are its joint motors. Chains run on the
+Python path (the compiled period is a spacecraft's).
 """
 
 from __future__ import annotations
@@ -39,6 +45,7 @@ from ..errors import ControllerError, Diverged, EnvelopeBreach, interrupt_messag
 from ..maths.attitude import Array
 from ..maths.envelope import Envelope
 from ..maths.model import THETA_NAMES, inertia_from_theta
+from ..physics.chains import ChainPlant
 from ..physics.hardware import MU_EARTH, R_EARTH
 from ..physics.plant import Plant, captured_warnings, control_callback
 from ..scenario.build import Scenario, initial_envelope
@@ -58,12 +65,12 @@ from .layout import (
 )
 from .log import (
     EFFORT,
-    REPORTED_XI,
     Log,
     MemoryStore,
     SeriesStore,
     accumulate_into,
-    diagnostic_layout,
+    reported_xi,
+    scenario_layout,
     write_hardware_row_into,
     write_row_into,
 )
@@ -80,8 +87,8 @@ from .probe import (
     undeclared_message,
 )
 from .progress import Progress
-from .referee import TW, Referee, compare_reported, judge, truth_row_into
-from .sensors import Sensors
+from .referee import Referee, compare_reported, judge, judge_state, truth_row_into
+from .sensors import JointSensors, Sensors
 
 BUFFER_ROWS = 1024  # log rows held in memory between two drains (10 s of series at 100 Hz)
 ROWS_PER_CHUNK = 1  # the fewest log rows a chunk holds (whole log periods: each starts at a log instant)
@@ -118,8 +125,11 @@ class RunResult:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
-def hardware_blocks(plant: Plant, scn: Scenario) -> HardwareBlocks:
-    """The wheel and gravity-gradient blocks of a scenario's plant (the same for both loop paths)."""
+def hardware_blocks(plant: Plant | ChainPlant, scn: Scenario) -> HardwareBlocks:
+    """The wheel and gravity-gradient blocks of a scenario's plant (the same for both loop paths; a chain has
+    neither)."""
+    if scn.is_chain:
+        return HardwareBlocks.none(scn.n)
     return HardwareBlocks.of(plant, inertia_from_theta(scn.theta), scn.hardware.gravity_gradient)
 
 
@@ -136,24 +146,26 @@ class PythonPeriod:
         self.c, self.scn, self.imp, self.plant, self.log, self.name = controller, scn, imp, plant, log, name
         self.cls, self.probe = declared(controller), probe
         self.rounds = declared_rounds(self.cls, name)
-        n = scn.n
-        self.sensors = Sensors(scn.x_init)
+        n, p = scn.n, scn.p
+        self.chain = scn.is_chain
+        self.sensors = JointSensors(n) if self.chain else Sensors(scn.x_init)
         self.nav = None if tables is None else Navigator(tables, scn.x_init)
         self.network = Network(scn.graph, imp.delay_controls, name)
         self.referee = referee
         self.sees = np.array(sees, dtype=bool)
         self.sees_out = read_only(self.sees)  # what the controller is handed; the loop reads its own
         self.access = scn.controller.leader_access
-        self.acc, self.u_prev = np.zeros(len(EFFORT)), np.zeros((n, 3))
+        self.acc, self.u_prev = np.zeros(len(EFFORT)), np.zeros((n, p))
         self.diag = np.full((n, sum(log.diagnostics.values())), np.nan)
-        self.truth = np.zeros((n, TW))
+        self.xi_columns = reported_xi(log.diagnostics)
+        self.truth = np.zeros((n, 3 * p))
         self.count = 0
-        self.k0, self.lead, self.row = 0, np.zeros((0, 9)), np.zeros(9)
+        self.k0, self.lead, self.row = 0, np.zeros((0, 3 * p)), np.zeros(3 * p)
         self.ones = np.ones(n)
         self.hw = hardware_blocks(plant, scn)
 
     def load_chunk(self, k0: int, leader: Array) -> None:
-        """The chunk's leader table (C, 9): x0, x0_dot, x0_ddot at its control instants k0..k0+C-1."""
+        """The chunk's leader table (C, 3 P): x0, x0_dot, x0_ddot at its control instants k0..k0+C-1."""
         self.k0, self.lead = k0, leader
 
     def step(self, k: int, t: float, log_now: bool) -> None:
@@ -176,14 +188,18 @@ class PythonPeriod:
         if hw.gravity:
             disturb_into(plant.quat, hw.J, t, hw.altitude_km, MU_EARTH, R_EARTH, hw.bus_ids, hw.tau_B, hw.tau_W,
                          plant.data.xfrc_applied)
-        if self.nav is not None:
-            meas = self.nav.read(k, j, plant.quat, plant.omega)
-        elif active:
-            meas = self.sensors.read(plant.quat, plant.omega, imp.att_noise[j], imp.rate_noise[j])
+        if self.chain:
+            meas = self.sensors.read(plant.x, plant.x_dot, *((imp.att_noise[j], imp.rate_noise[j]) if active else ()))
+            judge_state(self.referee.R, plant.x, plant.x_dot, row, t)  # the truth, before the controller acts
         else:
-            meas = self.sensors.read(plant.quat, plant.omega)
-        # The referee sees the instant before the controller acts.
-        judge(self.referee.R, plant.quat, plant.omega, self.sensors.x, self.sensors.x_dot, row, t)
+            if self.nav is not None:
+                meas = self.nav.read(k, j, plant.quat, plant.omega)
+            elif active:
+                meas = self.sensors.read(plant.quat, plant.omega, imp.att_noise[j], imp.rate_noise[j])
+            else:
+                meas = self.sensors.read(plant.quat, plant.omega)
+            # The referee sees the instant before the controller acts.
+            judge(self.referee.R, plant.quat, plant.omega, self.sensors.x, self.sensors.x_dot, row, t)
         leader = leader_view(self.sees, row, self.sees_out)
         weight = imp.edge_weight[j] if active else None
         inbox = Inbox(read_only(self.network.ones if weight is None else weight))
@@ -194,12 +210,13 @@ class PythonPeriod:
         return meas, inbox, leader
 
     def actuate(self, k: int, t: float, u_B: Array, log_now: bool) -> None:
-        """The second half of a period: the body torques u_B (N, 3) through the actuator blocks, the effort
-        figures and (``log_now``) the log row; raises Diverged for a torque that is not finite."""
+        """The second half of a period: the command u_B (N, P: a spacecraft's body torques, a chain's joint
+        torques) through the actuator blocks, the effort figures and (``log_now``) the log row; raises Diverged
+        for a torque that is not finite."""
         imp, plant, hw = self.imp, self.plant, self.hw
         active, j = imp.active, k - self.k0
         self.u_B = u_B
-        compare_reported(self.referee.R, self.diag[:, REPORTED_XI])
+        compare_reported(self.referee.R, self.diag[:, self.xi_columns])
         alive = imp.alive[j] if active else self.ones
         if hw.wheels:
             ok = actuate_wheels_into(u_B, alive, active, plant.wheel_speed, hw.table, hw.limits, hw.body,
@@ -209,14 +226,17 @@ class PythonPeriod:
             ok = actuate_into(u_B, alive, active, plant.torque)
         if not ok:
             raise Diverged(nonfinite_message(u_B, t, self.name, self.sees, self.access,
-                                             self.network.nonfinite_senders()))
+                                             self.network.nonfinite_senders(),
+                                             self.scn.kind.coordinate_names if self.chain else None))
         accumulate_into(self.acc, u_B, self.u_prev, self.scn.control_period, self.count == 0)
         self.count += 1
         if log_now:
             if self.log.rows >= self.log.capacity:
                 raise IndexError(f"log buffer full at t = {t:.6f} s (it is drained before every chunk)")
             truth_row_into(self.referee.R, self.truth)
-            write_row_into(self.log.rows, t, self.row[0:3], plant.quat, plant.omega, self.truth, self.diag, u_B,
+            p = self.scn.p
+            position, rate = (plant.x, plant.x_dot) if self.chain else (plant.quat, plant.omega)
+            write_row_into(self.log.rows, t, self.row[0:p], position, rate, self.truth, self.diag, u_B,
                            *self.log.arrays())
             if self.log.has_hardware:
                 write_hardware_row_into(self.log.rows, plant.wheel_speed, plant.wheel_torque, plant.panel_deflection,
@@ -226,10 +246,11 @@ class PythonPeriod:
             self.log.rows += 1
 
     def _checked(self, cmd: Any, t: float) -> Array:
-        """The command's body torque as (N, 3) floats and its diagnostics into the log row; a controller that
-        returns anything else ends the run with a message naming the controller."""
+        """The command as (N, P) floats (a spacecraft's body torque, a chain's joint torques) and its diagnostics
+        into the log row; a controller that returns anything else ends the run with a message naming the
+        controller."""
         n, name, layout = self.scn.n, self.name, self.log.diagnostics
-        u_B = command_torque(cmd, n, name)
+        u_B = command_torque(cmd, n, name, self.scn.kind.name, self.scn.p)
         undeclared = sorted(set(cmd.diagnostics) - set(layout))
         if undeclared:
             raise ControllerError(undeclared_message(name, undeclared))
@@ -249,13 +270,14 @@ class PythonPeriod:
 
 
 def nonfinite_message(u_B: Array, t: float, name: str, sees: Array | None = None, access: str = "graph",
-                      senders: Sequence[tuple[int, str]] = ()) -> str:
-    """Which agent and axis of a commanded torque are not finite, and where that came from: the agents whose
-    broadcast this period was not finite (``senders``: agent, what), or, for agents without leader access
-    (``sees``), that their leader rows are NaN."""
+                      senders: Sequence[tuple[int, str]] = (), coordinates: Sequence[str] | None = None) -> str:
+    """Which agent and axis (a chain's joint, named by ``coordinates``) of a commanded torque are not finite, and
+    where that came from: the agents whose broadcast this period was not finite (``senders``: agent, what), or,
+    for agents without leader access (``sees``), that their leader rows are NaN."""
     bad = np.argwhere(~np.isfinite(u_B))
     i, c = (int(v) for v in bad[0]) if len(bad) else (0, 0)
-    text = (f"non-finite torque at t = {t:.6f} s: agent {i + 1} axis {'xyz'[c]} is {u_B[i, c]} "
+    where = coordinates[c] if coordinates else f"axis {'xyz'[c]}"
+    text = (f"non-finite torque at t = {t:.6f} s: agent {i + 1} {where} is {u_B[i, c]} "
             f"(controller.type '{name}')")
     if senders:
         who = ", ".join(str(a + 1) for a, _ in senders)
@@ -266,10 +288,17 @@ def nonfinite_message(u_B: Array, t: float, name: str, sees: Array | None = None
     return text
 
 
-def loop_parts(scn: Scenario, hardware: bool = True) -> tuple[Plant, Envelope, Array]:
+def loop_parts(scn: Scenario, hardware: bool = True) -> tuple[Plant | ChainPlant, Envelope, Array]:
     """The plant on the scenario's initial state (``hardware``: with its wheels, panels and torque limit,
-    else the rigid body), the initial envelope and who the scenario grants the leader: the testbed's own,
-    built before any user code runs."""
+    else the rigid body; a chain's with its motors' torque limit, else without), the initial envelope and who
+    the scenario grants the leader: the testbed's own, built before any user code runs."""
+    if scn.is_chain:
+        kind = scn.kind
+        theta = None if np.array_equal(scn.theta, kind.theta_true) else scn.theta  # the MJCF's own, as it is
+        plant = ChainPlant.build(kind, scn.n, timestep=scn.timestep, integrator=scn.integrator, spacing=kind.spacing,
+                                 theta=theta, torque_limit=scn.faults.torque_limit if hardware else None)
+        plant.set_state(scn.x_init, scn.x_dot_init)
+        return plant, initial_envelope(scn), leader_sees(scn)
     parts = dict(torque_limit=scn.faults.torque_limit, wheels=scn.hardware.wheels, panels=scn.hardware.panels,
                  momentum=scn.hardware.momentum_width > 0) if hardware else {}
     plant = Plant.build(scn.n, scn.theta, scn.mass, timestep=scn.timestep, integrator=scn.integrator, **parts)
@@ -284,18 +313,19 @@ def scenario_controller(scn: Scenario, envelope: Envelope) -> Controller:
 
 
 def first_period(scn: Scenario) -> Array:
-    """u_B (N, 3) of the scenario's controller's first control period, at t = 0 on the initial state,
+    """The command (N, P) of the scenario's controller's first control period, at t = 0 on the initial state,
     through the Python loop path with a fresh rigid plant (nothing stepped; the hardware does not change
     what the controller measures at t = 0). Raises what the run would end with (ControllerError naming
     the user's file and line, EnvelopeBreach, Diverged)."""
     plant, envelope, sees = loop_parts(scn, hardware=False)
-    imp = Impairments(scn.faults, scn.graph, scn.n, scn.control_period, scn.seed)
+    imp = Impairments(scn.faults, scn.graph, scn.n, scn.control_period, scn.seed, p=scn.p)
     imp.chunk(np.zeros(1))
     tables = sensor_tables(scn)
     if tables is not None:
         tables.chunk(np.zeros(1))
     cls = controller_class(scn.controller)
-    log = Log.allocate(1, scn.n, diagnostics=diagnostic_layout(cls.diagnostics), navigation=tables is not None)
+    log = Log.allocate(1, scn.n, diagnostics=scenario_layout(scn, cls), navigation=tables is not None, p=scn.p,
+                       chain=scn.is_chain)
     referee = Referee(scn.graph, envelope, scn.x_init, imp.measured or tables is not None)
     ctrl = scenario_controller(scn, envelope)  # user code runs from here on
     path = PythonPeriod(ctrl, scn, referee, sees, imp, plant, log, scn.controller.type, tables)
@@ -345,7 +375,7 @@ def run_name(scn: Scenario, controller: Controller | None) -> str:
 
 
 def leader_table(scn: Scenario, tk: Array) -> Array:
-    """The leader's x0, x0_dot, x0_ddot at the control instants ``tk`` as rows of nine."""
+    """The leader's x0, x0_dot, x0_ddot at the control instants ``tk`` as rows of 3 P."""
     return np.concatenate(scn.leader.evaluate(tk), axis=1)
 
 
@@ -370,18 +400,18 @@ one log period each), before a drain.
     rounds = check_rounds(cls, dataclasses.replace(scn.controller, type=name))  # refused before anything runs
     # The truth, the referee's yardstick, the faults and the records: the testbed's own, before any user code.
     plant, envelope, sees = loop_parts(scn)
-    layout = diagnostic_layout(cls.diagnostics, f"controller.type '{name}'")
+    layout = scenario_layout(scn, cls, f"controller.type '{name}'")
     spc, spl = scn.steps_per_control, scn.steps_per_log
     control_per_log = spl // spc
     steps = scn.steps
     tables = sensor_tables(scn, block=control_per_log)
     log = Log.allocate(min(log_rows(scn), buffer_rows), scn.n, plant.n_wheels, plant.n_panels, layout,
-                       plant.angular_momentum.shape[1], navigation=tables is not None)
+                       plant.angular_momentum.shape[1], navigation=tables is not None, p=scn.p, chain=scn.is_chain)
     follow = store is not None or bool(sinks)  # a file or a viewer follows the run: drain on wall time too
     store = MemoryStore() if store is None else store
     state = LoopState()
     dt_c = scn.control_period
-    imp = Impairments(scn.faults, scn.graph, scn.n, dt_c, scn.seed, block=control_per_log)
+    imp = Impairments(scn.faults, scn.graph, scn.n, dt_c, scn.seed, block=control_per_log, p=scn.p)
     referee = Referee(scn.graph, envelope, scn.x_init, sense=imp.measured or tables is not None)
     schedule = clock(dt_c, scn.timestep)
     if controller is None:
@@ -390,6 +420,9 @@ one log period each), before a drain.
         guarded("reset()", cls, controller.reset, name=name)
     decision = decision_period(scn, controller, name)
     compiled = hasattr(controller, "kernels")
+    if compiled and scn.is_chain:
+        raise ControllerError(f"controller.type '{name}': its compiled kernels are a spacecraft's control period; "
+                              "chain agents run on the Python path: give the controller without kernels")
     probe, locality = None, locality_record(cls, compiled)
     if locality is None:  # a vectorised user controller: probed during the run
         probe = LocalityProbe(scn.graph, cls, rounds, dt_c, probe_instants(-(-steps // spc), scn.seed), name, scn.seed)
@@ -500,8 +533,7 @@ one log period each), before a drain.
     figures.update(max_abs_xi=judged["max_abs_xi"], max_xi_disagreement=judged["max_xi_disagreement"])
     reference, reproducible = controller_reference(cls) if name != scn.controller.type else (name, True)
     # c_i of eq. (5): agent i's target attitude is x0 - c_i.
-    series = store.finish({"theta": scn.theta.copy(), "theta_names": np.array(THETA_NAMES),
-                           "formation": scn.graph.formation_offsets()})
+    series = store.finish(run_constants(scn))
     loop = {"figures": figures, "first_outside": judged["first_outside"], "steps": done, "wall_time_s": wall,
             "end_time": state.end_time, "controller": reference, "reproducible": reproducible,
             "backend": cls.backend, "leader_access": scn.controller.leader_access,
@@ -515,6 +547,16 @@ one log period each), before a drain.
                                       "direction": float(saturated[2]) * dt_c}
     # After a halt the rest of the chunk is stepped unpowered; warnings from it are kept, not shown.
     return RunResult(state.status, state.message, series, loop)
+
+
+def run_constants(scn: Scenario) -> dict[str, Array]:
+    """The series of a run without a row axis: the true parameters and their names, the formation offsets c_i of
+    eq. (5) (agent i's target is x0 - c_i) and, for a chain, the names of its coordinates (its joints)."""
+    out = {"theta": scn.theta.copy(), "theta_names": np.array(scn.kind.theta_names if scn.is_chain else THETA_NAMES),
+           "formation": scn.graph.formation_offsets()}
+    if scn.is_chain:
+        out["coordinate_names"] = np.array(scn.kind.joint_names)
+    return out
 
 
 def _native_halt(state: LoopState, controller: Any, path: CompiledPeriod, name: str, access: str, code: int,

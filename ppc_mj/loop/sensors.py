@@ -1,5 +1,7 @@
-"""The sensor block: each agent's attitude sensor and gyro, with their noise, delivering the MRP on the
-continuous branch and its rate. One compiled implementation for every controller and both loop paths."""
+"""The sensor block: each spacecraft's attitude sensor and gyro, with their noise, delivering the MRP on the
+continuous branch and its rate (one compiled implementation for every controller and both loop paths); and a
+chain's joint encoders and rate sensors (``JointSensors``), with the same noise fault: the encoder's error
+std is ``faults.sensor_noise.attitude`` per joint, the rate sensor's ``faults.sensor_noise.rate``."""
 
 from __future__ import annotations
 
@@ -46,3 +48,18 @@ class Sensors:
         sense_into(quat, omega, att_noise if noisy else self._none, rate_noise if noisy else self._none, noisy,
                    self.x, self.x_dot, self.omega_B)
         return Measurement(read_only(self.x), read_only(self.x_dot), read_only(self.omega_B))
+
+
+class JointSensors:
+    """A chain's joint encoders and rate sensors: each joint's position and velocity, with the sensor-noise
+    fault's white noise added (position noise [rad] from its ``attitude`` std, rate noise from its ``rate``)."""
+
+    def __init__(self, n: int) -> None:
+        self.omega_B = read_only(np.zeros((n, 0)))  # a chain has no gyro
+
+    def read(self, x: Array, x_dot: Array, position_noise: Array | None = None,
+             rate_noise: Array | None = None) -> Measurement:
+        """This period's measurement of every agent (read-only copies) from the true joint state (N, P)."""
+        if position_noise is None:
+            return Measurement(read_only(x), read_only(x_dot), self.omega_B)
+        return Measurement(read_only(x + position_noise), read_only(x_dot + rate_noise), self.omega_B)

@@ -26,8 +26,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..controllers import controller_class
+from ..controllers.base import DIAGNOSTICS
 from ..errors import ResourceError
-from ..loop.log import DW, Log, diagnostic_layout
+from ..loop.log import Log, scenario_layout
 from ..loop.runner import BUFFER_ROWS, log_rows
 from ..scenario.build import Scenario
 from .files import NPZ_MAX_BYTES
@@ -69,10 +70,11 @@ def estimate(scn: Scenario, backend: str, recording: bool = True, in_memory: boo
     the series its controller declares; ``in_memory``: the run keeps its whole series in memory (a sweep
     sample, a tuning sample) rather than streaming them to a file."""
     steps, rows, hw = scn.steps, log_rows(scn), scn.hardware
-    declared = sum(diagnostic_layout(controller_class(scn.controller).diagnostics).values()) - DW
+    layout = scenario_layout(scn, controller_class(scn.controller))
+    declared = sum(list(layout.values())[len(DIAGNOSTICS):])  # the controller's own series
     row_bytes = Log.row_bytes(scn.n, 0 if hw.wheels is None else len(hw.wheels.axes),
-                              0 if hw.panels is None else hw.panels.count, DW + declared, hw.momentum_width,
-                              scn.navigation is not None)
+                              0 if hw.panels is None else hw.panels.count, sum(layout.values()), hw.momentum_width,
+                              scn.navigation is not None, scn.p, scn.is_chain)
     per_step = AGENT_STEP_S.get(scn.integrator, max(AGENT_STEP_S.values())) * scn.n
     wall = steps * per_step * (1.0 if backend == "fast" else OTHER_BACKEND_FACTOR) + COMPILE_S
     series = rows * row_bytes

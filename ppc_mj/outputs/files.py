@@ -32,10 +32,9 @@ from ..controllers.base import DIAGNOSTICS
 from ..errors import PPCError, ResourceError
 from ..loop.log import series_name
 from ..loop.navigation import NAV_SERIES
-from ..loop.referee import TRUTH
-from ..loop.runner import BUFFER_ROWS, RunResult
+from ..loop.referee import truth_widths
+from ..loop.runner import BUFFER_ROWS, RunResult, run_constants
 from ..maths.attitude import Array
-from ..maths.model import THETA_NAMES
 from ..scenario.build import Scenario
 
 
@@ -83,17 +82,19 @@ def strict(o: Any) -> Any:
 
 SERIES_FILE = "timeseries.h5"
 NPZ_FILE = "timeseries.npz"
-CONSTANTS = ("theta", "theta_names", "formation")  # series without a row axis (formation: c_i of eq. 5)
+# Series without a row axis (formation: c_i of eq. 5; coordinate_names: a chain's joints, ``run_constants``).
+CONSTANTS = ("theta", "theta_names", "formation", "coordinate_names")
 NPZ_MAX_BYTES = 64 * 2**20  # series up to this size are also written as timeseries.npz (60 s at 100 Hz: 8 MB)
 
 
 def _row_shapes(scn: Scenario, diagnostics: Mapping[str, int]) -> dict[str, tuple[int, ...]]:
     """Each per-row series and the shape of one row, in the order of the run's series (the referee's e, rho,
     xi, then the controller's ``diagnostics`` layout; the hardware's and the navigation's last, when the scenario
-    has them)."""
-    n, hw = scn.n, scn.hardware
-    shapes = {"omega": (n, 3), "u": (n, 3), **{k: (n, w) for k, w in TRUTH.items()},
-              **{series_name(k): (n, w) for k, w in diagnostics.items()}, "q": (n, 3), "t": (), "q_leader": (3,)}
+    has them). A chain's rows are P wide, its joint velocities ``q_dot`` where a spacecraft has ``omega``."""
+    n, hw, p = scn.n, scn.hardware, scn.p
+    shapes = {"q_dot" if scn.is_chain else "omega": (n, p), "u": (n, p),
+              **{k: (n, w) for k, w in truth_widths(p).items()},
+              **{series_name(k): (n, w) for k, w in diagnostics.items()}, "q": (n, p), "t": (), "q_leader": (p,)}
     if hw.wheels is not None:
         shapes.update(wheel_speed=(n, len(hw.wheels.axes)), wheel_torque=(n, len(hw.wheels.axes)))
     if hw.panels is not None:
@@ -114,7 +115,8 @@ def _checksum(data: Array) -> dict[str, Any]:
 class SeriesFile:
     """A run's series streamed to an HDF5 file: every block appended to resizable datasets and flushed
     (SWMR), so the file holds every row up to the last block whatever stops the process. The run's
-    constants (theta, theta_names, formation) are written when the file is opened: SWMR adds no dataset later."""
+    constants (theta, theta_names, formation; a chain's coordinate_names) are written when the file is opened: SWMR
+    adds no dataset later."""
 
     def __init__(self, path: Path, scn: Scenario, chunk_rows: int = BUFFER_ROWS,
                  diagnostics: Mapping[str, int] = DIAGNOSTICS) -> None:
@@ -134,9 +136,8 @@ class SeriesFile:
             for name, shape in self.shapes.items():
                 self.file.create_dataset(name, shape=(0, *shape), maxshape=(None, *shape),
                                          chunks=(chunk_rows, *shape), dtype="f8", fillvalue=np.nan, fletcher32=True)
-            self._constant("theta", data=np.asarray(scn.theta, dtype=float))
-            self._constant("theta_names", data=np.array(THETA_NAMES, dtype="S"))
-            self._constant("formation", data=scn.graph.formation_offsets())
+            for name, data in run_constants(scn).items():
+                self._constant(name, data=data.astype("S") if data.dtype.kind == "U" else data)
             self.file.swmr_mode = True
             self.file.flush()
             os.replace(part, path)

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..agents import kappa as sampled_kappa
 from ..maths.attitude import Array, mrp_to_quat
 from ..maths.feasibility import Feasibility, assess, kappa
 from ..maths.formation import target_attitude
@@ -22,11 +23,18 @@ from ..maths.navigation import (
 from .build import Scenario, initial_envelope
 from .sensors import navigation_params, sample_taken
 
+KAPPA_SAMPLES = 64  # configurations, uniform in (-pi, pi) per joint, over which a chain's kappa is the largest
+
 
 def feasibility(scn: Scenario) -> Feasibility:
-    """Predict from the scenario alone whether its control rate keeps the sampled loop stable."""
+    """Predict from the scenario alone whether its control rate keeps the sampled loop stable (a chain's kappa
+    sampled over KAPPA_SAMPLES configurations drawn with a fixed seed, so that the verdict is the scenario's)."""
     kp = float(scn.controller.gains.get("kp", 1.0))
-    kap = kappa(scn.theta, scn.controller.theta_hat0)
+    if scn.is_chain:
+        configurations = np.random.default_rng(0).uniform(-np.pi, np.pi, size=(KAPPA_SAMPLES, scn.p))
+        kap = sampled_kappa(scn.kind.model(scn.theta), scn.theta, scn.controller.theta_hat0, configurations)
+    else:
+        kap = kappa(scn.theta, scn.controller.theta_hat0)
     return assess(scn.graph, initial_envelope(scn), kp, kap, scn.control_period, scn.duration)
 
 

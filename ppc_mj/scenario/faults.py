@@ -99,10 +99,12 @@ def _link(v: Any) -> tuple[int, int]:
 
 
 class Noise(Section):
-    """White noise on each agent's attitude (rotation-vector std [rad]) and gyro (std [rad/s])."""
+    """White noise on each agent's attitude (rotation-vector std [rad]) and gyro (std [rad/s]); for a chain, on each
+    joint encoder (std [rad]) and joint rate (std [rad/s])."""
 
-    attitude: Number(min=0.0) = Field(0.0, description="Std of the attitude error, a rotation vector [rad]")
-    rate: Number(min=0.0) = Field(0.0, description="Std of the gyro's error [rad/s]")
+    attitude: Number(min=0.0) = Field(0.0, description="Std of the attitude error, a rotation vector [rad] (a "
+                                                        "chain's: of each joint encoder)")
+    rate: Number(min=0.0) = Field(0.0, description="Std of the gyro's error [rad/s] (a chain's: of each joint rate)")
 
 
 class Window(Section):
@@ -135,7 +137,8 @@ def Items(model: type[Section]) -> Any:
 @FAULTS.register("torque_limit")
 @dataclass(frozen=True)
 class TorqueLimit(Fault):
-    """Actuator saturation |u_B,k| <= limit per body axis [N m], applied by the plant's actuators."""
+    """Actuator saturation |u_B,k| <= limit per body axis [N m] (a chain's: |tau_k| per joint motor), applied by the
+    plant's actuators."""
 
     key: ClassVar[str] = "torque_limit"
     section: ClassVar[Any] = Number(positive=True) | None
@@ -177,7 +180,7 @@ class SensorNoise(Fault):
         # noise of a run does not depend on how many log periods its chunks hold.
         step = imp.block or len(t)
         for a in range(0, len(t), step):
-            size = (min(step, len(t) - a), imp.n, 3)
+            size = (min(step, len(t) - a), imp.n, imp.p)
             if self.attitude:
                 imp.att_noise[a:a + size[0]] = imp.rng.normal(scale=self.attitude, size=size)
             if self.rate:
@@ -325,14 +328,14 @@ class Faults:
 
 
 class Impairments:
-    """Per-control-instant tables of a chunk, filled by the faults: attitude and rate noise (C, N, 3),
-    edge weights (C, E), live actuators (C, N); and the run's link delay in control periods."""
+    """Per-control-instant tables of a chunk, filled by the faults: attitude and rate noise (C, N, P) (a chain's:
+    its joints'), edge weights (C, E), live actuators (C, N); and the run's link delay in control periods."""
 
     def __init__(self, faults: Faults, graph: Graph, n: int, control_period: float, seed: int,
-                 block: int | None = None) -> None:
+                 block: int | None = None, p: int = 3) -> None:
         """``block``: control instants per draw of the random faults (a run's log period), so that the draws
-        do not depend on the chunks' lengths; None: one draw per chunk."""
-        self.faults, self.graph, self.n, self.dt, self.block = faults, graph, n, control_period, block
+        do not depend on the chunks' lengths; None: one draw per chunk. ``p``: the width of x."""
+        self.faults, self.graph, self.n, self.dt, self.block, self.p = faults, graph, n, control_period, block, p
         # A stream of its own, so switching noise on does not change the initial conditions.
         self.rng = np.random.default_rng([seed, 0x5E45])
         self.edges = FaultContext(n, graph, control_period).edge_index()
@@ -346,8 +349,8 @@ class Impairments:
         self._tables(0)
 
     def _tables(self, count: int) -> None:
-        self.att_noise = np.zeros((count, self.n, 3))
-        self.rate_noise = np.zeros((count, self.n, 3))
+        self.att_noise = np.zeros((count, self.n, self.p))
+        self.rate_noise = np.zeros((count, self.n, self.p))
         self.edge_weight = np.ones((count, len(self.graph.src)))
         self.alive = np.ones((count, self.n))
 

@@ -249,11 +249,14 @@ def OneOrEach(names: Sequence[str] | None = None, **meta: Any) -> Any:
                                                                           list_schema]})]
 
 
-def Rows(columns: int) -> Any:
-    """A list of rows of ``columns`` numbers, one row per spacecraft: only the structure is read here; the
-    number of rows (the spacecraft count) and the entries are checked where the scenario is built."""
-    row = {"type": "array", "items": {"type": "number"}, "minItems": columns, "maxItems": columns}
-    return Annotated[Any, *checked(lambda v: v, {"type": "array", "items": row, "minItems": 1})]
+def Rows(columns: int | None, one: bool = False) -> Any:
+    """A list of rows of ``columns`` numbers (None: of the agents' width, checked later), one row per agent (with
+    ``one``, also a single row for every agent): only the structure is read here; the number of rows (the agent
+    count), their width and the entries are checked where the scenario is built."""
+    row: dict[str, Any] = {"type": "array", "items": {"type": "number"}, "minItems": columns or 1,
+                           **({"maxItems": columns} if columns else {})}
+    rows = {"type": "array", "items": row, "minItems": 1}
+    return Annotated[Any, *checked(lambda v: v, {"anyOf": [row, rows]} if one else rows)]
 
 
 def tagged(members: Mapping[str, type], key: str = "type") -> Any:

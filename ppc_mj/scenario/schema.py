@@ -8,7 +8,7 @@ scenario is built (``scenario.build``)."""
 import re
 from typing import Annotated, Any, ClassVar, Literal
 
-from pydantic import Field, model_validator
+from pydantic import ConfigDict, Field, model_validator
 
 from ..errors import ScenarioError
 from ..maths.envelope import DEFAULT_RHO0_FACTOR, DEFAULT_RHO0_FLOOR
@@ -36,6 +36,7 @@ from .fields import (
 from .sensors import ESTIMATORS, SCALE_FACTOR_MODES, GyroSpec, StarTrackerSpec
 
 INTEGRATOR_NAMES = tuple(INTEGRATORS)
+AGENT_KIND_NAMES = ("spacecraft", "chain")  # agents.kind; default first
 LEADER_ACCESS = ("graph", "all")  # what the scenario grants a controller of the leader; default first
 MAX_ROUNDS = 64  # exchange rounds per control period (a strongly connected graph of N agents floods in N - 1)
 INERTIA_KEYS = ("xx", "yy", "zz", "xy", "xz", "yz")  # THETA_NAMES order
@@ -48,7 +49,10 @@ DEFAULT_LOG_PERIOD = 0.01  # [s]: without log_rate, the shortest whole number of
 MAX_SEED = 2**63 - 1
 MASS = {"min": 1e-3, "max": 1e6}  # [kg] (MuJoCo refuses bodies lighter than its mjMINVAL)
 MAX_INERTIA = 1e6  # [kg m^2], each entry
-MAX_RATE = 1e3  # [rad/s], initial body rates
+MAX_RATE = 1e3  # [rad/s], initial body rates (and a chain's joint rates)
+MAX_SPREAD = 10.0  # [rad] (or [m]) of a chain's random initial joint positions about their targets
+MAX_PARAMETER = 1e6  # of a chain's true parameter (kg, kg m, kg m^2, N m s)
+CHAIN_SPACING = {"min": 0.0, "max": 1e3}  # [m] between neighbouring chains' bases
 MAX_RELATIVE_ERROR = 1.0  # the initial estimates stay within (0, 2 theta) on the diagonal
 ENVELOPE = {"min": 1e-9, "max": 1e3}  # rho_inf, rho0 and the rho0 rule's factor and floor
 MAX_DECAY = 1e3  # [1/s]
@@ -167,6 +171,74 @@ class Spacecraft(Section):
     sensors: Sensors | None = Field(None, description="A star tracker and a gyro (needs navigation.estimator)")
 
 
+class ChainRandomState(Section):
+    """Joint positions drawn uniformly within ``spread`` of each agent's place in the formation, x0(0) - c_i
+    (through the seed)."""
+
+    spread: Number(min=0.0, max=MAX_SPREAD) = Field(0.3, description=(
+        "The largest |x_ij(0) - (x0_j(0) - c_ij)| per joint [rad] (a slide joint's [m])"))
+
+
+class ChainInitialState(Section):
+    """A chain's initial joint positions, random about the formation's places or explicit (one row of P per agent),
+    and its joint velocities (default: at rest)."""
+
+    random: ChainRandomState | None = Field(None, description="Random positions (the default)")
+    x: Rows(None) | None = Field(None, description="One row of joint positions per agent [rad] ([m] for a slide joint)")
+    x_dot: Rows(None) | None = Field(None, description="One row of joint velocities per agent (default: zeros)")
+
+    @model_validator(mode="after")
+    def _either(self) -> "ChainInitialState":
+        return _one_of(self, ("x", "random"), "'x' (one row of joint positions per agent)")
+
+
+def _parameters(v: Any) -> dict[str, float]:
+    v = {} if v is None else v
+    if not isinstance(v, dict):
+        fail("", f"expected a mapping of parameter name -> value, e.g. {{fore.m: 0.9}}, got {kind_of(v)}")
+    for k, value in v.items():
+        number(value, str(k), min_=-MAX_PARAMETER, max_=MAX_PARAMETER)
+    return {str(k): float(value) for k, value in v.items()}
+
+
+CHAIN_KEYS = ("model", "count", "root", "spacing", "parameters", "initial_state")  # those of agents.kind: chain
+
+
+class Agents(Section):
+    """What the followers are: the spacecraft of the ``spacecraft`` section (kind 'spacecraft', the default) or N
+    copies of a fixed-base kinematic chain from an MJCF file (kind 'chain': P joints, x their positions)."""
+
+    kind: Choice(AGENT_KIND_NAMES) = Field(AGENT_KIND_NAMES[0], description=(
+        "'spacecraft': the spacecraft section's free bodies (x: MRP); 'chain': a fixed-base chain of hinge and slide "
+        "joints from agents.model, one motor per joint (x: joint positions)"))
+    model: Annotated[str, *checked(lambda v: v if isinstance(v, str) and v.strip() else fail(
+        "", f"expected the path of an MJCF file, got {kind_of(v)} {short(v)}"), {"type": "string", "minLength": 1})] \
+        | None = Field(None, description="The chain's MJCF file: a path from the scenario's folder or the working "
+                                         "directory, or a shipped arm (arm2.xml, arm3.xml)")
+    count: Integer(min=1, max=MAX_SPACECRAFT) | None = Field(None, description="Number of followers N (agents 1..N)")
+    root: Annotated[str, *checked(lambda v: v if isinstance(v, str) and v.strip() else fail(
+        "", f"expected a body name, got {kind_of(v)} {short(v)}"), {"type": "string", "minLength": 1})] = Field(
+        "arm", description="The MJCF body replicated N times, with everything below it")
+    spacing: Number(**CHAIN_SPACING) = Field(1.5, description="[m] between neighbouring chains' bases, along y")
+    parameters: Annotated[dict[str, float], *checked(_parameters, {
+        "type": ["object", "null"], "additionalProperties": {"type": "number"}})] = Field(
+        {}, description="The true parameters where they differ from the MJCF's, by name (e.g. fore.m: 0.9; "
+                        "'ppc-mj validate' lists them)")
+    initial_state: ChainInitialState = Field(ChainInitialState(random=ChainRandomState()), description=(
+        "Initial joint positions and velocities"))
+
+    @model_validator(mode="after")
+    def _kind(self) -> "Agents":
+        given = [k for k in CHAIN_KEYS if k in self.model_fields_set]
+        if self.kind == "spacecraft" and given:
+            fail(given[0], "a key of agents.kind: chain; the spacecraft's keys are in the spacecraft section")
+        if self.kind == "chain":
+            for key in ("model", "count"):
+                if getattr(self, key) is None:
+                    fail(key, "required key is missing (agents.kind: chain)")
+        return self
+
+
 def _leader(name: str, cls: type) -> type[Section]:
     return section(f"{cls.__name__}Leader", cls.__doc__, {"type": (Literal[name], Field(
         description=f"'{name}' selects this leader"))}, base=params_model(cls))
@@ -187,7 +259,7 @@ def _structure(kind: str, schema: dict[str, Any]) -> Any:
     return Annotated[Any, *checked(check, {"type": "object", **schema})]
 
 
-VECTOR3 = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
+VECTOR = {"type": "array", "items": {"type": "number"}, "minItems": 1}  # one number per coordinate of x
 AGENT = {"type": "integer", "minimum": 0}
 
 
@@ -198,12 +270,14 @@ class Graph(Section):
     neighbors: _structure("agent -> [neighbours]", {"patternProperties": {"^[0-9]+$": {
         "type": "array", "items": AGENT}}, "additionalProperties": False}) = Field(
         description="Each agent 1..N: the agents it receives from (0 = the leader); Assumption A must hold")
-    offsets: _structure('"i,j" -> [x, y, z]', {"patternProperties": {"^[0-9]+,[0-9]+$": VECTOR3},
+    offsets: _structure('"i,j" -> [x, y, z]', {"patternProperties": {"^[0-9]+,[0-9]+$": VECTOR},
                                                 "additionalProperties": False}) | None = Field(
-        None, description='Formation offsets c_ij (MRP) per edge "i,j", consistent around every cycle')
+        None, description='Formation offsets c_ij per edge "i,j" (a spacecraft\'s MRP, a chain\'s joint positions), '
+                          "consistent around every cycle")
     formation: _structure("agent -> [x, y, z] (c_i, the offset from the leader)", {
-        "patternProperties": {"^[0-9]+$": VECTOR3}, "additionalProperties": False}) | None = Field(
-        None, description="Formation offsets c_i (MRP) per agent from the leader: c_ij = c_i - c_j")
+        "patternProperties": {"^[0-9]+$": VECTOR}, "additionalProperties": False}) | None = Field(
+        None, description="Formation offsets c_i per agent from the leader (one number per coordinate of x): "
+                          "c_ij = c_i - c_j")
 
 
 def _rho0(v: Any) -> Any:
@@ -221,19 +295,23 @@ class Performance(Section):
     decay: Number(min=0.0, max=MAX_DECAY) = Field(0.16, description="l [1/s], the envelope's decay rate")
     rho_inf: Number(positive=True, **ENVELOPE) = Field(0.01, description="Steady-state bound on |e_ij|")
     rho0: Annotated[Any, *checked(_rho0, {"anyOf": [{"const": "auto"}, {"type": "number", "exclusiveMinimum": 0},
-                                                   {"type": "array", "items": VECTOR3}]})] = Field(
-        "auto", description="rho_ij(0): 'auto', one number, or one row of three per spacecraft")
+                                                   {"type": "array", "items": VECTOR}]})] = Field(
+        "auto", description="rho_ij(0): 'auto', one number, or one row per agent (three per spacecraft, P per chain)")
     rho0_factor: Number(positive=True, **ENVELOPE) = Field(DEFAULT_RHO0_FACTOR, description="Of the 'auto' rule")
     rho0_floor: Number(min=0.0, max=ENVELOPE["max"]) = Field(DEFAULT_RHO0_FLOOR, description="Of the 'auto' rule")
 
 
 class InitialEstimate(Section):
-    """theta_hat(0): explicit values (six for every agent, or one row of six per agent), or the true
-    inertia scaled by 1 + U(-relative_error, relative_error) per entry (through the seed)."""
+    """theta_hat(0): explicit values (Q for every agent, or one row of Q per agent), or the truth perturbed through
+    the seed: a spacecraft's inertia scaled by 1 + U(-relative_error, relative_error) per entry, a chain's bodies'
+    masses, centres of mass and inertias and its joints' armatures and dampings each scaled so (a rigid body's
+    estimate; relative_error < 1). relative_error 0 is the true parameters."""
 
-    values: Rows(6) | None = Field(None, description="theta_hat(0) in Jxx, Jyy, Jzz, Jxy, Jxz, Jyz order")
+    values: Rows(None, one=True) | None = Field(None, description=(
+        "theta_hat(0) in the parameters' order: a spacecraft's Jxx, Jyy, Jzz, Jxy, Jxz, Jyz; a chain's as "
+        "'ppc-mj validate' lists them"))
     relative_error: Number(min=0.0, max=MAX_RELATIVE_ERROR) = Field(
-        0.5, description="Largest relative error of each drawn initial estimate")
+        0.5, description="Largest relative error of each drawn initial estimate (0: the true parameters)")
 
     @model_validator(mode="after")
     def _either(self) -> "InitialEstimate":
@@ -341,13 +419,40 @@ class Scenario(Section):
     log_rate: Rate | None = Field(None, description="[Hz] of the saved series, dividing the control rate "
                                   f"(default: the shortest period of at least {DEFAULT_LOG_PERIOD:g} s)")
     seed: Integer(min=0, max=MAX_SEED) = Field(0, description="Seeds every random choice of the run")
-    spacecraft: Spacecraft
+    agents: Agents = Field(Agents(), description="What the followers are (default: the spacecraft section's)")
+    spacecraft: Spacecraft | None = Field(None, description="The spacecraft followers (agents.kind: spacecraft, the "
+                                                            "default)")
     leader: Leader = Field(description="The virtual leader x0(t), by type")
     graph: Graph
     controller: Controller
     faults: Faults = Faults()
     environment: Environment | None = None
     navigation: Navigation = Navigation()
+
+    model_config = ConfigDict(**{**Section.model_config, "json_schema_extra": lambda schema, cls: _scenario_schema(
+        schema, cls)})
+
+    @model_validator(mode="after")
+    def _agents(self) -> "Scenario":
+        if self.agents.kind == "spacecraft" and self.spacecraft is None:
+            fail("spacecraft", "required key is missing (or give agents: {kind: chain, model: ..., count: ...})")
+        if self.agents.kind == "chain":
+            for key in ("spacecraft", "environment"):
+                if getattr(self, key) is not None:
+                    fail(key, f"a scenario of agents.kind: chain has no {key} section (it describes spacecraft); "
+                              "remove it")
+            if self.navigation.estimator != ESTIMATORS[0]:
+                fail("navigation.estimator", f"'{self.navigation.estimator}' estimates a spacecraft's attitude; a "
+                     f"chain's controller reads its joint encoders: remove the key (or set '{ESTIMATORS[0]}')")
+        return self
+
+
+def _scenario_schema(schema: dict[str, Any], cls: type) -> None:
+    """The JSON Schema of a scenario: its keys closed, and either a spacecraft section or chain agents."""
+    Section.model_config["json_schema_extra"](schema, cls)
+    schema["if"] = {"required": ["agents"], "properties": {"agents": {"required": ["kind"], "properties": {
+        "kind": {"const": "chain"}}}}}
+    schema["else"] = {"required": ["spacecraft"]}
 
 
 def _texts(what: str) -> Any:

@@ -39,8 +39,9 @@ import numpy as np
 from ..api import load_scenario, scenario_from_dict
 from ..controllers import controller_class, controller_setup
 from ..controllers.agent import AgentController
-from ..controllers.base import DIAGNOSTICS, Controller, ControllerSetup, Declared, LeaderView, Measurement
+from ..controllers.base import Controller, ControllerSetup, Declared, LeaderView, Measurement
 from ..errors import EXIT_CHECK_FAILED, EXIT_OK, ControllerError
+from ..loop.log import scenario_layout
 from ..loop.probe import (
     PROBE_PERIODS,
     Period,
@@ -221,7 +222,7 @@ def _outputs(period: Period) -> list[tuple[str, Array]]:
 
 
 def check_shapes(p: Probe) -> Check:
-    n, widths = p.scn.n, {**DIAGNOSTICS, **p.cls.diagnostics}
+    n, widths = p.scn.n, scenario_layout(p.scn, p.cls)  # declared widths "P" and "Q" in the agents' widths
     for k, period in enumerate(p.first):
         diag = period.command.diagnostics
         if not isinstance(diag, Mapping):
