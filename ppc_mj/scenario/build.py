@@ -54,6 +54,8 @@ class ControllerSpec:
     theta_hat0: Array  # (N, 6)
     options: Mapping[str, Any] = field(default_factory=dict)
     leader_access: str = schema.LEADER_ACCESS[0]  # granted: "graph" (a_i0 > 0) or "all"
+    isolation: str = schema.ISOLATION[0]  # a user's controller in its own "process", or "none"
+    deadline: float | None = None  # [s] of wall time per control period the controller may take
 
 
 @dataclass(frozen=True)
@@ -336,7 +338,7 @@ def _controller(spec: schema.Controller, n: int, theta: Array, rng: np.random.Ge
         theta_hat0 = theta * (1.0 + rng.uniform(-rel, rel, size=(n, 6)))
     performance = Performance(perf.decay, perf.rho_inf, rho0, perf.rho0_factor, perf.rho0_floor)
     return ControllerSpec(spec.type, spec.backend, dict(spec.gains), performance, theta_hat0, spec.options,
-                          spec.leader_access)
+                          spec.leader_access, spec.isolation, spec.deadline)
 
 
 __all__ = ["Scenario", "ScenarioError", "initial_envelope", "load_scenario", "scenario_from_dict", "set_path"]

@@ -37,6 +37,7 @@ from .sensors import ESTIMATORS, GyroSpec, StarTrackerSpec
 
 INTEGRATOR_NAMES = tuple(INTEGRATORS)
 LEADER_ACCESS = ("graph", "all")  # what the scenario grants a controller of the leader; default first
+ISOLATION = ("process", "none")  # where a user's controller runs: its own process, or the testbed's; default first
 INERTIA_KEYS = ("xx", "yy", "zz", "xy", "xz", "yz")  # THETA_NAMES order
 # Allowed ranges of the scenario's physical quantities (errors give the key path and the range).
 MAX_SPACECRAFT = 1000  # the loop benchmark goes to 600
@@ -286,6 +287,14 @@ class Controller(Section):
     leader_access: Choice(LEADER_ACCESS) = Field(LEADER_ACCESS[0], description=(
         "Who knows the virtual leader: 'graph', the agents with a_i0 > 0, or 'all', every agent (granted "
         "to a controller whose law needs it, and recorded with the results)"))
+    isolation: Choice(ISOLATION) = Field(ISOLATION[0], description=(
+        "Where a controller that is not built into the package runs: 'process', its own process (an exit, a "
+        "crash or a hang there ends the run as an error, with its record), or 'none', the testbed's own (no "
+        "boundary to cross each period; a crash there ends the testbed). Built-in controllers always run in "
+        "the testbed's process"))
+    deadline: Number(positive=True, max=MAX_DURATION) | None = Field(None, description=(
+        "[s] of wall time the controller may take per control period (its broadcasts and command); a period "
+        "over it ends the run as an error (default: no deadline)"))
     performance: Performance = Performance()
     initial_estimate: InitialEstimate = InitialEstimate()
 
