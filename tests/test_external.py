@@ -117,3 +117,15 @@ def test_check_class():
     for bad in (Good(None), object, "Good", None):
         with pytest.raises(ControllerError, match=r"is not a ppc_mj\.Controller subclass"):
             check_class(bad, "x")
+
+
+def test_a_relative_path_names_the_file_of_the_working_directory(tmp_path: Path, monkeypatch):
+    """mine.py given relative in two working directories is two files, so two modules."""
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    _write(tmp_path / "a", "mine.py")
+    _write(tmp_path / "b", "mine.py", CODE.replace("class Mine(", "class Other("))
+    monkeypatch.chdir(tmp_path / "a")
+    first = load_external("mine.py:Mine")
+    monkeypatch.chdir(tmp_path / "b")
+    assert load_external("mine.py:Other") is not first and first.__module__ != load_external("mine.py:Other").__module__

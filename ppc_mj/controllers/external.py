@@ -55,7 +55,8 @@ def _import(module: str) -> Any:
         if not path.is_file():
             raise ControllerLoadError(f"{KEY}: no file '{module}' (a relative path starts at the scenario file's "
                                       "folder, else the working directory)")
-        name = f"{USER_MODULE_PREFIX}{path.stem}_{hashlib.sha1(str(path).encode()).hexdigest()[:8]}"
+        # Named by the file's absolute path: mine.py of two working directories is two modules.
+        name = f"{USER_MODULE_PREFIX}{path.stem}_{hashlib.sha1(str(path.resolve()).encode()).hexdigest()[:8]}"
         if name in sys.modules:
             return sys.modules[name]
         spec = importlib.util.spec_from_file_location(name, path)
