@@ -82,8 +82,9 @@ class _CompiledPD(_PythonPD):
 def test_other_kernels_run_natively_like_their_python_path():
     """A controller with kernels of its own runs in the native callback through a generated copy of
     loop.native (compiled once, then cached like the rest) and steps the plant exactly as the same law
-    through the Python path."""
-    scn = scenario_from_dict(paper_raw(1, {"duration": 0.05}))
+    through the Python path. A user's kernels run natively in the testbed's process only where the scenario
+    says so (controller.isolation: none); in its own process a controller runs its Python methods."""
+    scn = scenario_from_dict(paper_raw(1, {"duration": 0.05, "controller.isolation": "none"}))
     setup = ControllerSetup(scn.n, scn.graph, scn.graph.a0 > 0, scn.control_period, None, {}, None, None, None)
     native_run, python_run = simulate(scn, _CompiledPD(setup)), simulate(scn, _PythonPD(setup))
     assert native_run.status == python_run.status == "completed"

@@ -183,7 +183,9 @@ def test_leader_access_is_the_scenarios_to_grant(tmp_path: Path):
         ppc_mj.load_scenario(_file(tmp_path, {"type": "mine.py:AllKnowing"}))
     refused = _cli("validate", str(_file(tmp_path, {"type": "mine.py:AllKnowing"})), cwd=tmp_path)
     assert refused.returncode == 2 and "controller.leader_access" in refused.stderr
-    scn = ppc_mj.load_scenario(_file(tmp_path, {"type": "mine.py:AllKnowing", "leader_access": "all"}))
+    # isolation: none, so that what the controller saw (kept in its class) is in this process to read
+    scn = ppc_mj.load_scenario(_file(tmp_path, {"type": "mine.py:AllKnowing", "leader_access": "all",
+                                                "isolation": "none"}))
     r = ppc_mj.simulate(scn)
     assert r.metrics["leader_access"] == "all" and r.metrics["leader_agents"] == list(range(1, 7))
     assert r.metrics["exchange_rounds"] == 1
@@ -198,7 +200,7 @@ def test_leader_access_is_the_scenarios_to_grant(tmp_path: Path):
 def test_agents_without_access_see_nan_leader_rows(tmp_path: Path, backend: str):
     """On the ring only agent 1 sees the leader: the others' rows are NaN (both paths give PPC the same
     view, so its run is unchanged by the NaN rows)."""
-    scn = ppc_mj.load_scenario(_file(tmp_path, {"type": "mine.py:Peeker"}))
+    scn = ppc_mj.load_scenario(_file(tmp_path, {"type": "mine.py:Peeker", "isolation": "none"}))  # seen: here
     ppc_mj.simulate(scn)
     mod = sys.modules[type(ppc_mj.controllers.build_controller(scn)).__module__]
     x0, sees = mod.Peeker.seen[-1]

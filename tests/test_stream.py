@@ -24,7 +24,7 @@ from ppc_mj.outputs.files import CONSTANTS, SERIES_FILE, StoredSeries
 from ppc_mj.outputs.recording import RECORDING_FILE
 
 FEASIBLE = {"controller.performance.rho_inf": 0.2}
-RUN_FIGURES = ("wall_time_s", "real_time_factor", "provenance")  # of the process, not of the run
+RUN_FIGURES = ("wall_time_s", "real_time_factor", "provenance", "controller_time", "worker_start_s")  # wall times
 
 
 def _equal(a, b) -> None:

@@ -116,14 +116,33 @@ def controller_setup(scn: Any, envelope: Envelope | None = None) -> ControllerSe
 
 def build_controller(scn: Any, envelope: Envelope | None = None) -> Controller:
     """The controller a scenario asks for, built from its setup."""
-    return controller_class(scn.controller)(controller_setup(scn, envelope))
+    return instantiate(controller_class(scn.controller), controller_setup(scn, envelope))
+
+
+def instantiate(cls: type[Controller], setup: ControllerSetup) -> Controller:
+    """The controller ``cls`` for ``setup``: the one way the loop builds a controller (in the controller's
+    own process for a user's class)."""
+    return cls(setup)
+
+
+def builtin(cls: type) -> bool:
+    """Whether ``cls`` is one of the package's own registered controllers (they run in the testbed's process,
+    and their errors are verdicts); anything else is a user's."""
+    return cls.__module__.startswith(f"{__name__}.") and _registered(cls)
+
+
+def _registered(cls: type) -> bool:
+    """Whether ``cls`` is the class registered under its own name and backend."""
+    name = getattr(cls, "name", "")
+    return bool(name) and name in CONTROLLERS and \
+        CONTROLLERS.get(name, "controller.type").get(getattr(cls, "backend", None)) is cls
 
 
 def controller_reference(cls: type[Controller]) -> tuple[str, bool]:
     """How a scenario names ``cls`` (a registered type's name, 'path/file.py:Class' for a class loaded from
     a file, else 'module:Class') and whether that name finds it again (not for a class of ``__main__`` or
     one defined inside a function)."""
-    if cls.name and CONTROLLERS.get(cls.name, "controller.type").get(cls.backend) is cls:
+    if _registered(cls):
         return cls.name, True
     return class_reference(cls), cls.__module__ != "__main__" and "<locals>" not in cls.__qualname__
 

@@ -30,7 +30,7 @@ from ..controllers.base import Command, Controller
 from ..errors import ControllerError, Diverged, ScenarioError
 from ..loop.log import Log, diagnostic_layout
 from ..loop.referee import Referee
-from ..loop.runner import PythonPeriod, leader_table, loop_parts
+from ..loop.runner import PythonPeriod, leader_table, plant_for
 from ..maths.attitude import Array, quat_to_mrp
 from ..maths.graph import Graph
 from ..physics.plant import captured_warnings, control_callback
@@ -182,7 +182,7 @@ class Engine:
         self.terminate_on_exit = terminate_on_exit
         self.batch = replicate([scn] * copies)
         self.held = Held(controller_setup(self.batch))
-        self.plant = loop_parts(self.batch, self.held)[0]
+        self.plant = plant_for(self.batch)
         self.layout = Layout.of(self.batch.graph)
         self.spc, self.steps, self.dt = scn.steps_per_control, scn.steps, scn.control_period
         self.per_log = scn.steps_per_log // scn.steps_per_control

@@ -3,8 +3,10 @@ network blocks (noiseless, lossless, no delay) and the leader view, with NaN in 
 leader access. ``ppc-mj check-controller`` (``studies.contract``) probes controllers with it.
 
 Whatever the controller raises comes back as a ``ControllerRaised`` naming the phase (constructor,
-broadcast round r, command, reset) and the line of the controller's own code it came from; a command or
-broadcast of the wrong form is a ``ControllerError`` saying what was expected.
+broadcast round r, command, reset) and the line of the controller's own code it came from: an exception,
+``sys.exit`` (SystemExit), a KeyboardInterrupt it raised itself, and, from a controller that is not built
+into the package, the testbed's own errors (EnvelopeBreach, Diverged, ScenarioError): a user's code gives
+no verdict. A command or broadcast of the wrong form is a ``ControllerError`` saying what was expected.
 """
 
 from __future__ import annotations
@@ -19,10 +21,12 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from ..controllers import builtin
 from ..controllers.base import Command, Controller, ControllerSetup, Inbox, LeaderView, Measurement
 from ..errors import ControllerError, PPCError
 from ..maths.attitude import Array
 from ..scenario.build import Scenario
+from .interrupts import is_real
 from .network import Network
 from .sensors import Sensors
 
@@ -32,7 +36,12 @@ PACKAGE = Path(__file__).resolve().parents[1]
 LIBRARIES = tuple(Path(p).resolve() for p in {sysconfig.get_paths()[k] for k in ("stdlib", "purelib", "platlib")})
 
 
-class ControllerRaised(ControllerError):
+class ControllerFailed(ControllerError):
+    """The controller failed, as its message says (where, when, how): its own code raised, or its process
+    ended or overran its deadline. Passed on as it is."""
+
+
+class ControllerRaised(ControllerFailed):
     """The controller's own code raised during ``phase`` (at time ``t``); ``where`` is its file and line;
     ``name`` is the controller as the user wrote it."""
 
@@ -41,7 +50,8 @@ class ControllerRaised(ControllerError):
         self.phase, self.exc, self.where = phase, exc, where
         head = "" if name is None else f"controller.type '{name}': "
         when = "" if t is None else f" at t = {t:.6f} s"
-        super().__init__(f"{head}{phase}{when} raised {type(exc).__name__}: {exc} ({where})")
+        what = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+        super().__init__(f"{head}{phase}{when} raised {what} ({where})")
 
 
 @dataclass(frozen=True)
@@ -55,9 +65,14 @@ class Period:
 
 
 def user_line(exc: BaseException, cls: type) -> str:
-    """``file:line`` of the frame that raised, as the controller's author knows it: the last frame in the
-    class's own file, else the last outside this package and the installed libraries, else the last."""
-    frames = traceback.extract_tb(exc.__traceback__)
+    """``file:line`` of the frame that raised, as the controller's author knows it (``user_frame``)."""
+    return user_frame([(f.filename, f.lineno) for f in traceback.extract_tb(exc.__traceback__)], cls)
+
+
+def user_frame(frames: list[tuple[str, int | None]], cls: type) -> str:
+    """``file:line`` of the frame a controller's author knows, of ``frames`` (file, line; innermost last): the
+    last in the class's own file, else the last outside this package and the installed libraries, else the
+    last."""
     if not frames:
         return "no traceback"
     try:
@@ -65,26 +80,33 @@ def user_line(exc: BaseException, cls: type) -> str:
     except TypeError:
         own = None
 
-    def path(f: traceback.FrameSummary) -> Path:
-        return Path(f.filename).resolve()
+    def path(f: tuple[str, int | None]) -> Path:
+        return Path(f[0]).resolve()
 
     mine = [f for f in frames if path(f) == own]
     outside = [f for f in frames if not path(f).is_relative_to(PACKAGE)
                and not any(path(f).is_relative_to(lib) for lib in LIBRARIES)]
     frame = (mine or outside or frames)[-1]
-    return f"{frame.filename}:{frame.lineno}"
+    return f"{frame[0]}:{frame[1]}"
 
 
 def guarded(phase: str, cls: type, call: Callable[..., T], *args: Any, name: str | None = None,
             t: float | None = None) -> T:
-    """``call(*args)``; an exception from it becomes a ControllerRaised naming ``phase`` (and the controller
-    ``name``, the time ``t``) and the line. The package's own errors (a law's envelope breach, a check of
-    the controller's output) pass as they are."""
+    """``call(*args)``; what it raises becomes a ControllerRaised naming ``phase`` (and the controller
+    ``name``, the time ``t``) and the line: an exception, SystemExit, or a KeyboardInterrupt that no signal
+    to the testbed caused. A real interrupt passes, and so do the package's own errors from a built-in
+    controller (a law's envelope breach) and a ControllerFailed (already the controller's, described)."""
     try:
         return call(*args)
-    except PPCError:
+    except ControllerFailed:
         raise
-    except Exception as exc:
+    except PPCError as exc:
+        if builtin(cls):
+            raise
+        raise ControllerRaised(phase, exc, user_line(exc, cls), name, t) from exc
+    except (Exception, SystemExit, KeyboardInterrupt) as exc:
+        if isinstance(exc, KeyboardInterrupt) and is_real(exc):
+            raise
         raise ControllerRaised(phase, exc, user_line(exc, cls), name, t) from exc
 
 

@@ -9,10 +9,15 @@ and about CHUNK_WALL of wall time takes; after a chunk the log buffer is drained
 sinks when it cannot take another row (or, when a file or viewer follows the run, FLUSH_PERIOD of wall
 time has passed), so memory does not grow with the duration. The drains count in the loop's wall time. A run
 that goes wrong ends with a status, never an exception.
+
+A user's controller runs in its own process (``loop.sandbox``) unless the scenario says
+``controller.isolation: none``; the package's own controllers run in this one. Every Python period times
+the controller (``sandbox.ComputeTime``) and holds it to ``controller.deadline``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -21,8 +26,15 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from ..controllers import controller_class, controller_reference, controller_setup, leader_sees
-from ..controllers.base import DIAGNOSTICS, Controller, Inbox, LeaderView, Measurement
+from ..controllers import (
+    builtin,
+    controller_class,
+    controller_reference,
+    controller_setup,
+    instantiate,
+    leader_sees,
+)
+from ..controllers.base import DIAGNOSTICS, Controller, ControllerSetup, Inbox, LeaderView, Measurement
 from ..errors import ControllerError, Diverged, EnvelopeBreach, interrupt_message
 from ..maths.attitude import Array
 from ..maths.envelope import Envelope
@@ -32,6 +44,7 @@ from ..physics.plant import Plant, captured_warnings, control_callback
 from ..scenario.build import Scenario, initial_envelope
 from ..scenario.faults import Impairments
 from ..scenario.sensors import SensorTables
+from . import interrupts
 from .actuators import HardwareBlocks, actuate_into, actuate_wheels_into, disturb_into
 from .compiled import CompiledPeriod
 from .layout import (
@@ -60,6 +73,7 @@ from .network import Network
 from .probe import command_torque, guarded, leader_view
 from .progress import Progress
 from .referee import TW, Referee, compare_reported, judge, truth_row_into
+from .sandbox import ComputeTime, Isolated
 from .sensors import Sensors
 
 BUFFER_ROWS = 1024  # log rows held in memory between two drains (10 s of series at 100 Hz)
@@ -123,6 +137,8 @@ class PythonPeriod:
         self.k0, self.lead, self.row = 0, np.zeros((0, 9)), np.zeros(9)
         self.ones = np.ones(n)
         self.hw = hardware_blocks(plant, scn)
+        self.cls = controller.cls if isinstance(controller, Isolated) else type(controller)
+        self.clock = ComputeTime(scn.controller.deadline, name)
 
     def load_chunk(self, k0: int, leader: Array) -> None:
         """The chunk's leader table (C, 9): x0, x0_dot, x0_ddot at its control instants k0..k0+C-1."""
@@ -130,10 +146,18 @@ class PythonPeriod:
 
     def step(self, k: int, t: float, log_now: bool) -> None:
         """One period; raises EnvelopeBreach, Diverged or ControllerError for the loop to end the run."""
-        c = self.c
         meas, inbox, leader = self.sense(k, t)
-        u_B = self._checked(guarded("command", type(c), c.command, t, meas, inbox, leader, name=self.name, t=t), t)
+        u_B = self._checked(self.call("command", self.c.command, t, t, meas, inbox, leader), t)
+        self.clock.close(t)
         self.actuate(k, t, u_B, log_now)
+
+    def call(self, phase: str, method: Callable[..., Any], t: float, *args: Any) -> Any:
+        """``method(*args)`` of the controller, guarded, its time added to the period's (the controller's own,
+        measured in its process, for an isolated one)."""
+        start = time.perf_counter()
+        out = guarded(phase, self.cls, method, *args, name=self.name, t=t)
+        self.clock.spent += self.c.spent if isinstance(self.c, Isolated) else time.perf_counter() - start
+        return out
 
     def sense(self, k: int, t: float) -> tuple[Measurement, Inbox, LeaderView]:
         """The first half of a period: the disturbance block, the sensors, the referee's judgement of the
@@ -157,7 +181,7 @@ class PythonPeriod:
         weight = imp.edge_weight[j] if active else None
         inbox = Inbox(self.network.ones if weight is None else weight)
         for r in range(c.rounds):
-            sent = guarded(f"broadcast round {r}", type(c), c.broadcast, r, t, meas, inbox, leader, name=self.name, t=t)
+            sent = self.call(f"broadcast round {r}", c.broadcast, t, r, t, meas, inbox, leader)
             inbox = self.network.exchange(r, sent, weight, inbox)
         return meas, inbox, leader
 
@@ -225,21 +249,51 @@ def nonfinite_message(u_B: Array, t: float, name: str) -> str:
             f"(controller.type '{name}')")
 
 
-def loop_parts(scn: Scenario, controller: Controller | None = None,
-               hardware: bool = True) -> tuple[Plant, Envelope, Controller, Array]:
+def plant_for(scn: Scenario, hardware: bool = True) -> Plant:
     """The plant on the scenario's initial state (``hardware``: with its wheels, panels and torque limit,
-    else the rigid body), the initial envelope, the controller (built unless given; a constructor's
-    exception is a ControllerError naming the user's file and line) and who the scenario grants the leader."""
+    else the rigid body)."""
     parts = dict(torque_limit=scn.faults.torque_limit, wheels=scn.hardware.wheels, panels=scn.hardware.panels,
                  momentum=scn.hardware.momentum_width > 0) if hardware else {}
     plant = Plant.build(scn.n, scn.theta, scn.mass, timestep=scn.timestep, integrator=scn.integrator, **parts)
     plant.set_attitude(scn.x_init, scn.omega_init)
+    return plant
+
+
+def loop_parts(scn: Scenario, controller: Controller | None = None,
+               hardware: bool = True) -> tuple[Plant, Envelope, Controller, Array]:
+    """The plant (``plant_for``), the initial envelope, the controller and who the scenario grants the leader.
+    The controller is built (unless given, then reset) where it runs: a user's in its own process, behind an
+    ``Isolated`` to close after the run (unless controller.isolation: none), a built-in here. An exception
+    from its constructor or reset() is a ControllerError naming the user's file and line."""
+    plant = plant_for(scn, hardware)
     envelope = initial_envelope(scn)
-    if controller is None:
-        cls = controller_class(scn.controller)
-        setup = controller_setup(scn, envelope)
-        controller = guarded("the constructor", cls, cls, setup, name=scn.controller.type)
+    cls, setup = controller_of(scn, controller, envelope)
+    name = run_name(scn, controller)
+    if isolated(scn, cls):
+        controller = Isolated(cls, setup, scn.graph, name, controller, scn.controller.deadline)
+    elif controller is None:
+        controller = guarded("the constructor", cls, instantiate, cls, setup, name=name)
+    else:
+        guarded("reset()", cls, controller.reset, name=name)  # an instance runs from the state it was built with
     return plant, envelope, controller, leader_sees(scn)
+
+
+def controller_of(scn: Scenario, controller: Controller | None,
+                  envelope: Envelope | None = None) -> tuple[type[Controller], ControllerSetup]:
+    """The class and the setup of a run's controller: the scenario's, or the instance's own."""
+    if controller is None:
+        return controller_class(scn.controller), controller_setup(scn, envelope)
+    return type(controller), controller.setup
+
+
+def isolated(scn: Scenario, cls: type[Controller]) -> bool:
+    """Whether the controller runs in its own process: a user's, unless controller.isolation: none."""
+    return scn.controller.isolation == "process" and not builtin(cls)
+
+
+def closing(controller: Controller) -> Any:
+    """A context that ends an isolated controller's process however the block ends."""
+    return contextlib.closing(controller) if isinstance(controller, Isolated) else contextlib.nullcontext()
 
 
 def first_period(scn: Scenario) -> Array:
@@ -247,18 +301,21 @@ def first_period(scn: Scenario) -> Array:
     through the Python loop path with a fresh rigid plant (nothing stepped; the hardware does not change
     what the controller measures at t = 0). Raises what the run would end with (ControllerError naming
     the user's file and line, EnvelopeBreach, Diverged)."""
-    plant, envelope, ctrl, sees = loop_parts(scn, hardware=False)
-    imp = Impairments(scn.faults, scn.graph, scn.n, scn.control_period, scn.seed)
-    imp.chunk(np.zeros(1))
-    tables = sensor_tables(scn)
-    if tables is not None:
-        tables.chunk(np.zeros(1))
-    log = Log.allocate(1, scn.n, diagnostics=diagnostic_layout(type(ctrl).diagnostics), navigation=tables is not None)
-    referee = Referee(scn.graph, envelope, scn.x_init, imp.measured or tables is not None)
-    path = PythonPeriod(ctrl, scn, referee, sees, imp, plant, log, scn.controller.type, tables)
-    path.load_chunk(0, leader_table(scn, np.zeros(1)))
-    path.step(0, 0.0, False)
-    return path.u_B
+    with interrupts.watched():
+        plant, envelope, ctrl, sees = loop_parts(scn, hardware=False)
+        with closing(ctrl):
+            imp = Impairments(scn.faults, scn.graph, scn.n, scn.control_period, scn.seed)
+            imp.chunk(np.zeros(1))
+            tables = sensor_tables(scn)
+            if tables is not None:
+                tables.chunk(np.zeros(1))
+            log = Log.allocate(1, scn.n, diagnostics=diagnostic_layout(ctrl.diagnostics),
+                               navigation=tables is not None)
+            referee = Referee(scn.graph, envelope, scn.x_init, imp.measured or tables is not None)
+            path = PythonPeriod(ctrl, scn, referee, sees, imp, plant, log, scn.controller.type, tables)
+            path.load_chunk(0, leader_table(scn, np.zeros(1)))
+            path.step(0, 0.0, False)
+            return path.u_B
 
 
 def sensor_tables(scn: Scenario, block: int | None = None) -> SensorTables | None:
@@ -290,14 +347,30 @@ def run(scn: Scenario, controller: Controller | None = None, quiet: bool = True,
     that goes wrong (the status says so). The series go, block by block, to ``store`` (default: memory)
     and to each of ``sinks``; ``on_sample(log, rows)`` sees the buffer after every log period (chunks are then
 one log period each), before a drain.
-    A store or sink that fails ends the run with status "error", the rows it took before kept."""
+    A store or sink that fails ends the run with status "error", the rows it took before kept. A user's
+    controller runs in its own process (an instance given is copied there, reset: the one given is not
+    advanced); its failures there, an exit or a crash, end the run with status "error"."""
     if buffer_rows < ROWS_PER_CHUNK:
         raise ValueError(f"buffer_rows must be at least {ROWS_PER_CHUNK} (one chunk's log rows), not {buffer_rows}")
     name = run_name(scn, controller)
-    if controller is not None:  # an instance runs from the state it was built with, every time
-        guarded("reset()", type(controller), controller.reset, name=name)
-    plant, envelope, controller, sees = loop_parts(scn, controller)
-    layout = diagnostic_layout(type(controller).diagnostics, f"controller.type '{name}'")
+    cls = controller_class(scn.controller) if controller is None else type(controller)
+    reference, reproducible = controller_reference(cls) if controller is not None else (name, True)
+    with interrupts.watched():
+        plant, envelope, ctrl, sees = loop_parts(scn, controller)
+        with closing(ctrl):
+            result = _loop(scn, ctrl, plant, envelope, sees, name, quiet, on_sample, store, sinks, buffer_rows,
+                           flush_period)
+    apart = isinstance(ctrl, Isolated)
+    result.loop.update(controller=reference, reproducible=reproducible, isolation="process" if apart else "none",
+                       worker_start_s=ctrl.start_s if apart else None, deadline=scn.controller.deadline)
+    return result
+
+
+def _loop(scn: Scenario, controller: Controller, plant: Plant, envelope: Envelope, sees: Array, name: str,
+          quiet: bool, on_sample: Callable[[Log, int], None] | None, store: SeriesStore | None,
+          sinks: Sequence[SeriesSink], buffer_rows: int, flush_period: float) -> RunResult:
+    """The stepping loop of ``run`` with its parts built."""
+    layout = diagnostic_layout(controller.diagnostics, f"controller.type '{name}'")
     spc, spl = scn.steps_per_control, scn.steps_per_log
     control_per_log = spl // spc
     steps = scn.steps
@@ -411,18 +484,18 @@ one log period each), before a drain.
     if state.end_time is None:
         state.end_time = done * scn.timestep
     if isinstance(path, CompiledPeriod):
-        figures, saturated = path.effort(), path.saturated_periods()
+        figures, saturated, compute = path.effort(), path.saturated_periods(), None
     else:
         figures, saturated = dict(zip(EFFORT, (float(v) for v in path.acc), strict=True)), path.hw.saturated_periods
+        compute = path.clock.figures()
     judged = referee.figures()
     figures.update(max_abs_xi=judged["max_abs_xi"], max_xi_disagreement=judged["max_xi_disagreement"])
-    reference, reproducible = controller_reference(type(controller)) if name != scn.controller.type else (name, True)
     # c_i of eq. (5): agent i's target attitude is x0 - c_i.
     series = store.finish({"theta": scn.theta.copy(), "theta_names": np.array(THETA_NAMES),
                            "formation": scn.graph.formation_offsets()})
     loop = {"figures": figures, "first_outside": judged["first_outside"], "steps": done, "wall_time_s": wall,
-            "end_time": state.end_time, "controller": reference, "reproducible": reproducible,
-            "backend": controller.backend, "leader_access": scn.controller.leader_access,
+            "end_time": state.end_time, "controller_time": compute, "backend": controller.backend,
+            "leader_access": scn.controller.leader_access,
             "leader_agents": [int(i) + 1 for i in np.flatnonzero(sees)], "exchange_rounds": int(controller.rounds),
             "faults": imp.report(), "mujoco_warnings": mujoco_warnings[:10]}
     if plant.wheels is not None:  # control periods in which a wheel was at a limit / the torque off its command

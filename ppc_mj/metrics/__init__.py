@@ -137,6 +137,30 @@ for _name, _fn in (("scenario", lambda r: r.scn.name), ("controller", lambda r: 
     METRICS.add(_name, Metric(_name, "", "run", _name.replace("_", " "), _fn))
 
 
+@metric("isolation", "", "run", "where the controller ran: 'process', its own (a user's, by default), or 'none', the "
+        "testbed's (a built-in, or controller.isolation: none)")
+def _isolation(r: Run) -> str:
+    return r.result.loop["isolation"]
+
+
+@metric("worker_start_s", "s", "run", "wall time from starting the controller's process to its controller built "
+        "(None in the testbed's process)")
+def _worker_start(r: Run) -> float | None:
+    return r.result.loop["worker_start_s"]
+
+
+@metric("deadline", "s", "run", "controller.deadline: the wall time a control period's controller calls may take")
+def _deadline(r: Run) -> float | None:
+    return r.result.loop["deadline"]
+
+
+@metric("controller_time", "s", "control", "the controller's compute time per control period (its broadcasts and "
+        "command, wall time in its own process): periods, mean_s, p99_s, max_s (None on the compiled path, where "
+        "it runs inside the native period)")
+def _controller_time(r: Run) -> dict | None:
+    return r.result.loop["controller_time"]
+
+
 @metric("real_time_factor", "", "run", "simulated time / wall time of the stepping loop")
 def _rtf(r: Run) -> float | None:
     wall = r.result.loop["wall_time_s"]

@@ -128,7 +128,7 @@ def comparison_row(scn: Scenario, result: Any, transient: float = TRANSIENT) -> 
     figures = evaluate(scn, result, result.extra["feasibility"], ["settling_time"])
     return {
         "scenario": scn.name, "controller": scn.controller.type, "status": result.status,
-        "end_time": m["end_time"],
+        "message": result.message, "end_time": m["end_time"],
         "envelope_respected": result.status == "completed" and not m["envelope_violated"],
         "first_violation_time": m["first_violation_time"], "max_abs_xi": m["max_abs_xi"],
         "settling_time": figures["settling_time"], "rms_error_after_transient": rms_after(result.series, transient),

@@ -33,6 +33,7 @@ from ..controllers import controller_class, controller_setup
 from ..controllers.base import DIAGNOSTICS, Controller, ControllerSetup
 from ..errors import EXIT_CHECK_FAILED, EXIT_OK, ControllerError
 from ..loop.probe import Period, build, guarded, probe_period
+from ..loop.sandbox import reported
 from ..maths.attitude import Array, mrp_to_quat
 from ..maths.graph import Graph
 from ..scenario.build import Scenario, is_file_reference, resolve_file
@@ -247,10 +248,11 @@ CHECKS: dict[str, Callable[[Probe], Check]] = {"shapes": check_shapes, "finite":
                                                 "reset": check_reset}
 
 
-def check_contract(scn: Scenario, seed: int = SEED) -> list[Check]:
-    """Every check of CHECKS on ``scn``'s controller at its initial state perturbed by ``seed``. An exception
-    in the controller fails the check it happened in, naming the phase and the controller's own line; a
-    scenario or controller section that cannot be used raises (bad input)."""
+def check_contract(scn: Scenario, seed: int = SEED, report: Callable[[Check], None] | None = None) -> list[Check]:
+    """Every check of CHECKS on ``scn``'s controller at its initial state perturbed by ``seed``, each passed to
+    ``report`` as it is done. An exception in the controller fails the check it happened in, naming the
+    phase and the controller's own line; a scenario or controller section that cannot be used raises (bad
+    input)."""
     state = perturbed(scn, seed)
     cls, setup = controller_class(state.controller), controller_setup(state)
     probe = Probe(state, cls, setup)
@@ -260,6 +262,8 @@ def check_contract(scn: Scenario, seed: int = SEED) -> list[Check]:
             results.append(check(probe))
         except ControllerError as exc:
             results.append(Check(name, False, str(exc)))
+        if report is not None:
+            report(results[-1])
     return results
 
 
@@ -280,9 +284,15 @@ def cmd_check_controller(args: argparse.Namespace) -> int:
     rounds = f"{cls.rounds} exchange round{'s' if cls.rounds != 1 else ''}"
     print(f"checking {args.type} (class {cls.__qualname__}, backend {cls.backend}, {rounds}) on {scn.name}")
     print(state_line(scn, args.seed))
-    results = check_contract(scn, args.seed)
+    # The controller runs in a process of its own: one that exits or crashes fails the check it was in.
+    results, ended = reported(lambda report: check_contract(scn, args.seed, report), cls)
     for result in results:
         print(result.line())
+    if ended is not None:
+        left = [name for name in CHECKS if name not in {r.name for r in results}]
+        print(f"FAIL {left[0] if left else 'contract'}: the controller's process {ended} during this check; "
+              f"not run: {', '.join(left[1:]) or 'none'}")
+        return EXIT_CHECK_FAILED
     return EXIT_OK if all(r.passed for r in results) else EXIT_CHECK_FAILED
 
 

@@ -1,0 +1,572 @@
+"""The contestant's own process. A user's controller runs in a worker process; MuJoCo, the referee, the
+network and the records stay in the testbed's. ``Isolated`` is the worker seen from the loop: a
+``Controller`` whose ``broadcast`` and ``command`` send their arguments to the worker and return what the
+controller there returned, so the loop's Python period runs it like any other controller.
+
+Each call is one round trip in lockstep: the testbed writes the arguments' arrays into memory both
+processes map (an anonymous shared mapping with NumPy views over it) and one byte into a pipe; the worker,
+blocked reading that pipe, rebuilds the arguments (its own copies), calls its controller, writes what it
+returned into the mapping and one byte back. Nothing spins: each side sleeps in ``read`` until the other
+writes, and the results are the in-process path's, bit for bit. The first call of each kind also sends
+the arrays' layout (names, shapes, dtypes); a call whose arrays do not fit the mapping is pickled over the
+pipe instead. A default ``broadcast`` (each agent's own x and x_dot) is the package's code and runs in the
+testbed, so such a controller costs one round trip per period.
+
+The worker is forked from the testbed: it starts in milliseconds with the controller's class (or the
+instance given to ``simulate``) already in memory, whatever module defined it, and nothing is pickled.
+It dies with the testbed (PR_SET_PDEATHSIG, and the pipe's end of file), ignores the terminal's signals
+(Ctrl-C and SIGTERM are the testbed's to act on), never finalises what it inherited (``gc.freeze``), and
+leaves with ``os._exit``. When it exits, crashes or overruns its deadline, the testbed still holds
+everything, and the run ends as an error saying how: "the controller's process exited with code 0",
+"was killed by SIGSEGV (in mine.py:41)", "took 3.2 ms, over controller.deadline".
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import dataclasses
+import faulthandler
+import gc
+import math
+import mmap
+import os
+import pickle
+import re
+import select
+import signal
+import struct
+import sys
+import tempfile
+import time
+import warnings
+import weakref
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+
+from ..controllers import instantiate
+from ..controllers.base import DIAGNOSTICS, Command, Controller, ControllerSetup, Inbox, LeaderView, Measurement
+from ..errors import PPCError
+from ..maths.graph import Graph
+from . import interrupts
+from .network import Network
+from .probe import ControllerFailed, command_torque, guarded, user_frame
+
+# --- the controller's compute time ------------------------------------------------------------------------
+T_MIN = 1e-9  # [s] the shortest time the histogram tells apart
+STEP = math.log1p(0.01)  # bins 1 % wide: p99 to within 1 %
+
+
+class ComputeTime:
+    """The controller's compute time per control period (its broadcasts and command), as a flight computer's
+    budget states it: mean, p99 and max, in constant memory (p99 from a histogram of bins 1 % wide). A
+    period over ``deadline`` [s] ends the run."""
+
+    def __init__(self, deadline: float | None, name: str) -> None:
+        self.deadline, self.name = deadline, name
+        self.spent = 0.0  # [s] of the period under way
+        self.periods, self.total, self.max = 0, 0.0, 0.0
+        self.counts: dict[int, int] = {}
+
+    def close(self, t: float) -> None:
+        """The period at ``t`` is over: its time into the figures; a ControllerFailed if over the deadline."""
+        spent, self.spent = self.spent, 0.0
+        self.periods += 1
+        self.total += spent
+        self.max = max(self.max, spent)
+        b = int(math.log(max(spent, T_MIN) / T_MIN) / STEP)
+        self.counts[b] = self.counts.get(b, 0) + 1
+        if self.deadline is not None and spent > self.deadline:
+            raise ControllerFailed(f"controller.type '{self.name}': the control period at t = {t:.6f} s took "
+                                   f"{spent * 1e3:.3f} ms, over controller.deadline ({self.deadline * 1e3:.3f} ms)")
+
+    def figures(self) -> dict[str, Any]:
+        """{periods, mean_s, p99_s, max_s} (None without a period)."""
+        if not self.periods:
+            return {"periods": 0, "mean_s": None, "p99_s": None, "max_s": None}
+        rank, seen = math.ceil(0.99 * self.periods), 0
+        for b in sorted(self.counts):
+            seen += self.counts[b]
+            if seen >= rank:
+                break
+        return {"periods": self.periods, "mean_s": self.total / self.periods,
+                "p99_s": min(T_MIN * math.exp((b + 1) * STEP), self.max), "max_s": self.max}
+
+
+# --- the pipe: one byte a message, a pickled payload for the few that carry one ---------------------------
+READY, QUIT, PLAN, BROADCAST, COMMAND, RESET, OK = b"y", b"q", b"P", b"b", b"c", b"r", b"k"
+PICKLED, OUT_PLAN, FAILED, ITEM, DONE = b"X", b"O", b"E", b"I", b"D"
+WITH_PAYLOAD = frozenset((PLAN, PICKLED, OUT_PLAN, FAILED, ITEM))
+LENGTH = struct.Struct("<Q")
+
+
+def _send(fd: int, tag: bytes, payload: Any = None) -> None:
+    data = tag
+    if tag in WITH_PAYLOAD:
+        body = pickle.dumps(payload, pickle.HIGHEST_PROTOCOL)
+        data = tag + LENGTH.pack(len(body)) + body
+    view = memoryview(data)
+    while view:
+        view = view[os.write(fd, view):]
+
+
+def _read(fd: int, size: int) -> bytes:
+    parts, left = [], size
+    while left:
+        chunk = os.read(fd, left)
+        if not chunk:
+            raise EOFError
+        parts.append(chunk)
+        left -= len(chunk)
+    return b"".join(parts)
+
+
+def _recv(fd: int) -> tuple[bytes, Any]:
+    tag = os.read(fd, 1)
+    if not tag:
+        raise EOFError
+    if tag not in WITH_PAYLOAD:
+        return tag, None
+    (size,) = LENGTH.unpack(_read(fd, LENGTH.size))
+    return tag, pickle.loads(_read(fd, size))
+
+
+# --- the worker process -----------------------------------------------------------------------------------
+_LIVE: set[int] = set()  # this process's ends of its workers' pipes: a worker forked later closes them
+PR_SET_PDEATHSIG = 1
+EXIT_INTERNAL = 70  # the worker's own code failed (not the controller's)
+
+
+@dataclasses.dataclass
+class Worker:
+    """A forked worker: its pid, this side's ends of the request and reply pipes, the file its fault
+    handler writes to, and when it started."""
+
+    pid: int
+    request: int
+    reply: int
+    faults: Any
+    started: float
+    status: int | None = None  # os.waitpid's, once reaped
+
+    def ended(self, cls: type, timeout: float = 2.0) -> str:
+        """How the process ended: "exited with code 0", "was killed by SIGSEGV" and, from its fault handler's
+        report, the line of ``cls``'s author it was at, waiting up to ``timeout`` [s] for it (then killing
+        it: it closed its pipe but went on)."""
+        status = self.reap(timeout)
+        if not os.WIFSIGNALED(status):
+            return f"exited with code {os.WEXITSTATUS(status)}"
+        sig = os.WTERMSIG(status)
+        how = f"was killed by {signal.Signals(sig).name if sig in set(signal.Signals) else f'signal {sig}'}"
+        try:
+            self.faults.seek(0)
+            report = self.faults.read().decode(errors="replace")
+        except (OSError, ValueError):
+            report = ""
+        frames = [(f, int(line)) for f, line in re.findall(r'File "([^"]+)", line (\d+)', report)][::-1]
+        return f"{how} ({user_frame(frames, cls)})" if frames else how
+
+    def reap(self, timeout: float) -> int:
+        """The process's wait status, killing it after ``timeout`` [s] if it has not ended."""
+        if self.status is None:
+            end = time.monotonic() + timeout
+            while True:
+                pid, status = os.waitpid(self.pid, os.WNOHANG)
+                if pid:
+                    break
+                if time.monotonic() > end:
+                    os.kill(self.pid, signal.SIGKILL)
+                    _, status = os.waitpid(self.pid, 0)
+                    break
+                time.sleep(0.002)
+            self.status = status
+            for fd in (self.request, self.reply):
+                _LIVE.discard(fd)
+                os.close(fd)
+        return self.status
+
+    def stop(self) -> None:
+        """Ask the worker to leave, and make sure it has (killed after a second)."""
+        if self.status is None:
+            with contextlib.suppress(OSError):
+                _send(self.request, QUIT)
+            self.reap(1.0)
+        self.faults.close()
+
+
+def fork(serve: Callable[[int, int], int]) -> Worker:
+    """A worker process running ``serve(request_fd, reply_fd)`` (its exit code), forked from this one."""
+    req_r, req_w = os.pipe()
+    rep_r, rep_w = os.pipe()
+    faults = tempfile.TemporaryFile()  # noqa: SIM115 (the worker's record, closed by Worker.stop)
+    for stream in (sys.stdout, sys.stderr):  # what is buffered would be written twice, by each process
+        with contextlib.suppress(Exception):
+            stream.flush()
+    parent = os.getpid()
+    started = time.perf_counter()
+    with warnings.catch_warnings():  # a fork beside the testbed's threads: the worker only runs Python
+        warnings.simplefilter("ignore", DeprecationWarning)
+        pid = os.fork()
+    if pid == 0:  # the worker: never returns from here
+        code = EXIT_INTERNAL
+        try:
+            _become_worker(parent, faults, (req_w, rep_r))
+            code = serve(req_r, rep_w)
+        finally:
+            for stream in (sys.stdout, sys.stderr):
+                with contextlib.suppress(Exception):
+                    stream.flush()
+            os._exit(code)
+    os.close(req_r)
+    os.close(rep_w)
+    _LIVE.update((req_w, rep_r))
+    return Worker(pid, req_w, rep_r, faults, started)
+
+
+def _become_worker(parent: int, faults: Any, theirs: tuple[int, int]) -> None:
+    """A fresh worker's set-up: die with the testbed, leave its signals to it, keep none of its pipes, never
+    finalise what was inherited, and report a fatal signal's traceback into ``faults``."""
+    gc.freeze()  # objects inherited from the testbed (its files among them) are never collected here
+    with contextlib.suppress(Exception):
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    if os.getppid() != parent:  # the testbed died before the line above
+        os._exit(1)
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_IGN)
+    for fd in (*theirs, *_LIVE):
+        with contextlib.suppress(OSError):
+            os.close(fd)
+    _LIVE.clear()
+    interrupts.forget()
+    faulthandler.enable(file=faults, all_threads=False)
+
+
+# --- arrays across the boundary ---------------------------------------------------------------------------
+HEAD = 4  # float64 slots before the two regions: t, the round, the controller's time for the call
+T, ROUND, SPENT = 0, 1, 2
+ALIGN = 64
+Plan = tuple[tuple[str, tuple[int, ...], bool], ...]  # per array: dtype, shape, writeable
+_FIELDS: dict[type, tuple[str, ...]] = {}
+
+
+def _fields(cls: type) -> tuple[str, ...]:
+    if cls not in _FIELDS:
+        _FIELDS[cls] = tuple(f.name for f in dataclasses.fields(cls))
+    return _FIELDS[cls]
+
+
+def flatten(objs: tuple[Any, ...]) -> tuple[tuple[Any, ...], list[np.ndarray]] | None:
+    """The arrays of the dataclasses ``objs`` (their array fields and the arrays of their mapping fields) and
+    the description that rebuilds them; None if a field is something else (the call is then pickled)."""
+    spec, arrays = [], []
+    for obj in objs:
+        fields, values = [], obj.__dict__
+        for name in _fields(type(obj)):
+            value = values[name]
+            if type(value) is np.ndarray:
+                fields.append((name, None))
+                arrays.append(value)
+            elif type(value) is dict or isinstance(value, Mapping):
+                items = list(value.values())
+                if not all(type(v) is np.ndarray for v in items):
+                    return None
+                fields.append((name, tuple(value)))
+                arrays += items
+            else:
+                return None
+        spec.append((type(obj), tuple(fields)))
+    return tuple(spec), arrays
+
+
+def rebuild(spec: tuple[Any, ...], arrays: list[np.ndarray]) -> list[Any]:
+    """The dataclasses ``flatten`` described, from (copies of) their arrays."""
+    out, i = [], 0
+    for cls, fields in spec:
+        kwargs = {}
+        for name, keys in fields:
+            if keys is None:
+                kwargs[name] = arrays[i]
+                i += 1
+            else:
+                kwargs[name] = dict(zip(keys, arrays[i:i + len(keys)], strict=True))
+                i += len(keys)
+        out.append(cls(**kwargs))
+    return out
+
+
+class Region:
+    """One direction's part of the shared mapping, with views laid out by a plan."""
+
+    def __init__(self, buf: memoryview) -> None:
+        self.buf = buf
+
+    def views(self, plan: Plan) -> list[np.ndarray] | None:
+        """Views for ``plan``'s arrays (None if they do not fit)."""
+        out, offset = [], 0
+        for dtype, shape, _ in plan:
+            dt = np.dtype(dtype)
+            size = dt.itemsize * math.prod(shape)
+            if offset + size > len(self.buf):
+                return None
+            out.append(np.frombuffer(self.buf, dt, math.prod(shape), offset).reshape(shape))
+            offset += -(-size // ALIGN) * ALIGN
+        return out
+
+
+class Channel:
+    """One side's ends of the mapping: the region it writes, with the layout it sent per call key (``tag``
+    sends a new one: the arrays' dtypes, shapes and whether they are writeable), and the region it reads,
+    with the layouts it received."""
+
+    def __init__(self, write: Region, read: Region, tag: bytes) -> None:
+        self.write, self.read, self.tag = write, read, tag
+        self.sent: dict[Any, tuple[Any, list[Any], list[np.ndarray]]] = {}
+        self.received: dict[Any, tuple[Any, list[np.ndarray], list[int]]] = {}
+
+    def put(self, fd: int, key: Any, spec: Any, arrays: list[np.ndarray]) -> bool:
+        """Write ``arrays`` for call ``key`` (sending their layout first when it changed); False if they do
+        not fit (the caller pickles them)."""
+        known = self.sent.get(key)
+        kinds = [(a.shape, a.dtype) for a in arrays]
+        if known is None or known[0] != spec or known[1] != kinds:
+            plan = tuple((a.dtype.str, a.shape, bool(a.flags.writeable)) for a in arrays)
+            views = self.write.views(plan)
+            if views is None:
+                return False
+            _send(fd, self.tag, (key, spec, plan))
+            known = self.sent[key] = (spec, kinds, views)
+        for view, a in zip(known[2], arrays, strict=True):
+            view[...] = a
+        return True
+
+    def learn(self, payload: tuple[Any, Any, Plan]) -> None:
+        """A layout the other side sent."""
+        key, spec, plan = payload
+        self.received[key] = (spec, self.read.views(plan), [i for i, (_, _, w) in enumerate(plan) if not w])
+
+    def take(self, key: Any) -> tuple[Any, list[np.ndarray]]:
+        """The description and copies of the arrays of call ``key`` in the region read (read-only where the
+        sender's were)."""
+        spec, views, fixed = self.received[key]
+        out = [v.copy() for v in views]
+        for i in fixed:
+            out[i].flags.writeable = False
+        return spec, out
+
+
+def mapping(n: int, edges: int) -> tuple[mmap.mmap, np.ndarray, Region, Region]:
+    """A shared anonymous mapping (inherited by a forked worker) of the header and two regions, sized for
+    the arguments of N agents and E edges many times over (pages are only used where written)."""
+    size = max(1 << 20, 64 * 8 * (32 * n + 16 * edges))
+    mem = mmap.mmap(-1, 8 * HEAD + 2 * size)
+    head = np.frombuffer(mem, np.float64, HEAD, 0)
+    view = memoryview(mem)
+    return mem, head, Region(view[8 * HEAD:8 * HEAD + size]), Region(view[8 * HEAD + size:])
+
+
+# --- the controller in its process ------------------------------------------------------------------------
+GRACE = 0.1  # [s] past the deadline before a call with no reply is taken for a hang
+
+
+class Isolated(Controller):
+    """A controller of class ``cls`` (built from ``setup`` by ``controllers.instantiate``, or ``instance``
+    reset) for the agents of ``graph``, running in a worker process, behind the ``Controller`` interface.
+    ``name`` is the controller as the user wrote it; ``deadline`` [s] bounds the wait for a reply.
+    ``close()`` ends the worker."""
+
+    def __init__(self, cls: type[Controller], setup: ControllerSetup, graph: Graph, name: str,
+                 instance: Controller | None = None, deadline: float | None = None) -> None:
+        super().__init__(setup)
+        self.cls, self.name, self.deadline = cls, name, deadline
+        self.rounds, self.backend, self.diagnostics = cls.rounds, cls.backend, cls.diagnostics
+        self.default_broadcast = cls.broadcast is Controller.broadcast
+        self.spent = 0.0  # [s] the controller's own time in its last call
+        self.mem, self.head, to_worker, to_testbed = mapping(graph.n, len(graph.src))
+        self.channel = Channel(to_worker, to_testbed, PLAN)
+        served = Served(cls, setup, graph, instance, name, self.head, Channel(to_testbed, to_worker, OUT_PLAN))
+        self.worker = fork(served.serve)
+        self._finalizer = weakref.finalize(self, self.worker.stop)
+        self._poll = select.poll()
+        self._poll.register(self.worker.reply, select.POLLIN)
+        try:
+            self._wait(None, None, "the constructor" if instance is None else "reset()")
+        except BaseException:
+            self.close()
+            raise
+        self.start_s = time.perf_counter() - self.worker.started
+
+    def close(self) -> None:
+        """End the worker (asked to leave, killed after a second); again: nothing."""
+        self._finalizer()
+
+    def broadcast(self, round: int, t: float, meas: Measurement, inbox: Inbox,
+                  leader: LeaderView) -> Mapping[str, np.ndarray]:
+        if self.default_broadcast:  # the package's own code: each agent's x and x_dot
+            self.spent = 0.0
+            return super().broadcast(round, t, meas, inbox, leader)
+        return self._call(BROADCAST, round, t, (meas, inbox, leader), f"broadcast round {round}")
+
+    def command(self, t: float, meas: Measurement, inbox: Inbox, leader: LeaderView) -> Command:
+        out = self._call(COMMAND, -1, t, (meas, inbox, leader), "command")
+        u_B = out.pop("u_B")
+        return Command(u_B, out)
+
+    def reset(self) -> None:
+        self._call(RESET, -2, 0.0, (), "reset()")
+
+    def _call(self, tag: bytes, round: int, t: float, args: tuple[Any, ...], phase: str) -> dict[str, np.ndarray]:
+        """One round trip: the arguments out, the controller's reply (a mapping of its arrays) back."""
+        self.head[T], self.head[ROUND] = t, round
+        flat = flatten(args)
+        try:
+            if flat is None or not self.channel.put(self.worker.request, (tag, round), *flat):
+                _send(self.worker.request, PICKLED, (tag, round, args))
+            else:
+                os.write(self.worker.request, tag)
+        except OSError:  # the worker is gone (a broken pipe): its reply says how
+            pass
+        return self._wait((tag, round), t, phase)
+
+    def _wait(self, key: Any, t: float | None, phase: str) -> dict[str, np.ndarray]:
+        """The worker's reply; a ControllerFailed if it failed, ended or overran the deadline."""
+        when = "" if t is None else f" at t = {t:.6f} s"
+        if self.deadline is not None and t is not None and not self._poll.poll(
+                math.ceil((self.deadline + GRACE) * 1e3)):
+            self.worker.reap(0.0)
+            raise ControllerFailed(f"controller.type '{self.name}': the control period{when} took more than "
+                                   f"controller.deadline ({self.deadline * 1e3:.3f} ms): no reply from {phase} after "
+                                   f"{(self.deadline + GRACE) * 1e3:.0f} ms, so its process was stopped")
+        try:
+            tag, payload = _recv(self.worker.reply)
+            if tag == OUT_PLAN:
+                self.channel.learn(payload)
+                tag, payload = _recv(self.worker.reply)
+        except EOFError:
+            how = self.worker.ended(self.cls)
+            raise ControllerFailed(f"controller.type '{self.name}': the controller's process {how}{when}, in "
+                                   f"{phase}") from None
+        self.spent = float(self.head[SPENT])
+        if tag == FAILED:
+            raise ControllerFailed(payload)
+        if tag == PICKLED:
+            return payload
+        if tag == READY:
+            return {}
+        names, arrays = self.channel.take(key)
+        return dict(zip(names, arrays, strict=True))
+
+
+class Served:
+    """The worker's side: the controller, and a loop answering the testbed's calls until it quits."""
+
+    def __init__(self, cls: type[Controller], setup: ControllerSetup, graph: Graph, instance: Controller | None,
+                 name: str, head: np.ndarray, channel: Channel) -> None:
+        self.cls, self.setup, self.instance, self.name, self.n = cls, setup, instance, name, graph.n
+        self.head, self.channel = head, channel
+        self.network = Network(graph, name=name)  # its checks of a broadcast's form, as in the loop
+
+    def serve(self, request: int, reply: int) -> int:
+        cls, name = self.cls, self.name
+        try:
+            if self.instance is None:
+                ctrl = guarded("the constructor", cls, instantiate, cls, self.setup, name=name)
+            else:
+                ctrl = self.instance
+                guarded("reset()", cls, ctrl.reset, name=name)
+        except Exception as exc:
+            _send(reply, FAILED, failure(exc))
+            return 0
+        _send(reply, READY)
+        layout = set(cls.diagnostics) | set(DIAGNOSTICS)
+        while True:
+            try:
+                tag, payload = _recv(request)
+            except EOFError:  # the testbed is gone
+                return 0
+            if tag == QUIT:
+                return 0
+            if tag == PLAN:
+                self.channel.learn(payload)
+                continue
+            if tag == PICKLED:
+                tag, round, args = payload
+            else:
+                round = int(self.head[ROUND])
+                spec, arrays = self.channel.take((tag, round))
+                args = tuple(rebuild(spec, arrays))
+            t = float(self.head[T])
+            try:
+                start = time.perf_counter()
+                if tag == BROADCAST:
+                    sent = guarded(f"broadcast round {round}", cls, ctrl.broadcast, round, t, *args, name=name, t=t)
+                    self.head[SPENT] = time.perf_counter() - start
+                    out = self.network.rows(round, sent)
+                elif tag == COMMAND:
+                    cmd = guarded("command", cls, ctrl.command, t, *args, name=name, t=t)
+                    self.head[SPENT] = time.perf_counter() - start
+                    out = {"u_B": command_torque(cmd, self.n, name), **diagnostics(cmd, layout)}
+                else:
+                    guarded("reset()", cls, ctrl.reset, name=name)
+                    self.head[SPENT] = time.perf_counter() - start
+                    out = {}
+            except Exception as exc:
+                _send(reply, FAILED, failure(exc))
+                continue
+            arrays = list(out.values())
+            if not self.channel.put(reply, (tag, round), tuple(out), arrays):
+                _send(reply, PICKLED, out)
+            else:
+                os.write(reply, OK)
+
+
+def diagnostics(cmd: Command, declared: set[str]) -> dict[str, np.ndarray]:
+    """A command's diagnostics as the loop reads them: the declared ones as float arrays of their own shape
+    (the loop checks it), an undeclared one by name only (the loop refuses it, naming it)."""
+    out = {}
+    for key, value in cmd.diagnostics.items():
+        if key not in declared:
+            out[key] = np.zeros(0)
+        elif value is not None:
+            out[key] = np.asarray(value, dtype=float)
+    return out
+
+
+def failure(exc: BaseException) -> str:
+    """The message of a failed call, as the loop states it: a ControllerError's own, else the exception."""
+    return str(exc) if isinstance(exc, PPCError) else f"{type(exc).__name__}: {exc}"
+
+
+# --- a whole study of user code in its own process --------------------------------------------------------
+def reported(work: Callable[[Callable[[Any], None]], None], cls: type) -> tuple[list[Any], str | None]:
+    """``work(report)`` in a worker process, which passes each result to ``report`` as it has it (results are
+    pickled back). Returns the results and, if the process ended before ``work`` returned, how ("exited
+    with code 0", "was killed by SIGSEGV (mine.py:41)", ``cls`` choosing the frame). An error ``work``
+    raises is raised here as a PPCError (bad input) or a RuntimeError with its message."""
+
+    def serve(request: int, reply: int) -> int:
+        try:
+            work(lambda item: _send(reply, ITEM, item))
+        except Exception as exc:
+            _send(reply, FAILED, (isinstance(exc, PPCError), failure(exc)))
+            return 0
+        _send(reply, DONE)
+        return 0
+
+    worker, items = fork(serve), []
+    try:
+        while True:
+            try:
+                tag, payload = _recv(worker.reply)
+            except EOFError:
+                return items, worker.ended(cls)
+            if tag == ITEM:
+                items.append(payload)
+            elif tag == FAILED:
+                bad_input, message = payload
+                raise (PPCError if bad_input else RuntimeError)(message)
+            else:
+                return items, None
+    finally:
+        worker.stop()
