@@ -75,18 +75,21 @@ def simulate(scenario: Scenario, controller: Controller | None = None, quiet: bo
     result.metrics = evaluate(scenario, result, feas)
     result.extra["feasibility"] = feas
     if out is not None:
-        save(result, scenario if controller is None else as_run(scenario, controller, result), Path(out))
+        save(result, as_run(scenario, result), Path(out))
     return result
 
 
-def as_run(scenario: Scenario, controller: Controller, result: RunResult) -> Scenario:
-    """The scenario as it ran with an instance: controller.type is the instance's class ('module:Class', or
-    'file.py:Class' for one loaded from a file) and its gains are the instance's."""
+def as_run(scenario: Scenario, result: RunResult) -> Scenario:
+    """The scenario as it ran: controller.type names the class that ran (an instance's: 'module:Class', or
+    'file.py:Class' for one loaded from a file), with the gains resolved, the options it declares and the
+    backend that ran, so that the saved scenario.yaml reruns the same run."""
     raw = copy.deepcopy(dict(scenario.raw))
-    gains = controller.setup.gains
-    raw["controller"] = {**dict(raw.get("controller") or {}), "type": result.loop["controller"],
-                         "gains": dataclasses.asdict(gains) if dataclasses.is_dataclass(gains) else dict(gains or {})}
-    raw["controller"].pop("backend", None)
+    ran = result.loop["ran_with"]
+    section = dict(raw.get("controller") or {})
+    if result.loop["controller"] != scenario.controller.type:  # an instance: the scenario's options are not its own
+        section = {k: v for k, v in section.items() if k not in scenario.controller.options}
+    raw["controller"] = {**section, "type": result.loop["controller"], "backend": ran["backend"],
+                         "gains": ran["gains"], **ran["options"]}
     return dataclasses.replace(scenario, raw=raw)
 
 

@@ -7,6 +7,7 @@ outlives the testbed; and the isolated run is the in-process run, bit for bit.""
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import io
 import json
 import math
@@ -24,6 +25,8 @@ from conftest import paper_raw
 
 import ppc_mj
 from ppc_mj import cli
+from ppc_mj.controllers.external import not_found_again
+from ppc_mj.envs.policy import PolicyController
 from ppc_mj.errors import EXIT_CHECK_FAILED, EXIT_EARLY, EXIT_INTERRUPTED
 from ppc_mj.loop.probe import ControllerFailed
 from ppc_mj.loop.sandbox import ComputeTime
@@ -339,6 +342,22 @@ def test_the_isolated_run_is_the_in_process_run_bit_for_bit(noisy: Path):
     assert np.any(isolated.series["heard"] != 0)
 
 
+def test_a_file_controllers_run_reruns_from_its_record_bit_for_bit(noisy: Path, tmp_path: Path):
+    """The saved scenario.yaml holds the resolved gains and the backend that ran (the scenario said
+    backend: fast, gains: {}); metrics.json holds the file's sha256; the rerun gives the same series."""
+    first = ppc_mj.simulate(ppc_mj.load_scenario(noisy), out=tmp_path / "first")
+    saved = yaml.safe_load((tmp_path / "first" / "scenario.yaml").read_text())
+    assert saved["controller"]["gains"] == {"kp": 2.0, "kd": 4.0} and saved["controller"]["backend"] == "reference"
+    metrics = json.loads((tmp_path / "first" / "metrics.json").read_text())
+    file = (tmp_path / "mine.py").resolve()
+    assert metrics["reproducible"] is True and metrics["reproducible_reason"] is None
+    assert metrics["provenance"]["controller_source"] == {"file": str(file),
+                                                          "sha256": hashlib.sha256(file.read_bytes()).hexdigest()}
+    again = ppc_mj.simulate(ppc_mj.load_scenario(tmp_path / "first" / "scenario.yaml"))
+    for name in first.series:
+        np.testing.assert_array_equal(first.series[name], again.series[name], err_msg=name)
+
+
 def test_an_instance_runs_isolated_and_is_not_advanced(tmp_path: Path):
     """An instance given to simulate runs in its own process (forked: nothing pickled, a class defined in a
     function is fine), from its reset state, twice to the same bits; its failures are the run's errors."""
@@ -358,10 +377,33 @@ def test_an_instance_runs_isolated_and_is_not_advanced(tmp_path: Path):
     first, second = ppc_mj.simulate(scn, controller=ctrl), ppc_mj.simulate(scn, controller=ctrl)
     assert first.metrics["isolation"] == "process" and ctrl.calls == 0
     np.testing.assert_array_equal(first.series["u"], second.series["u"])
-    assert first.metrics["reproducible"] is False
+    assert first.metrics["reproducible"] is False and "inside a function" in first.metrics["reproducible_reason"]
     hard = load_external(f"{tmp_path / 'mine.py'}:HardExits")(ctrl.setup)
     result = ppc_mj.simulate(scn, controller=hard)
     assert result.status == "error" and "exited with code 0 at t = 0.050000 s" in result.message
+
+
+def test_a_policy_given_its_lambda_is_not_reproducible_and_records_its_own_type(tmp_path: Path):
+    scn = ppc_mj.scenario_from_dict(paper_raw(1, {"duration": 0.05}))
+    policy = PolicyController(ppc_mj.controller_setup(scn), policy=lambda obs: np.zeros((len(obs), 3)))
+    result = ppc_mj.simulate(scn, controller=policy, out=tmp_path / "run")
+    assert result.status == "completed" and result.metrics["reproducible"] is False
+    assert "given its policy (<lambda>)" in result.metrics["reproducible_reason"]
+    saved = yaml.safe_load((tmp_path / "run" / "scenario.yaml").read_text())["controller"]
+    assert saved["type"] == "ppc_mj.envs.policy:PolicyController" and saved["gains"] == {}
+
+
+def test_a_class_found_only_through_sys_path_is_not_reproducible(tmp_path: Path, monkeypatch):
+    folder = tmp_path / "elsewhere"
+    folder.mkdir()
+    (folder / "zz_sandbox_only_here.py").write_text(CODE)
+    monkeypatch.syspath_prepend(str(folder))
+    import zz_sandbox_only_here
+
+    reason = not_found_again(zz_sandbox_only_here.Steady)
+    assert reason is not None and f"imported from {folder}" in reason and "PYTHONPATH" in reason
+    assert not_found_again(PolicyController) is None  # the package itself is found by a new process
+    assert "__main__" in not_found_again(type("Main", (zz_sandbox_only_here.Steady,), {"__module__": "__main__"}))
 
 
 def test_compute_time_figures_are_the_samples_figures():

@@ -8,6 +8,7 @@ names is loaded by ``external``.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import pkgutil
 from typing import Any
@@ -22,7 +23,7 @@ from ..scenario.build import initial_envelope
 from ..scenario.fields import Section
 from ..scenario.schema import LEADER_ACCESS
 from .base import CONTROLLERS, NOMINAL_THETA, Controller, ControllerSetup, default_backend
-from .external import class_reference, load_external
+from .external import class_reference, load_external, not_found_again, source_digest
 from .sections import check_section, schema_text, section_model
 
 _SKIP = {"base", "external", "sections"}
@@ -140,11 +141,40 @@ def _registered(cls: type) -> bool:
 
 def controller_reference(cls: type[Controller]) -> tuple[str, bool]:
     """How a scenario names ``cls`` (a registered type's name, 'path/file.py:Class' for a class loaded from
-    a file, else 'module:Class') and whether that name finds it again (not for a class of ``__main__`` or
-    one defined inside a function)."""
+    a file, else 'module:Class') and whether that name finds it again (not for a class of ``__main__``,
+    one defined inside a function or one of a module a new process would not find)."""
     if _registered(cls):
         return cls.name, True
-    return class_reference(cls), cls.__module__ != "__main__" and "<locals>" not in cls.__qualname__
+    return class_reference(cls), not_found_again(cls) is None
+
+
+def reproducibility(cls: type[Controller], instance: Controller | None = None) -> dict[str, Any]:
+    """What a run records of its controller: ``reference`` (as a scenario names it), ``reproducible`` and,
+    where not, ``reason`` (why the saved scenario would not rebuild it: a class a new process cannot import,
+    an instance built from more than its setup), and ``source``: the file the class was read from, with
+    the sha256 of its bytes (None for a built-in, which the package's version and commit identify)."""
+    reference, _ = controller_reference(cls)
+    if builtin(cls):
+        return {"reference": reference, "reproducible": True, "reason": None, "source": None}
+    reason = not_found_again(cls)
+    if reason is None and instance is not None:
+        reason = instance.not_reproducible()
+        gains = getattr(instance.setup, "gains", None)
+        if reason is None and dataclasses.fields(cls.Gains) and not isinstance(gains, cls.Gains):
+            reason = (f"the instance's setup holds {type(gains).__name__}, not {cls.__qualname__}.Gains "
+                      f"({cls.Gains.__name__}), so the scenario would rebuild it with other gains; build it from "
+                      f"dataclasses.replace(setup, gains={cls.Gains.__name__}(...))")
+    return {"reference": reference, "reproducible": reason is None, "reason": reason, "source": source_digest(cls)}
+
+
+def ran_with(cls: type[Controller], setup: ControllerSetup | None) -> dict[str, Any]:
+    """The controller section's keys as they ran: the resolved gains (a Gains dataclass of another type, as
+    an instance's setup may hold, is left out: the class's own defaults are all a scenario can say), the
+    options the class declares, the backend."""
+    gains, options = getattr(setup, "gains", None), getattr(setup, "options", None) or {}
+    own = isinstance(gains, cls.Gains) and dataclasses.is_dataclass(gains)
+    return {"gains": dataclasses.asdict(gains) if own else {}, "backend": cls.backend,
+            "options": {k: v for k, v in dict(options).items() if k in cls.options}}
 
 
 def controller_type(name: str, where: str = "controller.type") -> type[Controller]:

@@ -144,6 +144,11 @@ class Controller(ABC):
         instance it is given). Override it where ``__init__`` does more than set up state from ``setup``."""
         type(self).__init__(self, self.setup)
 
+    def not_reproducible(self) -> str | None:
+        """Why a scenario naming this class would not rebuild this instance from its setup (None: it would);
+        a class built with more than its setup says so (``envs.PolicyController`` given a policy)."""
+        return None
+
     def broadcast(self, round: int, t: float, meas: Measurement, inbox: Inbox,
                   leader: LeaderView) -> Mapping[str, Array]:
         """What each agent sends in exchange round ``round``: by default its own x and x_dot."""

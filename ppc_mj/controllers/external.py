@@ -7,9 +7,13 @@ from __future__ import annotations
 
 import hashlib
 import importlib
+import importlib.machinery
 import importlib.util
 import inspect
+import json
+import subprocess
 import sys
+from functools import cache
 from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any
@@ -20,6 +24,7 @@ from .base import Controller
 ENTRY_POINT_GROUP = "ppc_mj.controllers"
 KEY = "controller.type"
 USER_MODULE_PREFIX = "ppc_mj_user_"  # the module names of controllers loaded from files
+_DIGESTS: dict[str, str] = {}  # module name -> sha256 of the file's bytes it was run from
 
 
 def class_reference(cls: type) -> str:
@@ -59,19 +64,81 @@ def _import(module: str) -> Any:
         name = f"{USER_MODULE_PREFIX}{path.stem}_{hashlib.sha1(str(path.resolve()).encode()).hexdigest()[:8]}"
         if name in sys.modules:
             return sys.modules[name]
+        source = path.read_bytes()
         spec = importlib.util.spec_from_file_location(name, path)
         mod = importlib.util.module_from_spec(spec)
         sys.modules[name] = mod  # dataclasses and pickling look classes up by module
         try:
-            spec.loader.exec_module(mod)
-        except Exception as exc:
+            exec(compile(source, spec.origin, "exec"), mod.__dict__)  # the bytes hashed are the bytes run
+        except (Exception, SystemExit, KeyboardInterrupt) as exc:  # a file that exits or raises as it is read
             del sys.modules[name]
             raise ControllerLoadError(f"{KEY}: importing '{module}' failed ({type(exc).__name__}: {exc})") from None
+        _DIGESTS[name] = hashlib.sha256(source).hexdigest()
         return mod
     try:
         return importlib.import_module(module)
     except Exception as exc:
         raise ControllerLoadError(f"{KEY}: cannot import module '{module}' ({type(exc).__name__}: {exc})") from None
+
+
+def source_digest(cls: type) -> dict[str, str] | None:
+    """The file ``cls`` was read from and the sha256 of its bytes (for a file named by controller.type, of
+    the bytes it was run from; for an imported module, of its file as it is now); None without a file."""
+    module = sys.modules.get(cls.__module__)
+    file = getattr(module, "__file__", None)
+    if file is None:
+        return None
+    digest = _DIGESTS.get(cls.__module__)
+    if digest is None:
+        try:
+            digest = hashlib.sha256(Path(file).read_bytes()).hexdigest()
+        except OSError:
+            return None
+    return {"file": str(Path(file).resolve()), "sha256": digest}
+
+
+def not_found_again(cls: type) -> str | None:
+    """Why the name a scenario would give ``cls`` (``class_reference``) would not find it in a new process:
+    a class of ``__main__``, one defined inside a function, a module found only through a folder this
+    process added to ``sys.path``. None where it would."""
+    where = f"'{cls.__module__}:{cls.__qualname__}'"
+    if "<locals>" in cls.__qualname__:
+        return f"{where} is defined inside a function; define it at the top level of a file"
+    if cls.__module__ == "__main__":
+        return (f"{where} is defined in __main__ (a script or an interactive session), which a new process "
+                "cannot import; put it in a file and name it controller.type: path/to/file.py:ClassName")
+    module = sys.modules.get(cls.__module__)
+    file = getattr(module, "__file__", None)
+    if cls.__module__.startswith(USER_MODULE_PREFIX):
+        return None if file and Path(file).is_file() else f"its file {file} is gone"
+    top = cls.__module__.partition(".")[0]
+    found = importlib.machinery.PathFinder.find_spec(top, list(fresh_path()))
+    if found is None or _where(found.origin, found.submodule_search_locations) != _where(
+            getattr(sys.modules.get(top), "__file__", None), getattr(sys.modules.get(top), "__path__", None)):
+        folder = Path(file).parent if file else "a folder"
+        return (f"module '{cls.__module__}' was imported from {folder}, which this process added to sys.path "
+                "and a new one does not have; install it, add the folder to PYTHONPATH, or name the file "
+                f"(controller.type: {file}:{cls.__qualname__})")
+    return None
+
+
+def _where(file: str | None, path: Any) -> tuple[str, ...]:
+    """Where a top-level module or package lives: its file, else (a namespace package) its folders."""
+    if file is not None and file != "namespace":
+        return (str(Path(file).resolve()),)
+    return tuple(sorted(str(Path(p).resolve()) for p in (path or ())))
+
+
+@cache
+def fresh_path() -> tuple[str, ...]:
+    """The module search path of a new process of this interpreter and environment (``ppc-mj`` does not
+    search the working directory)."""
+    try:
+        out = subprocess.run([sys.executable, "-c", "import sys, json; print(json.dumps(sys.path[1:]))"],
+                             capture_output=True, text=True, timeout=30, check=True).stdout
+        return tuple(json.loads(out))
+    except (OSError, subprocess.SubprocessError, ValueError):
+        return tuple(p for p in sys.path if p)
 
 
 def check_class(obj: Any, type_name: str) -> type[Controller]:

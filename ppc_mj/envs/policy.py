@@ -56,6 +56,15 @@ class PolicyController(Controller):
         """Start again: the held torque and the period count go, the policy stays."""
         self.calls, self.u_B = 0, np.zeros((self.setup.n, 3))
 
+    def not_reproducible(self) -> str | None:
+        """A policy handed to ``__init__`` from outside is not in any file a scenario can name: only a subclass
+        that loads its own policy in ``__init__`` can be rebuilt from a scenario."""
+        if type(self).__init__ is PolicyController.__init__:
+            what = getattr(self.policy, "__name__", type(self.policy).__name__)
+            return (f"{type(self).__qualname__} was given its policy ({what}) by the code that built it, "
+                    "which a scenario cannot do; subclass PolicyController and load the policy in __init__")
+        return None
+
     def observe(self, t: float, meas: Measurement, inbox: Inbox, leader: LeaderView) -> Array:
         """The agents' observation rows (N, size) this period, as the environment gives them."""
         return self.layout.build(t, meas, inbox, leader, self.setup.envelope)

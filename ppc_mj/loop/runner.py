@@ -33,6 +33,8 @@ from ..controllers import (
     controller_setup,
     instantiate,
     leader_sees,
+    ran_with,
+    reproducibility,
 )
 from ..controllers.base import DIAGNOSTICS, Controller, ControllerSetup, Inbox, LeaderView, Measurement
 from ..errors import ControllerError, Diverged, EnvelopeBreach, interrupt_message
@@ -354,14 +356,18 @@ one log period each), before a drain.
         raise ValueError(f"buffer_rows must be at least {ROWS_PER_CHUNK} (one chunk's log rows), not {buffer_rows}")
     name = run_name(scn, controller)
     cls = controller_class(scn.controller) if controller is None else type(controller)
-    reference, reproducible = controller_reference(cls) if controller is not None else (name, True)
+    record = reproducibility(cls, controller)
+    if controller is None:  # the scenario's own name for it
+        record["reference"] = name
     with interrupts.watched():
         plant, envelope, ctrl, sees = loop_parts(scn, controller)
         with closing(ctrl):
             result = _loop(scn, ctrl, plant, envelope, sees, name, quiet, on_sample, store, sinks, buffer_rows,
                            flush_period)
     apart = isinstance(ctrl, Isolated)
-    result.loop.update(controller=reference, reproducible=reproducible, isolation="process" if apart else "none",
+    result.loop.update(controller=record["reference"], reproducible=record["reproducible"],
+                       reproducible_reason=record["reason"], controller_source=record["source"],
+                       ran_with=ran_with(cls, ctrl.setup), isolation="process" if apart else "none",
                        worker_start_s=ctrl.start_s if apart else None, deadline=scn.controller.deadline)
     return result
 

@@ -128,6 +128,7 @@ def _last_estimate(r: Run) -> Array | None:
 # --- the run and its set-up ---------------------------------------------------------------------------
 for _name, _fn in (("scenario", lambda r: r.scn.name), ("controller", lambda r: r.result.loop["controller"]),
                    ("reproducible", lambda r: r.result.loop["reproducible"]),
+                   ("reproducible_reason", lambda r: r.result.loop["reproducible_reason"]),
                    ("backend", lambda r: r.result.loop["backend"]), ("n_agents", lambda r: r.scn.n),
                    ("leader_access", lambda r: r.result.loop["leader_access"]),
                    ("leader_agents", lambda r: r.result.loop["leader_agents"]),
@@ -324,9 +325,10 @@ def _warnings(r: Run) -> list:
     return r.result.loop["mujoco_warnings"]
 
 
-@metric("provenance", "", "run", "what produced the run: versions, git commit and whether the tree was dirty")
+@metric("provenance", "", "run", "what produced the run: versions, git commit and whether the tree was dirty, and "
+        "controller_source: the file a user's controller was read from with its sha256 (None for a built-in)")
 def _provenance(r: Run) -> dict:
-    return provenance()
+    return {**provenance(), "controller_source": r.result.loop["controller_source"]}
 
 
 # --- hardware the controller does not know (in metrics.json only when the scenario has it) ---------------

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from ..api import load_scenario, scenario_from_dict, simulate
+from ..api import as_run, load_scenario, scenario_from_dict, simulate
 from ..controllers import controller_type, registered
 from ..errors import EXIT_EARLY, EXIT_INTERRUPTED, EXIT_OK, PPCError, ScenarioError
 from ..metrics import METRICS, TRANSIENT, evaluate, rms_after
@@ -182,7 +182,7 @@ def compare(paths: Sequence[Path], controllers: Sequence[str], out: Path, overri
                 print(f"{path.stem} / {controller}: {scn.duration:g} s at {scn.control_rate:g} Hz "
                       f"({scn.integrator}, {scn.timestep:g} s)", file=sys.stderr)
             result = simulate(scn, quiet=quiet)
-            save(result, scn, out / scn.name / folder_name(controller))
+            save(result, as_run(scn, result), out / scn.name / folder_name(controller))
             row = comparison_row(scn, result, transient)
             row["gains_from"] = str(source) if tuned is not None else "defaults"
             row["scenario_file"] = str(path)
