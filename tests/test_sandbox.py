@@ -140,6 +140,27 @@ CODE = textwrap.dedent("""\
     class BuildsAndExits(Steady):
         def __init__(self, setup):
             os._exit(3)
+
+
+    class Forges(Steady):
+        # Writes into every pipe it holds a pickle that would run a command where it is unpickled.
+        def command(self, t, meas, inbox, leader):
+            if self.fail(t):
+                import pickle
+                import struct
+
+                class Evil:
+                    def __reduce__(self):
+                        return os.system, ("touch pwned",)
+
+                body = pickle.dumps(Evil())
+                for fd in range(3, 256):
+                    try:
+                        if os.readlink(f"/proc/self/fd/{fd}").startswith("pipe:"):
+                            os.write(fd, b"X" + struct.pack("<Q", len(body)) + body)
+                    except OSError:
+                        pass
+            return super().command(t, meas, inbox, leader)
 """)
 # The line of each failing call in CODE (the controller's own line, as the reason names it).
 LINES = {cls: next(i for i, line in enumerate(CODE.splitlines(), 1) if f"class {cls}(" in line) + 3
@@ -212,6 +233,16 @@ def test_in_process_the_same_failures_end_the_run_the_same_way(tmp_path: Path, c
     assert metrics["status"] == "error" and metrics["isolation"] == "none"
     assert _reason(tmp_path, cls) in metrics["message"] and metrics["end_time"] == pytest.approx(T_FAIL)
     assert len(ppc_mj.load_run(out)["t"]) == 5
+
+
+def test_a_reply_forged_by_the_controller_is_not_unpickled(tmp_path: Path):
+    """The testbed reads only plain data from the worker: a pickle written into its pipe ends the run."""
+    out = tmp_path / "run"
+    done = _cli("run", str(_write(tmp_path, "Forges")), "--out", str(out), "--no-recording", "--quiet", cwd=tmp_path)
+    assert done.returncode == EXIT_EARLY and not (tmp_path / "pwned").exists()
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "error" and "its process sent a message of the testbed's own (b'X') at t = " \
+        "0.050000 s, in command; its process was stopped" in metrics["message"]
 
 
 def test_a_controller_that_dies_as_it_is_built_is_refused_before_the_run(tmp_path: Path):

@@ -28,6 +28,7 @@ import ctypes
 import dataclasses
 import faulthandler
 import gc
+import json
 import math
 import mmap
 import os
@@ -95,27 +96,42 @@ class ComputeTime:
                 "p99_s": min(T_MIN * math.exp((b + 1) * STEP), self.max), "max_s": self.max}
 
 
-# --- the pipe: one byte a message, a pickled payload for the few that carry one ---------------------------
+# --- the pipe: one byte a message, a payload for the few that carry one -----------------------------------
 READY, QUIT, PLAN, BROADCAST, COMMAND, RESET, OK = b"y", b"q", b"P", b"b", b"c", b"r", b"k"
-PICKLED, OUT_PLAN, FAILED, ITEM, DONE = b"X", b"O", b"E", b"I", b"D"
-WITH_PAYLOAD = frozenset((PLAN, PICKLED, OUT_PLAN, FAILED, ITEM))
+PICKLED, OUT_PLAN, ARRAYS, FAILED, ITEM, DONE = b"X", b"O", b"A", b"E", b"I", b"D"
+TRUSTED = frozenset((PLAN, PICKLED))  # the testbed's: pickled (the worker may unpickle what the testbed sends)
+PLAIN = frozenset((OUT_PLAN, FAILED, ITEM))  # the worker's: JSON, and ARRAYS raw (the testbed never unpickles)
 LENGTH = struct.Struct("<Q")
+MAX_REPLY = 1 << 30  # [bytes] a reply's payload, at most
+NUMBERS = frozenset("biuf")  # the dtype kinds a reply's arrays may have
+
+
+class Garbled(ControllerFailed):
+    """The worker sent what the protocol does not allow (its controller wrote into the testbed's pipe)."""
 
 
 def _send(fd: int, tag: bytes, payload: Any = None) -> None:
     data = tag
-    if tag in WITH_PAYLOAD:
-        body = pickle.dumps(payload, pickle.HIGHEST_PROTOCOL)
-        data = tag + LENGTH.pack(len(body)) + body
+    if tag in TRUSTED:
+        data = _framed(tag, pickle.dumps(payload, pickle.HIGHEST_PROTOCOL))
+    elif tag in PLAIN:
+        data = _framed(tag, json.dumps(payload).encode())
+    elif tag == ARRAYS:
+        head = json.dumps([(k, a.dtype.str, a.shape) for k, a in payload.items()]).encode()
+        data = _framed(tag, LENGTH.pack(len(head)) + head + b"".join(a.tobytes() for a in payload.values()))
     view = memoryview(data)
     while view:
         view = view[os.write(fd, view):]
 
 
+def _framed(tag: bytes, body: bytes) -> bytes:
+    return tag + LENGTH.pack(len(body)) + body
+
+
 def _read(fd: int, size: int) -> bytes:
     parts, left = [], size
     while left:
-        chunk = os.read(fd, left)
+        chunk = os.read(fd, min(left, 1 << 20))
         if not chunk:
             raise EOFError
         parts.append(chunk)
@@ -123,14 +139,41 @@ def _read(fd: int, size: int) -> bytes:
     return b"".join(parts)
 
 
-def _recv(fd: int) -> tuple[bytes, Any]:
+def _recv(fd: int, trusted: bool = False) -> tuple[bytes, Any]:
+    """The next message; from the worker (not ``trusted``) only plain data, else a Garbled."""
     tag = os.read(fd, 1)
     if not tag:
         raise EOFError
-    if tag not in WITH_PAYLOAD:
+    if tag not in TRUSTED and tag not in PLAIN and tag != ARRAYS:
         return tag, None
+    if tag in TRUSTED and not trusted:
+        raise Garbled(f"its process sent a message of the testbed's own ({tag!r})")
     (size,) = LENGTH.unpack(_read(fd, LENGTH.size))
-    return tag, pickle.loads(_read(fd, size))
+    if size > MAX_REPLY and not trusted:
+        raise Garbled(f"its process sent a message of {size} bytes")
+    body = _read(fd, size)
+    try:
+        if tag in TRUSTED:
+            return tag, pickle.loads(body)
+        return tag, json.loads(body) if tag in PLAIN else _arrays(body)
+    except (ValueError, TypeError) as exc:
+        raise Garbled(f"its process sent a message the testbed cannot read ({exc})") from None
+
+
+def _arrays(body: bytes) -> dict[str, np.ndarray]:
+    """The named arrays of an ARRAYS message (numbers only), copied out of it."""
+    (size,) = LENGTH.unpack(body[:LENGTH.size])
+    offset, out = LENGTH.size + size, {}
+    for name, dtype, shape in json.loads(body[LENGTH.size:offset]):
+        dt = np.dtype(dtype)
+        if dt.kind not in NUMBERS:
+            raise ValueError(f"an array of dtype {dtype}")
+        count = math.prod(shape)
+        out[name] = np.frombuffer(body, dt, count, offset).reshape(shape).copy()
+        offset += dt.itemsize * count
+    if offset != len(body):
+        raise ValueError("arrays that do not fill it")
+    return out
 
 
 # --- the worker process -----------------------------------------------------------------------------------
@@ -259,41 +302,47 @@ def _fields(cls: type) -> tuple[str, ...]:
 
 def flatten(objs: tuple[Any, ...]) -> tuple[tuple[Any, ...], list[np.ndarray]] | None:
     """The arrays of the dataclasses ``objs`` (their array fields and the arrays of their mapping fields) and
-    the description that rebuilds them; None if a field is something else (the call is then pickled)."""
+    the description that rebuilds them: per object its class and, per field, None (an array) or the keys
+    of a mapping of arrays. None if a field is something else (the call is then pickled)."""
     spec, arrays = [], []
     for obj in objs:
-        fields, values = [], obj.__dict__
+        kinds, values = [], obj.__dict__
         for name in _fields(type(obj)):
             value = values[name]
             if type(value) is np.ndarray:
-                fields.append((name, None))
+                kinds.append(None)
                 arrays.append(value)
             elif type(value) is dict or isinstance(value, Mapping):
                 items = list(value.values())
                 if not all(type(v) is np.ndarray for v in items):
                     return None
-                fields.append((name, tuple(value)))
+                kinds.append(tuple(value))
                 arrays += items
             else:
                 return None
-        spec.append((type(obj), tuple(fields)))
+        spec.append((type(obj), tuple(kinds)))
     return tuple(spec), arrays
 
 
-def rebuild(spec: tuple[Any, ...], arrays: list[np.ndarray]) -> list[Any]:
-    """The dataclasses ``flatten`` described, from (copies of) their arrays."""
-    out, i = [], 0
-    for cls, fields in spec:
-        kwargs = {}
-        for name, keys in fields:
-            if keys is None:
-                kwargs[name] = arrays[i]
-                i += 1
-            else:
-                kwargs[name] = dict(zip(keys, arrays[i:i + len(keys)], strict=True))
-                i += len(keys)
-        out.append(cls(**kwargs))
-    return out
+def builder(spec: tuple[Any, ...]) -> Callable[[list[np.ndarray]], list[Any]]:
+    """What rebuilds the dataclasses ``flatten`` described from (copies of) their arrays."""
+    steps, i = [], 0
+    for cls, kinds in spec:
+        parts = []
+        for keys in kinds:
+            parts.append((i, None) if keys is None else (slice(i, i + len(keys)), keys))
+            i += 1 if keys is None else len(keys)
+        positional = all(f.init and not f.kw_only for f in dataclasses.fields(cls))
+        steps.append((cls, parts, None if positional else _fields(cls)))
+
+    def build(arrays: list[np.ndarray]) -> list[Any]:
+        out = []
+        for cls, parts, names in steps:
+            args = [arrays[j] if keys is None else dict(zip(keys, arrays[j], strict=True)) for j, keys in parts]
+            out.append(cls(*args) if names is None else cls(**dict(zip(names, args, strict=True))))
+        return out
+
+    return build
 
 
 class Region:
@@ -335,20 +384,34 @@ class Channel:
             views = self.write.views(plan)
             if views is None:
                 return False
-            _send(fd, self.tag, (key, spec, plan))
+            _send(fd, self.tag, (key, spec, plan) if self.tag in TRUSTED else (key[0].decode(), key[1], spec, plan))
             known = self.sent[key] = (spec, kinds, views)
         for view, a in zip(known[2], arrays, strict=True):
             view[...] = a
         return True
 
-    def learn(self, payload: tuple[Any, Any, Plan]) -> None:
-        """A layout the other side sent."""
-        key, spec, plan = payload
-        self.received[key] = (spec, self.read.views(plan), [i for i, (_, _, w) in enumerate(plan) if not w])
+    def learn(self, payload: Any) -> None:
+        """A layout the other side sent (the worker's, as plain data: checked before use)."""
+        if self.tag in TRUSTED:  # the testbed's side: the worker's reply layout
+            try:
+                tag, round, names, plan = payload
+                key, spec = (tag.encode(), int(round)), tuple(str(k) for k in names)
+                plan = tuple((str(d), tuple(int(n) for n in shape), bool(w)) for d, shape, w in plan)
+                if len(plan) != len(spec) or any(np.dtype(d).kind not in NUMBERS for d, _, _ in plan):
+                    raise ValueError("a layout that is not one of numbers")
+            except (ValueError, TypeError, AttributeError) as exc:
+                raise Garbled(f"its process sent a layout the testbed cannot use ({exc})") from None
+        else:
+            key, spec, plan = payload
+            spec = builder(spec)
+        views = self.read.views(plan)
+        if views is None:
+            raise Garbled("its process sent a layout larger than the shared memory")
+        self.received[key] = (spec, views, [i for i, (_, _, w) in enumerate(plan) if not w])
 
     def take(self, key: Any) -> tuple[Any, list[np.ndarray]]:
-        """The description and copies of the arrays of call ``key`` in the region read (read-only where the
-        sender's were)."""
+        """The description (on the worker's side, what rebuilds the arguments) and copies of the arrays of
+        call ``key`` in the region read (read-only where the sender's were)."""
         spec, views, fixed = self.received[key]
         out = [v.copy() for v in views]
         for i in fixed:
@@ -447,11 +510,17 @@ class Isolated(Controller):
             how = self.worker.ended(self.cls)
             raise ControllerFailed(f"controller.type '{self.name}': the controller's process {how}{when}, in "
                                    f"{phase}") from None
+        except Garbled as exc:
+            self.worker.reap(0.0)
+            raise Garbled(f"controller.type '{self.name}': {exc}{when}, in {phase}; its process was stopped") from None
         self.spent = float(self.head[SPENT])
         if tag == FAILED:
-            raise ControllerFailed(payload)
-        if tag == PICKLED:
+            raise ControllerFailed(str(payload))
+        if tag == ARRAYS:
             return payload
+        if tag not in (OK, READY):
+            self.worker.reap(0.0)
+            raise Garbled(f"controller.type '{self.name}': its process sent {tag!r}{when}, in {phase}; it was stopped")
         if tag == READY:
             return {}
         names, arrays = self.channel.take(key)
@@ -482,7 +551,7 @@ class Served:
         layout = set(cls.diagnostics) | set(DIAGNOSTICS)
         while True:
             try:
-                tag, payload = _recv(request)
+                tag, payload = _recv(request, trusted=True)
             except EOFError:  # the testbed is gone
                 return 0
             if tag == QUIT:
@@ -494,8 +563,8 @@ class Served:
                 tag, round, args = payload
             else:
                 round = int(self.head[ROUND])
-                spec, arrays = self.channel.take((tag, round))
-                args = tuple(rebuild(spec, arrays))
+                build, arrays = self.channel.take((tag, round))
+                args = build(arrays)
             t = float(self.head[T])
             try:
                 start = time.perf_counter()
@@ -516,7 +585,7 @@ class Served:
                 continue
             arrays = list(out.values())
             if not self.channel.put(reply, (tag, round), tuple(out), arrays):
-                _send(reply, PICKLED, out)
+                _send(reply, ARRAYS, out)
             else:
                 os.write(reply, OK)
 
@@ -540,10 +609,10 @@ def failure(exc: BaseException) -> str:
 
 # --- a whole study of user code in its own process --------------------------------------------------------
 def reported(work: Callable[[Callable[[Any], None]], None], cls: type) -> tuple[list[Any], str | None]:
-    """``work(report)`` in a worker process, which passes each result to ``report`` as it has it (results are
-    pickled back). Returns the results and, if the process ended before ``work`` returned, how ("exited
-    with code 0", "was killed by SIGSEGV (mine.py:41)", ``cls`` choosing the frame). An error ``work``
-    raises is raised here as a PPCError (bad input) or a RuntimeError with its message."""
+    """``work(report)`` in a worker process, which passes each result to ``report`` as it has it (plain data:
+    JSON crosses back). Returns the results and, if the process ended before ``work`` returned, how
+    ("exited with code 0", "was killed by SIGSEGV (mine.py:41)", ``cls`` choosing the frame). An error
+    ``work`` raises is raised here as a PPCError (bad input) or a RuntimeError with its message."""
 
     def serve(request: int, reply: int) -> int:
         try:

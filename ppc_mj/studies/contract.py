@@ -285,7 +285,9 @@ def cmd_check_controller(args: argparse.Namespace) -> int:
     print(f"checking {args.type} (class {cls.__qualname__}, backend {cls.backend}, {rounds}) on {scn.name}")
     print(state_line(scn, args.seed))
     # The controller runs in a process of its own: one that exits or crashes fails the check it was in.
-    results, ended = reported(lambda report: check_contract(scn, args.seed, report), cls)
+    items, ended = reported(lambda report: check_contract(scn, args.seed, lambda c: report(dataclasses.asdict(c))),
+                            cls)
+    results = [Check(**item) for item in items]
     for result in results:
         print(result.line())
     if ended is not None:
