@@ -41,6 +41,11 @@ class ControllerError(PPCError):
     """A controller could not be found or built, or returned a command of the wrong form."""
 
 
+class ControllerFailed(ControllerError):
+    """The controller failed, as its message says (where, when, how): its own code raised, or its process
+    ended or overran its deadline. A run it ends has status error."""
+
+
 class ControllerLoadError(ControllerError, ScenarioError):
     """controller.type names no loadable controller: bad input, found when the scenario is loaded."""
 

@@ -16,7 +16,9 @@ import subprocess
 import sys
 import textwrap
 import time
+from collections.abc import Mapping
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 import pytest
@@ -24,12 +26,12 @@ import yaml
 from conftest import paper_raw
 
 import ppc_mj
-from ppc_mj import cli
+from ppc_mj import Command, Controller, Inbox, LeaderView, Measurement, cli
 from ppc_mj.controllers.external import not_found_again
 from ppc_mj.envs.policy import PolicyController
-from ppc_mj.errors import EXIT_CHECK_FAILED, EXIT_EARLY, EXIT_INTERRUPTED
-from ppc_mj.loop.probe import ControllerFailed
-from ppc_mj.loop.sandbox import ComputeTime
+from ppc_mj.errors import EXIT_CHECK_FAILED, EXIT_EARLY, EXIT_INTERRUPTED, ControllerFailed
+from ppc_mj.loop.sandbox import Isolated
+from ppc_mj.loop.timing import ComputeTime
 
 ROOT = Path(__file__).resolve().parents[1]
 T_FAIL = 0.05  # [s] when the failing controllers below fail
@@ -216,7 +218,7 @@ def test_what_ends_a_user_controller_ends_its_run_as_an_error_with_its_record(tm
     assert metrics["end_time"] == pytest.approx(T_FAIL)
     t = ppc_mj.load_run(out)["t"]  # every row logged before the failure, none after
     np.testing.assert_allclose(t, np.arange(5) / 100.0, atol=1e-12)
-    assert metrics["controller_time"]["periods"] == 50 + (cls in ("Overruns",))
+    assert metrics["controller_time"]["periods"] == 49 + (cls in ("Overruns",))  # after the first
     assert f"status: error ({metrics['message']})" in done.stdout
 
 
@@ -437,24 +439,87 @@ def test_a_class_found_only_through_sys_path_is_not_reproducible(tmp_path: Path,
     assert "__main__" in not_found_again(type("Main", (zz_sandbox_only_here.Steady,), {"__module__": "__main__"}))
 
 
+class _Frozen(Mapping):
+    """A mapping type the boundary does not lay out in shared memory (its calls are pickled instead)."""
+
+    def __init__(self, data):
+        self._data = dict(data)
+
+    def __getitem__(self, key):
+        return self._data[key]
+
+    def __iter__(self):
+        return iter(self._data)
+
+    def __len__(self):
+        return len(self._data)
+
+
+class _Describes(Controller):
+    """Reports what it was handed: whether each argument's arrays are writeable, the inbox mapping's type."""
+
+    diagnostics = {"seen": 5}
+
+    def command(self, t, meas, inbox, leader):
+        flags = [meas.x.flags.writeable, inbox.weight.flags.writeable, leader.sees.flags.writeable,
+                 type(inbox.fields) is MappingProxyType, float(inbox["x"].sum()) + t]
+        return Command(meas.x * 2.0 + inbox["x"][: len(meas.x)].sum(), {"seen": np.tile(flags, (len(meas.x), 1))})
+
+
+@pytest.mark.parametrize("fields", [dict, MappingProxyType, _Frozen])
+@pytest.mark.parametrize("writeable", [True, False])
+def test_the_arguments_cross_as_the_loop_hands_them(fields, writeable: bool):
+    """Copies in the controller's process, read-only where the loop's were, the same mapping type (another
+    mapping: the call is pickled), so that the controller computes what it would in the testbed's process."""
+    scn = ppc_mj.scenario_from_dict(paper_raw(2, {"duration": 0.05}))
+    rng = np.random.default_rng(0)
+    n, e = scn.n, len(scn.graph.src)
+
+    def arrays(*shape):
+        a = rng.normal(size=shape)
+        a.flags.writeable = writeable
+        return a
+
+    sees = scn.graph.a0 > 0
+    sees.flags.writeable = writeable
+    args = (Measurement(arrays(n, 3), arrays(n, 3), arrays(n, 3)),
+            Inbox(arrays(e), fields({"x": arrays(e, 3), "x_dot": arrays(e, 3)})),
+            LeaderView(arrays(n, 3), arrays(n, 3), arrays(n, 3), sees))
+    here = _Describes(ppc_mj.controller_setup(scn))
+    there = Isolated(_Describes, here.setup, scn.graph, "described")
+    try:
+        for t in (0.0, 0.001):  # the second call reuses the first's layout
+            a, b = here.command(t, *args), there.command(t, *args)
+            np.testing.assert_array_equal(a.u_B, b.u_B)
+            np.testing.assert_array_equal(a.diagnostics["seen"], b.diagnostics["seen"])
+        assert list(b.diagnostics["seen"][0, :4]) == [writeable] * 3 + [fields is MappingProxyType]
+    finally:
+        there.close()
+
+
 def test_compute_time_figures_are_the_samples_figures():
     """mean and max exact, p99 the nearest-rank 99th percentile to within the histogram's 1 %."""
     rng = np.random.default_rng(3)
-    spent = np.exp(rng.normal(np.log(2e-4), 0.6, size=5000))
+    spent = np.exp(rng.normal(np.log(2e-4), 0.6, size=5001))
+    spent[0] = 2.0  # the first period warms up: kept apart
     clock = ComputeTime(None, "x")
     for s in spent:
         clock.spent = s
         clock.close(0.0)
-    f = clock.figures()
-    assert f["periods"] == 5000 and f["max_s"] == spent.max()
-    assert math.isclose(f["mean_s"], spent.mean(), rel_tol=1e-12)
-    p99 = np.sort(spent)[math.ceil(0.99 * 5000) - 1]
-    assert p99 <= f["p99_s"] <= p99 * 1.0101
+    f, rest = clock.figures(), spent[1:]
+    assert f["periods"] == 5000 and math.isclose(f["max_s"], rest.max(), rel_tol=1e-12)
+    assert math.isclose(f["mean_s"], rest.mean(), rel_tol=1e-9) and math.isclose(f["first_s"], 2.0, rel_tol=1e-12)
+    p99 = np.sort(rest)[math.ceil(0.99 * 5000) - 1]
+    assert p99 * (1 - 1e-9) <= f["p99_s"] <= p99 * 1.0101
     late = ComputeTime(1e-3, "mine")
-    late.spent = 2e-3
-    with pytest.raises(ControllerFailed, match=r"t = 0\.500000 s took 2\.000 ms, over controller\.deadline "
-                                               r"\(1\.000 ms\)"):
-        late.close(0.5)
+    for t in (0.0, 0.5):  # the first period is not held to the deadline
+        late.spent = 2e-3
+        if t:
+            with pytest.raises(ControllerFailed, match=r"t = 0\.500000 s took 2\.000 ms, over controller\.deadline "
+                                                       r"\(1\.000 ms\)"):
+                late.close(t)
+        else:
+            late.close(t)
 
 
 def test_built_in_controllers_run_in_the_testbeds_process_and_keep_their_verdicts():

@@ -17,6 +17,7 @@ import importlib.util
 import os
 import sys
 import tempfile
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from types import ModuleType
@@ -27,6 +28,7 @@ import numpy as np
 from numba import types
 
 from ..maths.attitude import Array
+from ..maths.kernels import cycle_count
 from ..physics.plant import Plant, control_callback
 from ..scenario.faults import Impairments
 from ..scenario.sensors import SensorTables
@@ -37,6 +39,8 @@ from .layout import LOG_SLOTS, LOOP, Loop, Slot, clock
 from .log import EFFORT, Log
 from .navigation import NP
 from .referee import TW, Referee
+from .timing import SIZE as BUDGET
+from .timing import figures
 
 SLOTS = np.zeros(lay.NS, dtype=np.int64)  # this process's address table (one run at a time: mjcb_control is global)
 _KERNELS_LINE = next(line for line in Path(native.__file__).read_text().splitlines() if line.endswith("# KERNELS"))
@@ -190,11 +194,13 @@ class CompiledPeriod:
                      **{key: a.ctypes.data for key, a in zip(LOG_SLOTS, log.arrays() + hardware, strict=True)},
                      "log_navigation": log.navigation.ctypes.data}
         SLOTS[[Slot[key] for key in addresses]] = list(addresses.values())
+        self.counter = (cycle_count(), time.perf_counter())  # the counter's rate: cycles per second of the run
         try:
             with control_callback(self.callback.ctypes):
                 yield
         finally:
             SLOTS[:] = 0
+            self.counter = (*self.counter, cycle_count(), time.perf_counter())
 
     def sync(self) -> tuple[int, float]:
         """After a chunk: the log's row count, and (code, time) of a halt (OK, nan while running)."""
@@ -221,6 +227,13 @@ class CompiledPeriod:
     def effort(self) -> dict[str, float]:
         """The running figures of the commanded torque (EFFORT names)."""
         return dict(zip(EFFORT, (float(v) for v in LOOP.view(self.L, "effort", lay.NE)), strict=True))
+
+    def compute_time(self) -> dict[str, Any]:
+        """The kernels' time per period (``timing.figures``), its cycles converted at the counter's rate over
+        the run (installed to uninstalled)."""
+        c0, t0, c1, t1 = self.counter
+        rate = (c1 - c0) / (t1 - t0) if t1 > t0 and c1 > c0 else float("nan")
+        return figures(LOOP.view(self.L, "budget", BUDGET), 1.0 / rate, self.L.view(np.int64)[Loop.count] > 0)
 
     def commanded(self) -> Array:
         """The last commanded body torques u_B (N, 3) (a copy)."""

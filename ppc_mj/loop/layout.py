@@ -21,6 +21,7 @@ from ..maths.attitude import Array
 from ..maths.kernels import JIT, Layout
 from .log import EFFORT, HARDWARE_SERIES, ROW_SERIES
 from .navigation import NP, NW, RW, SCRATCH
+from .timing import SIZE as BUDGET
 
 
 class Dims(NamedTuple):
@@ -87,6 +88,7 @@ LOOP = Layout("Loop", ("n", "ne", "bw", "delay", "impaired", "count", "chunk0", 
     "nav_scale": lambda d: 3 * d.n if d.nav_depth else 0,  # the gyros' scale factors (N, 3)
     "nav_init_error": lambda d: 3 * d.n if d.nav_depth else 0,  # the first estimates' errors (N, 3)
     "nav_row": lambda d: d.n * NW if d.nav_depth else 0,  # the navigation's log row (N, NW)
+    "budget": lambda d: BUDGET,  # the kernels' time per period, in counter cycles (``loop.timing``)
 }, tables=("leader", "att_noise", "rate_noise", "edge_weight", "alive",  # per chunk instant: 9, 3N, 3N, E, N
            "gyro", "bias", "star"))  # and with navigation: 3N, 3N, 4N
 Loop = LOOP.index

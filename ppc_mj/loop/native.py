@@ -36,8 +36,10 @@ from ppc_mj.loop.navigation import NP, NW, RW, SCRATCH, navigate_into
 from ppc_mj.loop.network import deliver_into
 from ppc_mj.loop.referee import TW, compare_reported, judge, truth_row_into
 from ppc_mj.loop.sensors import sense_into
+from ppc_mj.loop.timing import SIZE as BUDGET
+from ppc_mj.loop.timing import record_into
 from ppc_mj.maths.attitude import Array
-from ppc_mj.maths.kernels import JIT, flat, grid, pointer
+from ppc_mj.maths.kernels import JIT, cycles, flat, grid, pointer
 from ppc_mj.physics.hardware import MU_EARTH, R_EARTH
 
 broadcast, law = ppc_fast.compiled_broadcast, ppc_fast.compiled_law  # KERNELS
@@ -48,7 +50,8 @@ XI0 = REPORTED_XI.start  # the reported xi's first column in a diagnostics row
 def period(F: Array, L: Array, R: Array, quat: Array, omega: Array, speed: Array, ctrl: Array, xfrc: Array, j: int,
            t: float) -> int:
     """One control period at chunk instant j: the referee, the disturbance, sensors (or the navigation),
-    broadcast and network, the law, actuators (through the wheel allocation with wheels), effort."""
+    broadcast and network, the law, actuators (through the wheel allocation with wheels), effort; the two
+    kernels' time, in counter cycles, into the budget."""
     h = L.view(np.int64)
     n, ne, bw = h[Loop.n], h[Loop.ne], h[Loop.bw]
     impaired = h[Loop.impaired] != 0
@@ -70,7 +73,9 @@ def period(F: Array, L: Array, R: Array, quat: Array, omega: Array, speed: Array
         sense_into(quat, omega, x, x, False, x, x_dot, omega_B)
     judge(R, quat, omega, x, x_dot, lead, t)  # the referee sees the instant before the controller acts
     send, inbox = grid(L, Loop.send, n, bw), grid(L, Loop.inbox, ne, bw)
+    start = cycles()
     broadcast(F, x, x_dot, send)
+    spent = cycles() - start
     c = h[Loop.count]
     h[Loop.count] = c + 1
     D = h[Loop.delay]
@@ -84,7 +89,9 @@ def period(F: Array, L: Array, R: Array, quat: Array, omega: Array, speed: Array
             x0[i, k] = lead[k] if sees[i] > 0.0 else np.nan
             x0_dot[i, k] = lead[3 + k] if sees[i] > 0.0 else np.nan
     u_B, diag = grid(L, Loop.u_B, n, 3), grid(L, Loop.diag, n, h[Loop.dw])
+    start = cycles()
     code = law(F, x, x_dot, inbox, weight, x0, x0_dot, t, u_B, diag)
+    record_into(flat(L, Loop.budget, BUDGET), spent + cycles() - start, c == 0)
     if code != OK:
         return code
     compare_reported(R, diag[:, XI0:XI0 + 3])

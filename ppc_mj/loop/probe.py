@@ -23,7 +23,7 @@ import numpy as np
 
 from ..controllers import builtin
 from ..controllers.base import Command, Controller, ControllerSetup, Inbox, LeaderView, Measurement
-from ..errors import ControllerError, PPCError
+from ..errors import ControllerError, ControllerFailed, PPCError
 from ..maths.attitude import Array
 from ..scenario.build import Scenario
 from .interrupts import is_real
@@ -34,11 +34,6 @@ T = TypeVar("T")
 PACKAGE = Path(__file__).resolve().parents[1]
 # Frames in these folders are the libraries a controller calls, not its own code.
 LIBRARIES = tuple(Path(p).resolve() for p in {sysconfig.get_paths()[k] for k in ("stdlib", "purelib", "platlib")})
-
-
-class ControllerFailed(ControllerError):
-    """The controller failed, as its message says (where, when, how): its own code raised, or its process
-    ended or overran its deadline. Passed on as it is."""
 
 
 class ControllerRaised(ControllerFailed):

@@ -12,7 +12,8 @@ that goes wrong ends with a status, never an exception.
 
 A user's controller runs in its own process (``loop.sandbox``) unless the scenario says
 ``controller.isolation: none``; the package's own controllers run in this one. Every Python period times
-the controller (``sandbox.ComputeTime``) and holds it to ``controller.deadline``.
+the controller (``timing.ComputeTime``) and holds it to ``controller.deadline``; the compiled one times its
+kernels.
 """
 
 from __future__ import annotations
@@ -75,8 +76,9 @@ from .network import Network
 from .probe import command_torque, guarded, leader_view
 from .progress import Progress
 from .referee import TW, Referee, compare_reported, judge, truth_row_into
-from .sandbox import ComputeTime, Isolated
+from .sandbox import Isolated
 from .sensors import Sensors
+from .timing import ComputeTime
 
 BUFFER_ROWS = 1024  # log rows held in memory between two drains (10 s of series at 100 Hz)
 ROWS_PER_CHUNK = 1  # the fewest log rows a chunk holds (whole log periods: each starts at a log instant)
@@ -490,7 +492,7 @@ def _loop(scn: Scenario, controller: Controller, plant: Plant, envelope: Envelop
     if state.end_time is None:
         state.end_time = done * scn.timestep
     if isinstance(path, CompiledPeriod):
-        figures, saturated, compute = path.effort(), path.saturated_periods(), None
+        figures, saturated, compute = path.effort(), path.saturated_periods(), path.compute_time()
     else:
         figures, saturated = dict(zip(EFFORT, (float(v) for v in path.acc), strict=True)), path.hw.saturated_periods
         compute = path.clock.figures()

@@ -40,6 +40,7 @@ import struct
 import sys
 import tempfile
 import time
+import types
 import warnings
 import weakref
 from collections.abc import Callable, Mapping
@@ -49,52 +50,11 @@ import numpy as np
 
 from ..controllers import instantiate
 from ..controllers.base import DIAGNOSTICS, Command, Controller, ControllerSetup, Inbox, LeaderView, Measurement
-from ..errors import PPCError
+from ..errors import ControllerFailed, PPCError
 from ..maths.graph import Graph
 from . import interrupts
 from .network import Network
-from .probe import ControllerFailed, command_torque, guarded, user_frame
-
-# --- the controller's compute time ------------------------------------------------------------------------
-T_MIN = 1e-9  # [s] the shortest time the histogram tells apart
-STEP = math.log1p(0.01)  # bins 1 % wide: p99 to within 1 %
-
-
-class ComputeTime:
-    """The controller's compute time per control period (its broadcasts and command), as a flight computer's
-    budget states it: mean, p99 and max, in constant memory (p99 from a histogram of bins 1 % wide). A
-    period over ``deadline`` [s] ends the run."""
-
-    def __init__(self, deadline: float | None, name: str) -> None:
-        self.deadline, self.name = deadline, name
-        self.spent = 0.0  # [s] of the period under way
-        self.periods, self.total, self.max = 0, 0.0, 0.0
-        self.counts: dict[int, int] = {}
-
-    def close(self, t: float) -> None:
-        """The period at ``t`` is over: its time into the figures; a ControllerFailed if over the deadline."""
-        spent, self.spent = self.spent, 0.0
-        self.periods += 1
-        self.total += spent
-        self.max = max(self.max, spent)
-        b = int(math.log(max(spent, T_MIN) / T_MIN) / STEP)
-        self.counts[b] = self.counts.get(b, 0) + 1
-        if self.deadline is not None and spent > self.deadline:
-            raise ControllerFailed(f"controller.type '{self.name}': the control period at t = {t:.6f} s took "
-                                   f"{spent * 1e3:.3f} ms, over controller.deadline ({self.deadline * 1e3:.3f} ms)")
-
-    def figures(self) -> dict[str, Any]:
-        """{periods, mean_s, p99_s, max_s} (None without a period)."""
-        if not self.periods:
-            return {"periods": 0, "mean_s": None, "p99_s": None, "max_s": None}
-        rank, seen = math.ceil(0.99 * self.periods), 0
-        for b in sorted(self.counts):
-            seen += self.counts[b]
-            if seen >= rank:
-                break
-        return {"periods": self.periods, "mean_s": self.total / self.periods,
-                "p99_s": min(T_MIN * math.exp((b + 1) * STEP), self.max), "max_s": self.max}
-
+from .probe import command_torque, guarded, user_frame
 
 # --- the pipe: one byte a message, a payload for the few that carry one -----------------------------------
 READY, QUIT, PLAN, BROADCAST, COMMAND, RESET, OK = b"y", b"q", b"P", b"b", b"c", b"r", b"k"
@@ -249,9 +209,16 @@ def fork(serve: Callable[[int, int], int]) -> Worker:
             stream.flush()
     parent = os.getpid()
     started = time.perf_counter()
-    with warnings.catch_warnings():  # a fork beside the testbed's threads: the worker only runs Python
-        warnings.simplefilter("ignore", DeprecationWarning)
-        pid = os.fork()
+    try:
+        with warnings.catch_warnings():  # a fork beside the testbed's threads: the worker only runs Python
+            warnings.simplefilter("ignore", DeprecationWarning)
+            pid = os.fork()
+    except OSError as exc:  # no process to be had (a limit on processes or memory)
+        for fd in (req_r, req_w, rep_r, rep_w):
+            os.close(fd)
+        faults.close()
+        raise ControllerFailed(f"cannot start a process for the controller ({exc}); controller.isolation: none "
+                               "runs it in the testbed's") from None
     if pid == 0:  # the worker: never returns from here
         code = EXIT_INTERNAL
         try:
@@ -291,32 +258,39 @@ HEAD = 4  # float64 slots before the two regions: t, the round, the controller's
 T, ROUND, SPENT = 0, 1, 2
 ALIGN = 64
 Plan = tuple[tuple[str, tuple[int, ...], bool], ...]  # per array: dtype, shape, writeable
-_FIELDS: dict[type, tuple[str, ...]] = {}
+_FIELDS: dict[type, tuple[str, ...] | None] = {}
+# The mappings of arrays rebuilt as they were (a read-only one too), by a name that crosses in a layout.
+MAPPINGS: dict[type, str] = {dict: "dict", types.MappingProxyType: "read-only"}
+REBUILT: dict[str, Callable[[dict], Mapping]] = {"dict": dict, "read-only": types.MappingProxyType}
 
 
-def _fields(cls: type) -> tuple[str, ...]:
+def _fields(cls: type) -> tuple[str, ...] | None:
+    """A dataclass's field names (None for another class)."""
     if cls not in _FIELDS:
-        _FIELDS[cls] = tuple(f.name for f in dataclasses.fields(cls))
+        _FIELDS[cls] = tuple(f.name for f in dataclasses.fields(cls)) if dataclasses.is_dataclass(cls) else None
     return _FIELDS[cls]
 
 
 def flatten(objs: tuple[Any, ...]) -> tuple[tuple[Any, ...], list[np.ndarray]] | None:
     """The arrays of the dataclasses ``objs`` (their array fields and the arrays of their mapping fields) and
-    the description that rebuilds them: per object its class and, per field, None (an array) or the keys
-    of a mapping of arrays. None if a field is something else (the call is then pickled)."""
+    the description that rebuilds them: per object its class and, per field, None (an array) or the
+    mapping's type and keys. None if an object or a field is something else (the call is then pickled)."""
     spec, arrays = [], []
     for obj in objs:
-        kinds, values = [], obj.__dict__
-        for name in _fields(type(obj)):
-            value = values[name]
+        names = _fields(type(obj))
+        if names is None:
+            return None
+        kinds, values = [], getattr(obj, "__dict__", None)
+        for name in names:
+            value = values[name] if values is not None else getattr(obj, name)
             if type(value) is np.ndarray:
                 kinds.append(None)
                 arrays.append(value)
-            elif type(value) is dict or isinstance(value, Mapping):
+            elif type(value) in MAPPINGS:
                 items = list(value.values())
                 if not all(type(v) is np.ndarray for v in items):
                     return None
-                kinds.append(tuple(value))
+                kinds.append((MAPPINGS[type(value)], tuple(value)))
                 arrays += items
             else:
                 return None
@@ -329,16 +303,17 @@ def builder(spec: tuple[Any, ...]) -> Callable[[list[np.ndarray]], list[Any]]:
     steps, i = [], 0
     for cls, kinds in spec:
         parts = []
-        for keys in kinds:
-            parts.append((i, None) if keys is None else (slice(i, i + len(keys)), keys))
-            i += 1 if keys is None else len(keys)
+        for kind in kinds:
+            parts.append((i, None, None) if kind is None else (slice(i, i + len(kind[1])), REBUILT[kind[0]], kind[1]))
+            i += 1 if kind is None else len(kind[1])
         positional = all(f.init and not f.kw_only for f in dataclasses.fields(cls))
         steps.append((cls, parts, None if positional else _fields(cls)))
 
     def build(arrays: list[np.ndarray]) -> list[Any]:
         out = []
         for cls, parts, names in steps:
-            args = [arrays[j] if keys is None else dict(zip(keys, arrays[j], strict=True)) for j, keys in parts]
+            args = [arrays[j] if keys is None else kind(dict(zip(keys, arrays[j], strict=True)))
+                    for j, kind, keys in parts]
             out.append(cls(*args) if names is None else cls(**dict(zip(names, args, strict=True))))
         return out
 

@@ -13,6 +13,7 @@ from typing import Any
 
 import numba
 import numpy as np
+from llvmlite import ir
 from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
@@ -71,6 +72,22 @@ def pointer(typingctx: Any, address: Any) -> Any:
     def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
         return builder.inttoptr(args[0], cgutils.voidptr_t)
     return types.voidptr(address), codegen
+
+
+@intrinsic
+def cycles(typingctx: Any) -> Any:
+    """The processor's time-stamp counter (LLVM's readcyclecounter): a clock read in a few nanoseconds."""
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.IntType(64), []),
+                                            "llvm.readcyclecounter")
+        return builder.call(fn, [])
+    return types.int64(), codegen
+
+
+@numba.njit(**JIT)
+def cycle_count() -> int:
+    """``cycles()`` from Python."""
+    return cycles()
 
 
 @numba.njit(**JIT)

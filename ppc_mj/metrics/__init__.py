@@ -155,9 +155,10 @@ def _deadline(r: Run) -> float | None:
     return r.result.loop["deadline"]
 
 
-@metric("controller_time", "s", "control", "the controller's compute time per control period (its broadcasts and "
-        "command, wall time in its own process): periods, mean_s, p99_s, max_s (None on the compiled path, where "
-        "it runs inside the native period)")
+@metric("controller_time", "s", "control", "the controller's compute time per control period: mean_s, p99_s and "
+        "max_s over the periods after the first, periods, and first_s, the first period's (where it warms up); its "
+        "broadcasts and command, wall time in its own process, or on the compiled path its two kernels, in cycles "
+        "of the processor's time-stamp counter at the rate measured over the run")
 def _controller_time(r: Run) -> dict | None:
     return r.result.loop["controller_time"]
 
