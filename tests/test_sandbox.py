@@ -253,6 +253,16 @@ def test_a_controller_that_dies_as_it_is_built_is_refused_before_the_run(tmp_pat
     assert "the controller's process exited with code 3, in the constructor" in done.stderr
 
 
+def test_compare_keeps_its_record_when_a_controller_dies_as_it_is_built(tmp_path: Path):
+    out = tmp_path / "cmp"
+    done = _cli("compare", str(_write(tmp_path, "Steady")), "--controllers", "mine.py:BuildsAndExits,mine.py:Steady",
+                "--out", str(out), "--quiet", cwd=tmp_path)
+    assert done.returncode == EXIT_EARLY and "did not complete" in done.stderr
+    rows = json.loads((out / "comparison.json").read_text())["rows"]
+    assert [r["status"] for r in rows] == ["error", "completed"] and rows[0]["envelope_respected"] is False
+    assert "the controller's process exited with code 3, in the constructor" in rows[0]["message"]
+
+
 @pytest.mark.parametrize("cls", ["Exits", "HardExits", "Segfaults"])
 def test_compare_keeps_its_record_when_a_controller_exits(tmp_path: Path, cls: str):
     path = _write(tmp_path, "Steady")

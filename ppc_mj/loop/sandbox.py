@@ -346,22 +346,27 @@ class Channel:
 
     def __init__(self, write: Region, read: Region, tag: bytes) -> None:
         self.write, self.read, self.tag = write, read, tag
-        self.sent: dict[Any, tuple[Any, list[Any], list[np.ndarray]]] = {}
+        self.sent: dict[Any, tuple[Any, list[np.ndarray]]] = {}
         self.received: dict[Any, tuple[Any, list[np.ndarray], list[int]]] = {}
 
     def put(self, fd: int, key: Any, spec: Any, arrays: list[np.ndarray]) -> bool:
         """Write ``arrays`` for call ``key`` (sending their layout first when it changed); False if they do
         not fit (the caller pickles them)."""
         known = self.sent.get(key)
-        kinds = [(a.shape, a.dtype) for a in arrays]
-        if known is None or known[0] != spec or known[1] != kinds:
-            plan = tuple((a.dtype.str, a.shape, bool(a.flags.writeable)) for a in arrays)
-            views = self.write.views(plan)
-            if views is None:
-                return False
-            _send(fd, self.tag, (key, spec, plan) if self.tag in TRUSTED else (key[0].decode(), key[1], spec, plan))
-            known = self.sent[key] = (spec, kinds, views)
-        for view, a in zip(known[2], arrays, strict=True):
+        if known is not None and known[0] == spec and len(known[1]) == len(arrays):
+            for view, a in zip(known[1], arrays, strict=True):
+                if a.shape != view.shape or (a.dtype is not view.dtype and a.dtype != view.dtype):
+                    break
+                view[...] = a
+            else:
+                return True
+        plan = tuple((a.dtype.str, a.shape, bool(a.flags.writeable)) for a in arrays)
+        views = self.write.views(plan)
+        if views is None:
+            return False
+        _send(fd, self.tag, (key, spec, plan) if self.tag in TRUSTED else (key[0].decode(), key[1], spec, plan))
+        self.sent[key] = (spec, views)
+        for view, a in zip(views, arrays, strict=True):
             view[...] = a
         return True
 

@@ -33,7 +33,7 @@ import yaml
 
 from ..api import as_run, load_scenario, scenario_from_dict, simulate
 from ..controllers import controller_type, registered
-from ..errors import EXIT_EARLY, EXIT_INTERRUPTED, EXIT_OK, PPCError, ScenarioError
+from ..errors import EXIT_EARLY, EXIT_INTERRUPTED, EXIT_OK, ControllerError, PPCError, ScenarioError
 from ..metrics import METRICS, TRANSIENT, evaluate, rms_after
 from ..outputs import budget
 from ..outputs.files import RUNS, atomic_write_bytes, check_file, output_dir, run_lock, save, write_json
@@ -181,7 +181,13 @@ def compare(paths: Sequence[Path], controllers: Sequence[str], out: Path, overri
             if not quiet:
                 print(f"{path.stem} / {controller}: {scn.duration:g} s at {scn.control_rate:g} Hz "
                       f"({scn.integrator}, {scn.timestep:g} s)", file=sys.stderr)
-            result = simulate(scn, quiet=quiet)
+            try:
+                result = simulate(scn, quiet=quiet)
+            except ControllerError as exc:  # it could not be built (raised, exited, crashed): its row says so
+                rows.append({**{key: None for key, _, _ in COLUMNS}, "scenario": scn.name,
+                             "controller": scn.controller.type, "status": "error", "message": str(exc),
+                             "envelope_respected": False, "scenario_file": str(path)})
+                continue
             save(result, as_run(scn, result), out / scn.name / folder_name(controller))
             row = comparison_row(scn, result, transient)
             row["gains_from"] = str(source) if tuned is not None else "defaults"
