@@ -13,6 +13,9 @@ process, rounds interleaved, each figure the minimum over the rounds:
   ``ppc_mj.simulate`` with ``controller.isolation: process`` against ``none``: the runner's own wall time of
   its stepping loop per control period, and the CPU time of both processes per period;
 - ``start``: the worker's start-up, fork to its controller built (``Isolated.start_s``);
+- ``floor``: a bare one-byte pipe round trip to a forked process that only echoes it, placed the same way:
+  what the kernel's hand-over itself costs on this machine at this moment, beside which the boundary's
+  own work (copies into and out of shared memory, rebuilding the arguments) is the rest;
 
 for three controllers: ``trivial`` (zero torque, the default broadcast: one round trip a period), ``pd``
 (examples/pd_consensus.py, a realistic Python law, default broadcast) and ``pd+broadcast`` (the same law
@@ -33,7 +36,6 @@ import argparse
 import contextlib
 import datetime
 import os
-import platform
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -46,6 +48,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "examples"))
 
+from bench_model import machine_line  # noqa: E402
 from pd_consensus import PDConsensus  # noqa: E402
 
 import ppc_mj  # noqa: E402
@@ -172,6 +175,32 @@ def per_period(ctrl: Controller, args: tuple[Any, Any, Any], periods: int) -> np
     return walls * 1e6
 
 
+def floor_case(affinity: str, periods: int) -> dict[str, float]:
+    """Median and mean wall time [us] of a bare one-byte pipe round trip to a forked echo process."""
+    ask_r, ask_w = os.pipe()
+    answer_r, answer_w = os.pipe()
+    with placed(affinity) as place:
+        pid = os.fork()
+        if pid == 0:  # the echo: nothing but the hand-over
+            while os.read(ask_r, 1) == b"x":
+                os.write(answer_w, b"x")
+            os._exit(0)
+        place(pid)
+        walls = np.empty(periods)
+        clock = time.perf_counter
+        for k in range(-50, periods):
+            start = clock()
+            os.write(ask_w, b"x")
+            os.read(answer_r, 1)
+            if k >= 0:
+                walls[k] = clock() - start
+        os.write(ask_w, b"q")
+        os.waitpid(pid, 0)
+    for fd in (ask_r, ask_w, answer_r, answer_w):
+        os.close(fd)
+    return {"median": float(np.median(walls)) * 1e6, "mean": float(np.mean(walls)) * 1e6}
+
+
 def loop_case(n: int, cls: type[Controller], affinity: str, periods: int) -> dict[str, float]:
     """Per control period of a whole run's stepping loop, in process and isolated: wall and CPU time [us]."""
     figures = {}
@@ -219,12 +248,14 @@ def main() -> None:
     parser.add_argument("--affinity", choices=("same", "split", "free", "all"), default="all")
     args = parser.parse_args()
     placements = ("same", "split", "free") if args.affinity == "all" else (args.affinity,)
-    print(f"# {datetime.date.today()}  {platform.machine()} {platform.system()}, {os.cpu_count()} cores "
-          f"({_cpu_model()}), Python {platform.python_version()}, NumPy {np.__version__}; "
-          f"{args.rounds} rounds, {args.periods} periods a case, minimum over rounds")
+    print(f"# {datetime.date.today()}  {machine_line()}; {args.rounds} rounds, {args.periods} periods a case, "
+          "minimum over rounds")
     best: dict[tuple, dict[str, float]] = {}
     for _ in range(args.rounds):
         for affinity in placements:
+            got = floor_case(affinity, args.periods)
+            best[(affinity, "floor")] = {k: min(v, best.get((affinity, "floor"), {}).get(k, np.inf))
+                                         for k, v in got.items()}
             for n in args.sizes:
                 for name, cls in CONTROLLERS.items():
                     for kind, case in (("call", call_case), ("loop", loop_case)):
@@ -238,6 +269,9 @@ def main() -> None:
           f"{'mean here':>9} {'there':>7} {'boundary':>8} | {'CPU boundary':>12} | {'loop none':>9} {'process':>8} "
           f"{'boundary':>8} {'CPU boundary':>12} | {'start':>8}")
     for affinity in placements:
+        f = best[(affinity, "floor")]
+        print(f"{affinity:8} floor: a bare one-byte pipe round trip, median {f['median']:.1f} us, mean "
+              f"{f['mean']:.1f} us")
         for n in args.sizes:
             for name in CONTROLLERS:
                 c, lp = best[(affinity, n, name, "call")], best[(affinity, n, name, "loop")]
@@ -248,14 +282,6 @@ def main() -> None:
                       f"{lp['process_wall'] - lp['none_wall']:>8.1f} {lp['process_cpu'] - lp['none_cpu']:>12.1f} | "
                       f"{c['start_ms']:>5.1f} ms")
     print(f"goal: the boundary under {GOAL_US:g} us per period at N = 6")
-
-
-def _cpu_model() -> str:
-    with contextlib.suppress(OSError):
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    return platform.processor() or "unknown CPU"
 
 
 if __name__ == "__main__":
