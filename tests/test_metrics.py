@@ -53,4 +53,4 @@ def test_figures_read_in_blocks_equal_those_of_the_whole_series(tmp_path, monkey
         monkeypatch.undo()
 
 
-VARYING = ("wall_time_s", "real_time_factor", "provenance")
+VARYING = ("wall_time_s", "real_time_factor", "provenance", "controller_time", "worker_start_s")  # wall times

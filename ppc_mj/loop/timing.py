@@ -45,11 +45,12 @@ def figures(budget: Array, tick: float, started: bool) -> dict[str, Any]:
     is None without a period to give it."""
     periods = int(budget[0])
     out = {"periods": periods, "mean_s": None, "p99_s": None, "max_s": None,
-           "first_s": budget[3] * tick if started else None}
+           "first_s": float(budget[3]) * tick if started else None}
     if periods:
         b = int(np.searchsorted(np.cumsum(budget[HEAD:]), math.ceil(0.99 * periods)))
-        top = budget[2] * tick
-        out.update(mean_s=budget[1] / periods * tick, p99_s=min(math.exp((b + 1) * STEP) * tick, top), max_s=top)
+        top = float(budget[2]) * tick
+        out.update(mean_s=float(budget[1]) / periods * tick, p99_s=min(math.exp((b + 1) * STEP) * tick, top),
+                   max_s=top)
     return out
 
 
