@@ -77,60 +77,31 @@ CODE = textwrap.dedent("""\
             return t >= self.after
 
 
-    class Exits(Steady):
+    def throw(exc):
+        raise exc
+
+
+    FAILURES = {  # how each controller named here fails from t = after on, one line each
+        "Exits": lambda: sys.exit(0),
+        "HardExits": lambda: os._exit(0),
+        "Segfaults": lambda: ctypes.string_at(0),
+        "Killed": lambda: os.kill(os.getpid(), signal.SIGSEGV),
+        "Interrupts": lambda: throw(KeyboardInterrupt()),
+        "Breaches": lambda: throw(EnvelopeBreach(1e9, 0, 0, 1.5)),
+        "Overruns": lambda: time.sleep(0.03),
+        "Hangs": lambda: time.sleep(600),
+    }
+
+
+    class Fails(Steady):
         def command(self, t, meas, inbox, leader):
             if self.fail(t):
-                sys.exit(0)
+                FAILURES[type(self).__name__.removeprefix("Now")]()
             return super().command(t, meas, inbox, leader)
 
 
-    class HardExits(Steady):
-        def command(self, t, meas, inbox, leader):
-            if self.fail(t):
-                os._exit(0)
-            return super().command(t, meas, inbox, leader)
-
-
-    class Segfaults(Steady):
-        def command(self, t, meas, inbox, leader):
-            if self.fail(t):
-                ctypes.string_at(0)
-            return super().command(t, meas, inbox, leader)
-
-
-    class Killed(Steady):
-        def command(self, t, meas, inbox, leader):
-            if self.fail(t):
-                os.kill(os.getpid(), signal.SIGSEGV)
-            return super().command(t, meas, inbox, leader)
-
-
-    class Interrupts(Steady):
-        def command(self, t, meas, inbox, leader):
-            if self.fail(t):
-                raise KeyboardInterrupt
-            return super().command(t, meas, inbox, leader)
-
-
-    class Breaches(Steady):
-        def command(self, t, meas, inbox, leader):
-            if self.fail(t):
-                raise EnvelopeBreach(1e9, 0, 0, 1.5)
-            return super().command(t, meas, inbox, leader)
-
-
-    class Overruns(Steady):
-        def command(self, t, meas, inbox, leader):
-            if self.fail(t):
-                time.sleep(0.03)
-            return super().command(t, meas, inbox, leader)
-
-
-    class Hangs(Steady):
-        def command(self, t, meas, inbox, leader):
-            if self.fail(t):
-                time.sleep(600)
-            return super().command(t, meas, inbox, leader)
+    for _name in FAILURES:
+        globals()[_name] = type(_name, (Fails,), {})
 
 
     class Slow(Steady):
@@ -164,8 +135,10 @@ CODE = textwrap.dedent("""\
                         pass
             return super().command(t, meas, inbox, leader)
 """)
-# The line of each failing call in CODE (the controller's own line, as the reason names it).
-LINES = {cls: next(i for i, line in enumerate(CODE.splitlines(), 1) if f"class {cls}(" in line) + 3
+# The line of each failing call in CODE (the controller's own line, as the reason names it): its entry in
+# FAILURES, or the line that raises for the two that raise.
+LINES = {cls: next(i for i, line in enumerate(CODE.splitlines(), 1)
+                   if line.strip().startswith(f'"{cls}":' if cls not in ("Interrupts", "Breaches") else "raise exc"))
          for cls in ("Exits", "HardExits", "Segfaults", "Killed", "Interrupts", "Breaches")}
 # What each failure's reason says; "{file}" is mine.py's absolute path.
 REASONS = {
