@@ -9,6 +9,7 @@ names is loaded by ``external``.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import pkgutil
 from typing import Any
@@ -33,7 +34,7 @@ from .base import (
     frozen_copy,
     read_only,
 )
-from .external import class_reference, load_external
+from .external import class_reference, load_external, not_found_again, source_digest
 from .sections import check_section, schema_text, section_model
 
 _SKIP = {"agent", "base", "external", "sections"}
@@ -130,9 +131,9 @@ def check_rounds(cls: type[Declared], spec: Any) -> int:
 
 
 def is_builtin(cls: type) -> bool:
-    """Whether ``cls`` is one of the package's registered controllers (their locality is tested)."""
-    reg = CONTROLLERS.items()
-    return cls.__module__.startswith(f"{PACKAGE}.") and any(cls in backends.values() for _, backends in reg)
+    """Whether ``cls`` is one of the package's registered controllers: their locality is tested, they run in
+    the testbed's process, and their errors are verdicts; anything else is a user's."""
+    return cls.__module__.startswith(f"{PACKAGE}.") and _registered(cls)
 
 
 def declared(controller: Any) -> type[Declared]:
@@ -187,13 +188,49 @@ def build_controller(scn: Any, envelope: Envelope | None = None) -> Controller:
     return instantiate(controller_class(scn.controller), controller_setup(scn, envelope))
 
 
+def _registered(cls: type) -> bool:
+    """Whether ``cls`` is the class registered under its own name and backend."""
+    name = getattr(cls, "name", "")
+    return bool(name) and name in CONTROLLERS and \
+        CONTROLLERS.get(name, "controller.type").get(getattr(cls, "backend", None)) is cls
+
+
 def controller_reference(cls: type[Declared]) -> tuple[str, bool]:
     """How a scenario names ``cls`` (a registered type's name, 'path/file.py:Class' for a class loaded from
-    a file, else 'module:Class') and whether that name finds it again (not for a class of ``__main__`` or
-    one defined inside a function)."""
-    if cls.name and CONTROLLERS.get(cls.name, "controller.type").get(cls.backend) is cls:
+    a file, else 'module:Class') and whether that name finds it again (not for a class of ``__main__``,
+    one defined inside a function or one of a module a new process would not find)."""
+    if _registered(cls):
         return cls.name, True
-    return class_reference(cls), cls.__module__ != "__main__" and "<locals>" not in cls.__qualname__
+    return class_reference(cls), not_found_again(cls) is None
+
+
+def reproducibility(cls: type[Declared], instance: Controller | None = None) -> dict[str, Any]:
+    """What a run records of its controller: ``reference`` (as a scenario names it), ``reproducible`` and,
+    where not, ``reason`` (why the saved scenario would not rebuild it: a class a new process cannot import,
+    an instance built from more than its setup), and ``source``: the file the class was read from, with
+    the sha256 of its bytes (None for a built-in, which the package's version and commit identify)."""
+    reference, _ = controller_reference(cls)
+    if is_builtin(cls):
+        return {"reference": reference, "reproducible": True, "reason": None, "source": None}
+    reason = not_found_again(cls)
+    if reason is None and instance is not None:
+        reason = instance.not_reproducible()
+        gains = getattr(instance.setup, "gains", None)
+        if reason is None and dataclasses.fields(cls.Gains) and not isinstance(gains, cls.Gains):
+            reason = (f"the instance's setup holds {type(gains).__name__}, not {cls.__qualname__}.Gains "
+                      f"({cls.Gains.__name__}), so the scenario would rebuild it with other gains; build it from "
+                      f"dataclasses.replace(setup, gains={cls.Gains.__name__}(...))")
+    return {"reference": reference, "reproducible": reason is None, "reason": reason, "source": source_digest(cls)}
+
+
+def ran_with(cls: type[Declared], setup: ControllerSetup | None) -> dict[str, Any]:
+    """The controller section's keys as they ran: the resolved gains (a Gains dataclass of another type, as
+    an instance's setup may hold, is left out: the class's own defaults are all a scenario can say), the
+    options the class declares, the backend."""
+    gains, options = getattr(setup, "gains", None), getattr(setup, "options", None) or {}
+    own = isinstance(gains, cls.Gains) and dataclasses.is_dataclass(gains)
+    return {"gains": dataclasses.asdict(gains) if own else {}, "backend": cls.backend,
+            "options": {k: v for k, v in dict(options).items() if k in cls.options}}
 
 
 def controller_type(name: str, where: str = "controller.type") -> type[Declared]:

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ControllerError, PPCError
+from ..errors import ControllerError
 from ..maths.attitude import Array
 from ..maths.envelope import Envelope
 from ..maths.formation import neighbourhood_error_into
@@ -130,9 +130,7 @@ def _agent_call(i: int, call: Any, *args: Any) -> Any:
     """Agent i's ``call(*args)``; an exception from the user's code is marked with the agent's row."""
     try:
         return call(*args)
-    except PPCError:
-        raise
-    except Exception as exc:
+    except (Exception, SystemExit, KeyboardInterrupt) as exc:
         setattr(exc, AGENT_ATTRIBUTE, i)
         raise
 

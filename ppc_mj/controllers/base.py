@@ -159,6 +159,11 @@ class Declared:
         instance it is given). Override it where ``__init__`` does more than set up state from ``setup``."""
         type(self).__init__(self, self.setup)
 
+    def not_reproducible(self) -> str | None:
+        """Why a scenario naming this class would not rebuild this instance from its setup (None: it would);
+        a class built with more than its setup says so (``envs.PolicyController`` given a policy)."""
+        return None
+
 
 class Controller(Declared, ABC):
     """Base class of a vectorised distributed controller (all agents at once); subclass it, set the class

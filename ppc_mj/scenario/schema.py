@@ -38,6 +38,7 @@ from .sensors import ESTIMATORS, SCALE_FACTOR_MODES, GyroSpec, StarTrackerSpec
 INTEGRATOR_NAMES = tuple(INTEGRATORS)
 LEADER_ACCESS = ("graph", "all")  # what the scenario grants a controller of the leader; default first
 MAX_ROUNDS = 64  # exchange rounds per control period (a strongly connected graph of N agents floods in N - 1)
+ISOLATION = ("process", "none")  # where a user's controller runs: its own process, or the testbed's; default first
 INERTIA_KEYS = ("xx", "yy", "zz", "xy", "xz", "yz")  # THETA_NAMES order
 # Allowed ranges of the scenario's physical quantities (errors give the key path and the range).
 MAX_SPACECRAFT = 1000  # the loop benchmark goes to 600
@@ -299,6 +300,14 @@ class Controller(Section):
         "the step of the learning environment (ppc_mj.envs) and a PolicyController's hold, recorded with the "
         "run; sensors, network and referee still run every control period. A law that acts every period "
         "refuses another value"))
+    isolation: Choice(ISOLATION) = Field(ISOLATION[0], description=(
+        "Where a controller that is not built into the package runs: 'process', its own process (an exit, a "
+        "crash or a hang there ends the run as an error, with its record), or 'none', the testbed's own (no "
+        "boundary to cross each period; a crash there ends the testbed). Built-in controllers always run in "
+        "the testbed's process"))
+    deadline: Number(positive=True, max=MAX_DURATION) | None = Field(None, description=(
+        "[s] of wall time the controller may take per control period (its broadcasts and command); a period "
+        "over it ends the run as an error (default: no deadline)"))
     performance: Performance = Performance()
     initial_estimate: InitialEstimate = InitialEstimate()
 

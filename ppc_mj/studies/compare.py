@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from ..api import load_scenario, scenario_from_dict, simulate
+from ..api import as_run, load_scenario, scenario_from_dict, simulate
 from ..controllers import controller_type, registered
 from ..errors import (
     EXIT_EARLY,
@@ -39,6 +39,7 @@ from ..errors import (
     EXIT_INTERRUPTED,
     EXIT_LEFT_ENVELOPE,
     EXIT_OK,
+    ControllerError,
     InfrastructureError,
     PPCError,
     ScenarioError,
@@ -137,7 +138,7 @@ def comparison_row(scn: Scenario, result: Any, transient: float = TRANSIENT) -> 
     figures = evaluate(scn, result, result.extra["feasibility"], ["settling_time"])
     return {
         "scenario": scn.name, "controller": scn.controller.type, "status": result.status,
-        "end_time": m["end_time"],
+        "message": result.message, "end_time": m["end_time"],
         "envelope_respected": result.status == "completed" and not m["envelope_violated"],
         "first_violation_time": m["first_violation_time"], "max_abs_xi": m["max_abs_xi"],
         "settling_time": figures["settling_time"], "rms_error_after_transient": rms_after(result.series, transient),
@@ -190,8 +191,14 @@ def compare(paths: Sequence[Path], controllers: Sequence[str], out: Path, overri
             if not quiet:
                 print(f"{path.stem} / {controller}: {scn.duration:g} s at {scn.control_rate:g} Hz "
                       f"({scn.integrator}, {scn.timestep:g} s)", file=sys.stderr)
-            result = simulate(scn, quiet=quiet)
-            save(result, scn, out / scn.name / folder_name(controller))
+            try:
+                result = simulate(scn, quiet=quiet)
+            except ControllerError as exc:  # it could not be built (raised, exited, crashed): its row says so
+                rows.append({**{key: None for key, _, _ in COLUMNS}, "scenario": scn.name,
+                             "controller": scn.controller.type, "status": "error", "message": str(exc),
+                             "envelope_respected": False, "scenario_file": str(path)})
+                continue
+            save(result, as_run(scn, result), out / scn.name / folder_name(controller))
             row = comparison_row(scn, result, transient)
             row["gains_from"] = str(source) if tuned is not None else "defaults"
             row["scenario_file"] = str(path)

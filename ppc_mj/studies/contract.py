@@ -55,6 +55,7 @@ from ..loop.probe import (
     same_bits,
     undeclared_message,
 )
+from ..loop.sandbox import reported
 from ..loop.sensors import Sensors
 from ..maths.attitude import Array, Z_inv, mrp_to_quat
 from ..scenario.build import Scenario, initial_envelope, is_file_reference, resolve_file
@@ -319,11 +320,11 @@ CHECKS: dict[str, Callable[[Probe], Check]] = {"shapes": check_shapes, "finite":
                                                 "reset": check_reset}
 
 
-def check_contract(scn: Scenario, seed: int = SEED) -> list[Check]:
+def check_contract(scn: Scenario, seed: int = SEED, report: Callable[[Check], None] | None = None) -> list[Check]:
     """Every check of CHECKS on ``scn``'s controller at the probe points of its initial state perturbed by
-    ``seed``. An exception in the controller fails the check it first happened in, naming the phase and
-    the controller's own line; a later check stopped by the same failure is NOT RUN; a scenario or
-    controller section that cannot be used raises (bad input)."""
+    ``seed``, each passed to ``report`` as it is done. An exception in the controller fails the check it first
+    happened in, naming the phase and the controller's own line; a later check stopped by the same failure is
+    NOT RUN; a scenario or controller section that cannot be used raises (bad input)."""
     state = perturbed(scn, seed)
     cls, setup = controller_class(state.controller), controller_setup(state)
     probe = Probe(state, cls, setup, seed)
@@ -341,6 +342,8 @@ def check_contract(scn: Scenario, seed: int = SEED) -> list[Check]:
             else:
                 failed[text] = name
                 results.append(Check(name, "FAIL", text))
+        if report is not None:
+            report(results[-1])
     return results
 
 
@@ -365,9 +368,18 @@ def cmd_check_controller(args: argparse.Namespace) -> int:
     kind = "per-agent" if issubclass(cls, AgentController) else "vectorised"
     print(f"checking {args.type} (class {cls.__qualname__}, {kind}, backend {cls.backend}, {rounds}) on {scn.name}")
     print(state_line(scn, args.seed))
-    results = check_contract(scn, args.seed)
+    # The controller runs in a process of its own: one that exits or crashes fails the check it was in.
+    items, ended = reported(lambda report: check_contract(scn, args.seed, lambda c: report(dataclasses.asdict(c))),
+                            cls)
+    results = [Check(**item) for item in items]
     for result in results:
         print(result.line())
+    if ended is not None:
+        left = [name for name in CHECKS if name not in {r.name for r in results}] or ["contract"]
+        print(f"FAIL {left[0]}: the controller's process {ended} during this check")
+        for name in left[1:]:
+            print(f"NOT RUN {name}: stopped by the failure under {left[0]}")
+        return EXIT_CHECK_FAILED
     return EXIT_OK if all(r.passed for r in results) else EXIT_CHECK_FAILED
 
 
