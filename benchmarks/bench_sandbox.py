@@ -53,7 +53,7 @@ from pd_consensus import PDConsensus  # noqa: E402
 
 import ppc_mj  # noqa: E402
 from ppc_mj import Command, Controller  # noqa: E402
-from ppc_mj.loop.runner import PythonPeriod, loop_parts  # noqa: E402
+from ppc_mj.loop.runner import PythonPeriod, controller_for, loop_parts  # noqa: E402
 from ppc_mj.loop.sandbox import Isolated  # noqa: E402
 from ppc_mj.maths.graph import ring  # noqa: E402
 
@@ -118,7 +118,8 @@ def call_case(n: int, cls: type[Controller], affinity: str, periods: int) -> dic
     """Per control period of the controller's calls, in this process and through the worker: median and mean
     wall time and CPU time [us]; and the worker's start-up [ms]."""
     scn = scenario(n, cls, 10, "none")
-    plant, _, direct, sees = loop_parts(scn)
+    plant, envelope, sees = loop_parts(scn)
+    direct = controller_for(scn, None, envelope, "bench")  # isolation: none, so built in this process
     path = PythonPeriod(direct, scn, *period_parts(scn, plant, direct, sees))
     args = path_args(path, scn)
     with placed(affinity) as place:
