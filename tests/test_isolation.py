@@ -265,8 +265,8 @@ def test_a_rewritten_leader_weight_and_a_flipped_leader_mask_grant_nothing(tmp_p
     the loop's grant as the scenario has it: on the ring only agent 1 sees the leader, the others' rows stay
     NaN every period; the verdict is the referee's yardstick (eq. 3 of the true state). The careless mask
     write ends the run as an error, with its record."""
-    result = _run(tmp_path, "GrantsItself")
-    scn = ppc_mj.load_scenario(_file(tmp_path, {"type": "mine.py:GrantsItself"}))
+    result = _run(tmp_path, "GrantsItself", isolation="none")  # in this process, where the spy can be read
+    scn = ppc_mj.load_scenario(_file(tmp_path, {"type": "mine.py:GrantsItself", "isolation": "none"}))
     seen = np.array(_mine(scn).GrantsItself.seen)
     assert result.status == "completed" and result.metrics["leader_agents"] == [1]
     assert len(seen) >= scn.steps // scn.steps_per_control
@@ -309,7 +309,7 @@ def test_exchange_rounds_are_the_scenarios_to_grant(tmp_path: Path):
     """``self.rounds = 6`` while running changes nothing (one broadcast round a period); a class declaring 6
     is refused unless controller.exchange_rounds grants them, and is then recorded; rounds that are not a
     whole number >= 1 are refused, in the class or the scenario, naming where."""
-    scn = ppc_mj.load_scenario(_file(tmp_path, {"type": "mine.py:Floods"}))
+    scn = ppc_mj.load_scenario(_file(tmp_path, {"type": "mine.py:Floods", "isolation": "none"}))
     floods = ppc_mj.controllers.build_controller(scn)
     result = ppc_mj.simulate(scn, controller=floods)
     assert result.status == "completed" and {r for _, r in floods.calls} == {0}
@@ -376,7 +376,7 @@ def test_an_honest_vectorised_law_is_probed_and_unchanged(tmp_path: Path):
 
 def test_an_agent_sees_only_its_own(tmp_path: Path):
     """A per-agent law gets its own row, the inbox rows of its in-edges, and no leader view without access."""
-    scn = ppc_mj.load_scenario(_file(tmp_path, {"type": "mine.py:Blind"}, duration=0.03))
+    scn = ppc_mj.load_scenario(_file(tmp_path, {"type": "mine.py:Blind", "isolation": "none"}, duration=0.03))
     assert ppc_mj.simulate(scn).status == "completed"
     seen = _mine(scn).Blind.seen
     by_agent = {a: s for a, *s in seen}
@@ -472,7 +472,7 @@ def test_a_swapped_in_type_gets_its_own_defaults_everywhere(tmp_path: Path):
 def test_the_probe_does_not_disturb_state_kept_outside_the_instance(tmp_path: Path):
     """A law that keeps its state in a class attribute and a module global sees, during a probed run, only the
     real periods there: what the probe's copies appended is put back."""
-    scn = ppc_mj.load_scenario(_file(tmp_path, {"type": "mine.py:Counts"}, duration=0.5))
+    scn = ppc_mj.load_scenario(_file(tmp_path, {"type": "mine.py:Counts", "isolation": "none"}, duration=0.5))
     result = ppc_mj.simulate(scn)
     mine = _mine(scn)
     periods = scn.steps // scn.steps_per_control

@@ -36,8 +36,10 @@ from ppc_mj.loop.navigation import NP, NW, RW, SCRATCH, navigate_into
 from ppc_mj.loop.network import deliver_into
 from ppc_mj.loop.referee import TW, compare_reported, judge, truth_row_into
 from ppc_mj.loop.sensors import sense_into
+from ppc_mj.loop.timing import SIZE as BUDGET
+from ppc_mj.loop.timing import record_into
 from ppc_mj.maths.attitude import Array
-from ppc_mj.maths.kernels import JIT, flat, grid, pointer
+from ppc_mj.maths.kernels import JIT, cycles, flat, grid, pointer
 from ppc_mj.physics.hardware import MU_EARTH, R_EARTH
 
 broadcast, law = ppc_fast.compiled_broadcast, ppc_fast.compiled_law  # KERNELS
@@ -123,16 +125,21 @@ def act(L: Array, R: Array, speed: Array, ctrl: Array, j: int) -> int:
 @numba.njit(**JIT)
 def period(F: Array, L: Array, R: Array, quat: Array, omega: Array, speed: Array, ctrl: Array, xfrc: Array, j: int,
            t: float) -> int:
-    """One control period at chunk instant j: ``sense``, the broadcast, ``exchange``, the law and ``act``."""
+    """One control period at chunk instant j: ``sense``, the broadcast, ``exchange``, the law and ``act``; the
+    two kernels' time, in counter cycles, into the budget."""
     sense(L, R, quat, omega, xfrc, j, t)
     h = L.view(np.int64)
     n, ne, bw = h[Loop.n], h[Loop.ne], h[Loop.bw]
     x, x_dot = grid(L, Loop.x, n, 3), grid(L, Loop.x_dot, n, 3)
+    start = cycles()
     broadcast(F, x, x_dot, grid(L, Loop.send, n, bw))
+    spent = cycles() - start
     exchange(L, j)
     u_B, diag = grid(L, Loop.u_B, n, 3), grid(L, Loop.diag, n, h[Loop.dw])
+    start = cycles()
     code = law(F, x, x_dot, grid(L, Loop.inbox, ne, bw), weights(L, j), grid(L, Loop.leader_x, n, 3),
                grid(L, Loop.leader_x_dot, n, 3), t, u_B, diag)
+    record_into(flat(L, Loop.budget, BUDGET), spent + cycles() - start, h[Loop.count] == 1)  # exchange counted it
     if code != OK:
         return code
     return act(L, R, speed, ctrl, j)

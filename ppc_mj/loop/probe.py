@@ -10,8 +10,10 @@ and uses it at the next is caught at the second).
 
 Whatever the controller raises comes back as a ``ControllerRaised`` naming the phase (constructor,
 broadcast round r, command, reset), the agent (of a per-agent law) and the line of the controller's own
-code it came from; a command or broadcast of the wrong form is a ``ControllerError`` saying what was
-expected.
+code it came from: an exception, ``sys.exit`` (SystemExit), a KeyboardInterrupt it raised itself, and, from a
+controller that is not built into the package, the testbed's own errors (EnvelopeBreach, Diverged,
+ScenarioError): a user's code gives no verdict. A command or broadcast of the wrong form is a
+``ControllerError`` saying what was expected.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from ..controllers import ControllerSetup, declared, instantiate
+from ..controllers import ControllerSetup, declared, instantiate, is_builtin
 from ..controllers.agent import AGENT_ATTRIBUTE
 from ..controllers.base import (
     DIAGNOSTICS,
@@ -42,10 +44,11 @@ from ..controllers.base import (
     command_hint,
     read_only,
 )
-from ..errors import ControllerError, PPCError
+from ..errors import ControllerError, ControllerFailed, PPCError
 from ..maths.attitude import Array
 from ..maths.graph import Graph
 from ..scenario.build import Scenario
+from .interrupts import is_real
 from .network import Network
 from .sensors import Sensors
 
@@ -55,7 +58,7 @@ PACKAGE = Path(__file__).resolve().parents[1]
 LIBRARIES = tuple(Path(p).resolve() for p in {sysconfig.get_paths()[k] for k in ("stdlib", "purelib", "platlib")})
 
 
-class ControllerRaised(ControllerError):
+class ControllerRaised(ControllerFailed):
     """The controller's own code raised during ``phase`` (at time ``t``); ``where`` is its file and line;
     ``name`` is the controller as the user wrote it."""
 
@@ -64,7 +67,8 @@ class ControllerRaised(ControllerError):
         self.phase, self.exc, self.where = phase, exc, where
         head = "" if name is None else f"controller.type '{name}': "
         when = "" if t is None else f" at t = {t:.6f} s"
-        super().__init__(f"{head}{phase}{when} raised {type(exc).__name__}: {exc} ({where})")
+        what = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+        super().__init__(f"{head}{phase}{when} raised {what} ({where})")
 
 
 @dataclass(frozen=True)
@@ -78,9 +82,14 @@ class Period:
 
 
 def user_line(exc: BaseException, cls: type) -> str:
-    """``file:line`` of the frame that raised, as the controller's author knows it: the last frame in the
-    class's own file, else the last outside this package and the installed libraries, else the last."""
-    frames = traceback.extract_tb(exc.__traceback__)
+    """``file:line`` of the frame that raised, as the controller's author knows it (``user_frame``)."""
+    return user_frame([(f.filename, f.lineno) for f in traceback.extract_tb(exc.__traceback__)], cls)
+
+
+def user_frame(frames: list[tuple[str, int | None]], cls: type) -> str:
+    """``file:line`` of the frame a controller's author knows, of ``frames`` (file, line; innermost last): the
+    last in the class's own file, else the last outside this package and the installed libraries, else the
+    last."""
     if not frames:
         return "no traceback"
     try:
@@ -88,29 +97,48 @@ def user_line(exc: BaseException, cls: type) -> str:
     except TypeError:
         own = None
 
-    def path(f: traceback.FrameSummary) -> Path:
-        return Path(f.filename).resolve()
+    def path(f: tuple[str, int | None]) -> Path:
+        return Path(f[0]).resolve()
 
     mine = [f for f in frames if path(f) == own]
     outside = [f for f in frames if not path(f).is_relative_to(PACKAGE)
                and not any(path(f).is_relative_to(lib) for lib in LIBRARIES)]
     frame = (mine or outside or frames)[-1]
-    return f"{frame.filename}:{frame.lineno}"
+    return f"{frame[0]}:{frame[1]}"
 
 
 def guarded(phase: str, cls: type, call: Callable[..., T], *args: Any, name: str | None = None,
             t: float | None = None) -> T:
-    """``call(*args)``; an exception from it becomes a ControllerRaised naming ``phase`` (and the controller
-    ``name``, the time ``t``) and the line. The package's own errors (a law's envelope breach, a check of
-    the controller's output) pass as they are."""
+    """``call(*args)``; what it raises becomes a ControllerRaised naming ``phase`` (and the controller
+    ``name``, the time ``t``) and the line: an exception, SystemExit, or a KeyboardInterrupt that no signal
+    to the testbed caused. A real interrupt passes, and so do the package's own errors from a built-in
+    controller (a law's envelope breach) and a ControllerFailed (already the controller's, described)."""
     try:
         return call(*args)
-    except PPCError:
+    except ControllerFailed:
         raise
-    except Exception as exc:
-        agent = getattr(exc, AGENT_ATTRIBUTE, None)
-        where = phase if agent is None else f"{phase} of agent {agent + 1}"
-        raise ControllerRaised(where, exc, user_line(exc, cls), name, t) from exc
+    except PPCError as exc:
+        if is_builtin(cls) or checked_by_package(exc):
+            raise
+        raise ControllerRaised(agent_phase(phase, exc), exc, user_line(exc, cls), name, t) from exc
+    except (Exception, SystemExit, KeyboardInterrupt) as exc:
+        if isinstance(exc, KeyboardInterrupt) and is_real(exc):
+            raise
+        raise ControllerRaised(agent_phase(phase, exc), exc, user_line(exc, cls), name, t) from exc
+
+
+def agent_phase(phase: str, exc: BaseException) -> str:
+    """``phase``, with the agent whose code raised ``exc`` where a per-agent law's was."""
+    agent = getattr(exc, AGENT_ATTRIBUTE, None)
+    return phase if agent is None else f"{phase} of agent {agent + 1}"
+
+
+def checked_by_package(exc: PPCError) -> bool:
+    """Whether ``exc`` is the package's own check of what a controller returned (a ControllerError raised in
+    the package's code, such as a per-agent law's stacked output of the wrong shape), not a user's raise."""
+    frames = traceback.extract_tb(exc.__traceback__)
+    return isinstance(exc, ControllerError) and getattr(exc, AGENT_ATTRIBUTE, None) is None and bool(frames) \
+        and Path(frames[-1].filename).resolve().is_relative_to(PACKAGE)
 
 
 def build(cls: type[Declared], setup: ControllerSetup, name: str | None = None) -> Controller:

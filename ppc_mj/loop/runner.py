@@ -11,6 +11,11 @@ sinks when it cannot take another row (or, when a file or viewer follows the run
 time has passed), so memory does not grow with the duration. The drains count in the loop's wall time. A run
 that goes wrong ends with a status, never an exception.
 
+A user's controller runs in its own process (``loop.sandbox``) unless the scenario says
+``controller.isolation: none``; the package's own controllers run in this one. Every Python period times
+the controller (``timing.ComputeTime``) and holds it to ``controller.deadline``; the compiled one times its
+kernels.
+
 The plant is the kind's (``physics.plant`` for spacecraft, ``physics.chains`` for chains); the blocks are the
 same, in P: a chain's sensors are its joint encoders and rate sensors (``sensors.JointSensors``), the referee
 judges its true joint state (``referee.judge_state``), its actuators are its joint motors. Chains run on the
@@ -19,6 +24,7 @@ Python path (the compiled period is a spacecraft's).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -38,9 +44,11 @@ from ..controllers import (
     granted_rounds,
     is_builtin,
     leader_sees,
+    ran_with,
+    reproducibility,
 )
 from ..controllers.agent import AgentController
-from ..controllers.base import Controller, Inbox, LeaderView, Measurement, read_only
+from ..controllers.base import Controller, ControllerSetup, Declared, Inbox, LeaderView, Measurement, read_only
 from ..errors import ControllerError, Diverged, EnvelopeBreach, interrupt_message
 from ..maths.attitude import Array
 from ..maths.envelope import Envelope
@@ -51,6 +59,7 @@ from ..physics.plant import Plant, captured_warnings, control_callback
 from ..scenario.build import Scenario, initial_envelope
 from ..scenario.faults import Impairments
 from ..scenario.sensors import SensorTables
+from . import interrupts
 from .actuators import HardwareBlocks, actuate_into, actuate_wheels_into, disturb_into
 from .compiled import CompiledPeriod
 from .layout import (
@@ -88,7 +97,9 @@ from .probe import (
 )
 from .progress import Progress
 from .referee import Referee, compare_reported, judge, judge_state, truth_row_into
+from .sandbox import Isolated
 from .sensors import JointSensors, Sensors
+from .timing import ComputeTime
 
 BUFFER_ROWS = 1024  # log rows held in memory between two drains (10 s of series at 100 Hz)
 ROWS_PER_CHUNK = 1  # the fewest log rows a chunk holds (whole log periods: each starts at a log instant)
@@ -142,9 +153,10 @@ class PythonPeriod:
                  plant: Plant, log: Log, name: str, tables: SensorTables | None = None,
                  probe: LocalityProbe | None = None) -> None:
         """``tables``: the sensors' tables of a scenario with navigation (None: the sensor block); ``probe``:
-        the in-run locality probe of a vectorised user controller."""
+        the in-run locality probe of a vectorised user controller (an isolated controller's, in its process)."""
         self.c, self.scn, self.imp, self.plant, self.log, self.name = controller, scn, imp, plant, log, name
-        self.cls, self.probe = declared(controller), probe
+        self.cls, self.probe = declared_class(controller), probe
+        self.clock = ComputeTime(scn.controller.deadline, name)
         self.rounds = declared_rounds(self.cls, name)
         n, p = scn.n, scn.p
         self.chain = scn.is_chain
@@ -170,19 +182,27 @@ class PythonPeriod:
 
     def step(self, k: int, t: float, log_now: bool) -> None:
         """One period; raises EnvelopeBreach, Diverged or ControllerError for the loop to end the run."""
-        c = self.c
-        snap = None if self.probe is None else self.probe.snapshot(c, k)  # the state before this period
+        snap = None if self.probe is None else self.probe.snapshot(self.c, k)  # the state before this period
         meas, inbox, leader = self.sense(k, t)
-        u_B = self._checked(guarded("command", self.cls, c.command, t, meas, inbox, leader, name=self.name, t=t), t)
+        u_B = self._checked(self.call("command", self.c.command, t, t, meas, inbox, leader), t)
+        self.clock.close(t, counted=snap is None)  # a probe's instant is left out of the compute-time figures
         self.actuate(k, t, u_B, log_now)
         if snap is not None:
             self.probe.check(snap, meas, leader, t)
+
+    def call(self, phase: str, method: Callable[..., Any], t: float, *args: Any) -> Any:
+        """``method(*args)`` of the controller, guarded, its time added to the period's (the controller's own,
+        measured in its process, for an isolated one)."""
+        start = time.perf_counter()
+        out = guarded(phase, self.cls, method, *args, name=self.name, t=t)
+        self.clock.spent += self.c.spent if isinstance(self.c, Isolated) else time.perf_counter() - start
+        return out
 
     def sense(self, k: int, t: float) -> tuple[Measurement, Inbox, LeaderView]:
         """The first half of a period: the disturbance block, the sensors, the referee's judgement of the
         instant before the controller acts, and every exchange round through the network; returns what the
         controller's ``command`` receives."""
-        c, imp, plant, hw = self.c, self.imp, self.plant, self.hw
+        imp, plant, hw = self.imp, self.plant, self.hw
         active, j = imp.active, k - self.k0
         row = self.row = self.lead[j]
         if hw.gravity:
@@ -204,8 +224,7 @@ class PythonPeriod:
         weight = imp.edge_weight[j] if active else None
         inbox = Inbox(read_only(self.network.ones if weight is None else weight))
         for r in range(self.rounds):
-            sent = guarded(f"broadcast round {r}", self.cls, c.broadcast, r, t, meas, inbox, leader, name=self.name,
-                           t=t)
+            sent = self.call(f"broadcast round {r}", self.c.broadcast, t, r, t, meas, inbox, leader)
             inbox = self.network.exchange(r, sent, weight, inbox)
         return meas, inbox, leader
 
@@ -306,10 +325,44 @@ def loop_parts(scn: Scenario, hardware: bool = True) -> tuple[Plant | ChainPlant
     return plant, initial_envelope(scn), leader_sees(scn)
 
 
-def scenario_controller(scn: Scenario, envelope: Envelope) -> Controller:
-    """The scenario's controller built from its own copy of the setup (a constructor's exception is a
-    ControllerError naming the user's file and line)."""
-    return build(controller_class(scn.controller), controller_setup(scn, envelope), scn.controller.type)
+def controller_for(scn: Scenario, controller: Controller | None, envelope: Envelope, name: str,
+                   probe: LocalityProbe | None = None) -> Controller:
+    """The object the loop talks to, built (unless given, then reset) where it runs: a user's in its own
+    process, behind an ``Isolated`` to close after the run (unless controller.isolation: none; ``probe``, the
+    locality probe of a vectorised one, then runs there too), a built-in here. An exception from its
+    constructor or reset() is a ControllerError naming the user's file and line."""
+    cls, setup = controller_of(scn, controller, envelope)
+    if isolated(scn, cls):
+        return Isolated(cls, setup, scn.graph, name, controller, scn.controller.deadline, probe)
+    if controller is None:
+        return build(cls, setup, name)
+    guarded("reset()", cls, controller.reset, name=name)  # an instance runs from the state it was built with
+    return controller
+
+
+def controller_of(scn: Scenario, controller: Controller | None,
+                  envelope: Envelope | None = None) -> tuple[type[Declared], ControllerSetup]:
+    """The class and the setup of a run's controller: the scenario's (built from its own copy of the setup),
+    or the instance's own."""
+    if controller is None:
+        return controller_class(scn.controller), controller_setup(scn, envelope)
+    return declared(controller), controller.setup
+
+
+def isolated(scn: Scenario, cls: type[Declared]) -> bool:
+    """Whether the controller runs in its own process: a user's, unless controller.isolation: none."""
+    return scn.controller.isolation == "process" and not is_builtin(cls)
+
+
+def declared_class(controller: Controller) -> type[Declared]:
+    """The class whose declarations the loop reads for ``controller`` (``controllers.declared``; behind an
+    ``Isolated``, the class it runs)."""
+    return controller.cls if isinstance(controller, Isolated) else declared(controller)
+
+
+def closing(controller: Controller) -> Any:
+    """A context that ends an isolated controller's process however the block ends."""
+    return contextlib.closing(controller) if isinstance(controller, Isolated) else contextlib.nullcontext()
 
 
 def first_period(scn: Scenario) -> Array:
@@ -327,11 +380,21 @@ def first_period(scn: Scenario) -> Array:
     log = Log.allocate(1, scn.n, diagnostics=scenario_layout(scn, cls), navigation=tables is not None, p=scn.p,
                        chain=scn.is_chain)
     referee = Referee(scn.graph, envelope, scn.x_init, imp.measured or tables is not None)
-    ctrl = scenario_controller(scn, envelope)  # user code runs from here on
-    path = PythonPeriod(ctrl, scn, referee, sees, imp, plant, log, scn.controller.type, tables)
-    path.load_chunk(0, leader_table(scn, np.zeros(1)))
-    path.step(0, 0.0, False)
-    return path.u_B
+    with interrupts.watched():
+        ctrl = controller_for(scn, None, envelope, scn.controller.type)  # user code runs from here on
+        with closing(ctrl):
+            path = PythonPeriod(ctrl, scn, referee, sees, imp, plant, log, scn.controller.type, tables)
+            path.load_chunk(0, leader_table(scn, np.zeros(1)))
+            path.step(0, 0.0, False)
+            return path.u_B
+
+
+def runs_compiled(scn: Scenario, cls: type[Declared]) -> bool:
+    """Whether the controller runs in the native control period: a vectorised class that offers compiled
+    kernels (``kernels()``), in the testbed's process (in its own, a controller runs its Python methods), for
+    spacecraft (the compiled period is theirs: on chains such a class runs its Python methods)."""
+    return (hasattr(cls, "kernels") and not issubclass(cls, AgentController) and not isolated(scn, cls)
+            and not scn.is_chain)
 
 
 def sensor_tables(scn: Scenario, block: int | None = None) -> SensorTables | None:
@@ -392,12 +455,27 @@ def run(scn: Scenario, controller: Controller | None = None, quiet: bool = True,
     that goes wrong (the status says so). The series go, block by block, to ``store`` (default: memory)
     and to each of ``sinks``; ``on_sample(log, rows)`` sees the buffer after every log period (chunks are then
 one log period each), before a drain.
-    A store or sink that fails ends the run with status "error", the rows it took before kept."""
+    A store or sink that fails ends the run with status "error", the rows it took before kept. A user's
+    controller runs in its own process (an instance given is copied there, reset: the one given is not
+    advanced); its failures there, an exit or a crash, end the run with status "error"."""
     if buffer_rows < ROWS_PER_CHUNK:
         raise ValueError(f"buffer_rows must be at least {ROWS_PER_CHUNK} (one chunk's log rows), not {buffer_rows}")
     name = run_name(scn, controller)
     cls = controller_class(scn.controller) if controller is None else declared(controller)
     rounds = check_rounds(cls, dataclasses.replace(scn.controller, type=name))  # refused before anything runs
+    record = reproducibility(cls, controller)
+    if controller is None:  # the scenario's own name for it
+        record["reference"] = name
+    with interrupts.watched(), contextlib.ExitStack() as owned:
+        return _loop(scn, controller, quiet, on_sample, store, sinks, buffer_rows, flush_period, name, cls, rounds,
+                     record, owned)
+
+
+def _loop(scn: Scenario, controller: Controller | None, quiet: bool, on_sample: Callable[[Log, int], None] | None,
+          store: SeriesStore | None, sinks: Sequence[SeriesSink], buffer_rows: int, flush_period: float, name: str,
+          cls: type[Declared], rounds: int, record: dict[str, Any], owned: contextlib.ExitStack) -> RunResult:
+    """The stepping loop of ``run``, its checks passed: ``record`` is the controller's reproducibility
+    (``controllers.reproducibility``), and ``owned`` ends the controller's process with the run."""
     # The truth, the referee's yardstick, the faults and the records: the testbed's own, before any user code.
     plant, envelope, sees = loop_parts(scn)
     layout = scenario_layout(scn, cls, f"controller.type '{name}'")
@@ -414,18 +492,16 @@ one log period each), before a drain.
     imp = Impairments(scn.faults, scn.graph, scn.n, dt_c, scn.seed, block=control_per_log, p=scn.p)
     referee = Referee(scn.graph, envelope, scn.x_init, sense=imp.measured or tables is not None)
     schedule = clock(dt_c, scn.timestep)
-    if controller is None:
-        controller = scenario_controller(scn, envelope)
-    else:  # an instance runs from the state it was built with, every time
-        guarded("reset()", cls, controller.reset, name=name)
-    decision = decision_period(scn, controller, name)
-    compiled = hasattr(controller, "kernels")
-    if compiled and scn.is_chain:
-        raise ControllerError(f"controller.type '{name}': its compiled kernels are a spacecraft's control period; "
-                              "chain agents run on the Python path: give the controller without kernels")
+    compiled = runs_compiled(scn, cls)
     probe, locality = None, locality_record(cls, compiled)
-    if locality is None:  # a vectorised user controller: probed during the run
+    if locality is None:  # a vectorised user controller: probed during the run (in its process, if it has one)
         probe = LocalityProbe(scn.graph, cls, rounds, dt_c, probe_instants(-(-steps // spc), scn.seed), name, scn.seed)
+    controller = controller_for(scn, controller, envelope, name, probe)  # user code runs from here on
+    owned.enter_context(closing(controller))
+    apart = isinstance(controller, Isolated)
+    if apart:
+        probe = controller.probe  # the probe's verdicts, from the controller's process
+    decision = decision_period(scn, controller, name)
 
     def callback(_m: Any, d: Any) -> None:
         k = -1 if state.halted else next_instant(schedule, d.time)
@@ -526,16 +602,20 @@ one log period each), before a drain.
     if state.end_time is None:
         state.end_time = done * scn.timestep
     if isinstance(path, CompiledPeriod):
-        figures, saturated = path.effort(), path.saturated_periods()
+        figures, saturated, compute = path.effort(), path.saturated_periods(), path.compute_time()
     else:
         figures, saturated = dict(zip(EFFORT, (float(v) for v in path.acc), strict=True)), path.hw.saturated_periods
+        compute = path.clock.figures()
     judged = referee.figures()
     figures.update(max_abs_xi=judged["max_abs_xi"], max_xi_disagreement=judged["max_xi_disagreement"])
-    reference, reproducible = controller_reference(cls) if name != scn.controller.type else (name, True)
     # c_i of eq. (5): agent i's target attitude is x0 - c_i.
     series = store.finish(run_constants(scn))
     loop = {"figures": figures, "first_outside": judged["first_outside"], "steps": done, "wall_time_s": wall,
-            "end_time": state.end_time, "controller": reference, "reproducible": reproducible,
+            "end_time": state.end_time, "controller": record["reference"], "reproducible": record["reproducible"],
+            "reproducible_reason": record["reason"], "controller_source": record["source"],
+            "ran_with": ran_with(cls, controller.setup), "controller_time": compute,
+            "isolation": "process" if apart else "none", "worker_start_s": controller.start_s if apart else None,
+            "deadline": scn.controller.deadline,
             "backend": cls.backend, "leader_access": scn.controller.leader_access,
             "leader_agents": [int(i) + 1 for i in np.flatnonzero(sees)], "exchange_rounds": rounds,
             "exchange_rounds_granted": granted_rounds(scn.controller, cls),

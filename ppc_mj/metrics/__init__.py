@@ -128,6 +128,7 @@ def _last_estimate(r: Run) -> Array | None:
 # --- the run and its set-up ---------------------------------------------------------------------------
 for _name, _fn in (("scenario", lambda r: r.scn.name), ("controller", lambda r: r.result.loop["controller"]),
                    ("reproducible", lambda r: r.result.loop["reproducible"]),
+                   ("reproducible_reason", lambda r: r.result.loop["reproducible_reason"]),
                    ("backend", lambda r: r.result.loop["backend"]), ("n_agents", lambda r: r.scn.n),
                    ("leader_access", lambda r: r.result.loop["leader_access"]),
                    ("leader_agents", lambda r: r.result.loop["leader_agents"]),
@@ -149,6 +150,31 @@ def _locality(r: Run) -> dict:
         "controller.decision_period, else the control period")
 def _decision_period(r: Run) -> float:
     return r.result.loop["decision_period"]
+
+
+@metric("isolation", "", "run", "where the controller ran: 'process', its own (a user's, by default), or 'none', the "
+        "testbed's (a built-in, or controller.isolation: none)")
+def _isolation(r: Run) -> str:
+    return r.result.loop["isolation"]
+
+
+@metric("worker_start_s", "s", "run", "wall time from starting the controller's process to its controller built "
+        "(None in the testbed's process)")
+def _worker_start(r: Run) -> float | None:
+    return r.result.loop["worker_start_s"]
+
+
+@metric("deadline", "s", "run", "controller.deadline: the wall time a control period's controller calls may take")
+def _deadline(r: Run) -> float | None:
+    return r.result.loop["deadline"]
+
+
+@metric("controller_time", "s", "control", "the controller's compute time per control period: mean_s, p99_s and "
+        "max_s over the periods after the first, periods, and first_s, the first period's (where it warms up); its "
+        "broadcasts and command, wall time in its own process, or on the compiled path its two kernels, in cycles "
+        "of the processor's time-stamp counter at the rate measured over the run")
+def _controller_time(r: Run) -> dict | None:
+    return r.result.loop["controller_time"]
 
 
 @metric("real_time_factor", "", "run", "simulated time / wall time of the stepping loop")
@@ -314,9 +340,10 @@ def _warnings(r: Run) -> list:
     return r.result.loop["mujoco_warnings"]
 
 
-@metric("provenance", "", "run", "what produced the run: versions, git commit and whether the tree was dirty")
+@metric("provenance", "", "run", "what produced the run: versions, git commit and whether the tree was dirty, and "
+        "controller_source: the file a user's controller was read from with its sha256 (None for a built-in)")
 def _provenance(r: Run) -> dict:
-    return provenance()
+    return {**provenance(), "controller_source": r.result.loop["controller_source"]}
 
 
 # --- hardware the controller does not know (in metrics.json only when the scenario has it) ---------------

@@ -65,6 +65,8 @@ class ControllerSpec:
     leader_access: str = schema.LEADER_ACCESS[0]  # granted: "graph" (a_i0 > 0) or "all"
     exchange_rounds: int | None = None  # granted per control period; None: 1, or a registered type's own
     decision_period: float | None = None  # [s] a learned policy's hold, a whole number of control periods
+    isolation: str = schema.ISOLATION[0]  # a user's controller in its own "process", or "none"
+    deadline: float | None = None  # [s] of wall time per control period the controller may take
     agent_kind: str = "spacecraft"  # agents.kind: what the controller is for (a backend may serve one kind only)
     parameter_names: tuple[str, ...] = ()  # the kind's theta_names, for per-parameter gains (): a spacecraft's
 
@@ -476,8 +478,8 @@ def _controller(spec: schema.Controller, n: int, theta: Array, rng: np.random.Ge
         theta_hat0 = theta * (1.0 + rng.uniform(-rel, rel, size=(n, 6)))
     performance = Performance(perf.decay, perf.rho_inf, rho0, perf.rho0_factor, perf.rho0_floor)
     return ControllerSpec(spec.type, spec.backend, dict(spec.gains), performance, theta_hat0, spec.options,
-                          spec.leader_access, spec.exchange_rounds, spec.decision_period, kind.name,
-                          tuple(kind.theta_names) if chain else ())
+                          spec.leader_access, spec.exchange_rounds, spec.decision_period, spec.isolation,
+                          spec.deadline, kind.name, tuple(kind.theta_names) if chain else ())
 
 
 def _chain_estimate(kind: ChainKind, theta: Array, spread: float, n: int, rng: np.random.Generator) -> Array:
