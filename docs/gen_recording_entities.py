@@ -33,7 +33,7 @@ def table() -> str:
 
     from ppc_mj.controllers import registered
     from ppc_mj.maths.model import MODEL_PATH
-    from ppc_mj.outputs.recording import ENTITIES, PLACEHOLDERS, SERIES, SERIES_TITLES, TIMELINE
+    from ppc_mj.outputs.recording import CHAIN_ENTITIES, ENTITIES, PLACEHOLDERS, SERIES, SERIES_TITLES, TIMELINE
 
     model = mujoco.MjModel.from_xml_path(str(MODEL_PATH))
     body = model.body("spacecraft").id
@@ -54,6 +54,7 @@ def table() -> str:
                                 " and ".join(f"`{s}`" for s in series) for series, types in declared.items())
             rows.append(f"| `{SERIES.path.replace('{series}', '<name>')}` | a diagnostic the controller declares "
                         f"(`diagnostics = {{\"<name>\": width}}`); of the shipped controllers, {shipped} |")
+    rows += [f"| `{entity.path}` | a chain's run: {_cell(entity.what)} |" for entity in CHAIN_ENTITIES]
     legend = "; ".join(f"`{{{k}}}` {_cell(v)}" for k, v in holders.items())
     return "\n".join([BEGIN, "", *rows, "", f"Every entity but the static ones is on the timeline `{TIMELINE}` "
                       f"(seconds, at the scenario's `log_rate`). In the paths, {legend}.", "", END])

@@ -5,7 +5,8 @@ errors.png     neighbourhood errors e_i (red, green, blue) inside dashed ±rho_i
 estimate_norms.png   |theta_hat_i| per agent against |theta| (Fig. 3), when the controller reports estimates
 torques.png    control torques u_i, one panel per agent (Figs. 4, 13)
 estimates.png  each estimated parameter per agent against its true value, dotted (Figs. 14, 15), likewise
-attitudes.png  each spacecraft's attitude x_i (MRP) beside its target x0 - c_i of eq. (5), dashed
+attitudes.png  each spacecraft's attitude x_i (MRP) beside its target x0 - c_i of eq. (5), dashed (a chain's run:
+               joints.png, its joint positions beside x0 - c_i; its panels name the joints, e.g. e_shoulder)
 navigation.png, navigation_bias.png, navigation_scale.png   with navigation: the estimator's attitude, gyro
                bias and scale-factor errors per agent within the filter's dashed ±3 sigma
 wheel_speed.png, wheel_torque.png, panel_deflection.png, angular_momentum.png   the hardware's series it has
@@ -111,16 +112,28 @@ def _title(fig: Any, metrics: dict[str, Any], what: str) -> None:
     fig.suptitle(f"{metrics.get('scenario', 'run')}: {what} ({status}{end})")
 
 
+def coordinates(s: dict[str, Array]) -> tuple[str, ...]:
+    """The names of x's coordinates in a run's series: a chain's joints (``coordinate_names``), else a
+    spacecraft's axes x, y, z."""
+    return tuple(str(v) for v in s["coordinate_names"]) if "coordinate_names" in s else AXES
+
+
 def _per_agent(s: dict[str, Array], metrics: dict[str, Any], key: str, ylabel: str, envelope: bool,
-               dashed: Array | None = None, dashed_label: str = "", components: tuple[str, ...] = AXES) -> Any:
-    """One panel per agent of series ``key``: its components named ``components`` in the axes' colours (x, y,
-    z), or, when they are not that many, ``key[m]`` in matplotlib's colour cycle."""
+               dashed: Array | None = None, dashed_label: str = "", components: tuple[str, ...] | None = None) -> Any:
+    """One panel per agent of series ``key``: its components named ``components`` (default: x's coordinates,
+    ``coordinates``) in the axes' colours (x, y, z) or, for a chain's joints, matplotlib's colour cycle, or,
+    when they are not that many, ``key[m]`` in that cycle."""
     time = TimeAxis.of(s["t"], metrics)
     t, y, style = s["t"] / time.scale, s[key], _style(s["t"])
     n, width = y.shape[1], y.shape[2]
+    components = coordinates(s) if components is None else components
+    who = "agent" if "coordinate_names" in s else "spacecraft"
     if len(components) == width:
-        labels, colours = [f"{ylabel}_{c}" for c in components], [_rgb(c) for c in AXIS_COLOURS]
+        labels = [f"{ylabel}_{c}" for c in components]
+        colours = ([_rgb(c) for c in AXIS_COLOURS] if components == AXES else
+                   [f"C{m % 10}" for m in range(width)])
     else:
+        components = tuple(str(m) for m in range(width))
         labels, colours = [f"{ylabel}[{m}]" for m in range(width)], [f"C{m % 10}" for m in range(width)]
     rows, cols = _grid(n)
     fig = _figure(rows, cols)
@@ -130,14 +143,14 @@ def _per_agent(s: dict[str, Array], metrics: dict[str, Any], key: str, ylabel: s
         for j, label in enumerate(labels):
             ax.plot(t, y[:, i, j], color=colours[j], lw=1.2, label=label, **style)
         if envelope:
-            ax.plot(t, s["rho"][:, i], "k--", lw=0.9, label=["±ρ", None, None], **style)
+            ax.plot(t, s["rho"][:, i], "k--", lw=0.9, label=["±ρ"] + [None] * (s["rho"].shape[2] - 1), **style)
             ax.plot(t, -s["rho"][:, i], "k--", lw=0.9, **style)
         if dashed is not None:
-            for j, name in enumerate(AXES):
-                ax.plot(t, dashed[:, i, j], color=_rgb(AXIS_COLOURS[j]), lw=1.0, ls="--",
-                        label=f"{dashed_label}_{name}", **style)
+            for j, name in enumerate(components[:dashed.shape[2]]):
+                ax.plot(t, dashed[:, i, j], color=colours[j], lw=1.0, ls="--", label=f"{dashed_label}_{name}",
+                        **style)
         _mark_end(ax, metrics, time)
-        ax.set_title(f"spacecraft {i + 1}", fontsize=10)
+        ax.set_title(f"{who} {i + 1}", fontsize=10)
         ax.grid(alpha=0.3)
         if i % cols == 0:
             ax.set_ylabel(f"{ylabel}_{i + 1}")
@@ -157,9 +170,9 @@ def errors_figure(s: dict[str, Array], metrics: dict[str, Any]) -> Any:
 
 
 def torques_figure(s: dict[str, Array], metrics: dict[str, Any]) -> Any:
-    """Figs. 4/13: control torques u_i(t) per agent."""
+    """Figs. 4/13: control torques u_i(t) per agent (a spacecraft's body torques, a chain's joint torques)."""
     fig = _per_agent(s, metrics, "u", "u", envelope=False)
-    _title(fig, metrics, "control torques [N m]")
+    _title(fig, metrics, "joint torques [N m]" if "coordinate_names" in s else "control torques [N m]")
     return fig
 
 
@@ -209,6 +222,11 @@ def attitudes_figure(s: dict[str, Array], metrics: dict[str, Any]) -> Any:
     """x_i(t) per agent (solid) beside its target x0(t) - c_i of eq. (5) (dashed); c_i = 0 in runs saved
     without formation offsets."""
     c = s["formation"] if "formation" in s else np.zeros(s["q"].shape[1:])
+    if "coordinate_names" in s:  # a chain's joint positions: the target is x0 - c_i itself
+        fig = _per_agent(s, metrics, "q", "x", envelope=False, dashed=s["q_leader"][:, None, :] - c,
+                         dashed_label="target")
+        _title(fig, metrics, "joint positions [rad] (solid) and their targets x0 − c_i (dashed)")
+        return fig
     fig = _per_agent(s, metrics, "q", "x", envelope=False, dashed=target_attitude(s["q_leader"], c),
                      dashed_label="target")
     _title(fig, metrics, "attitudes (MRP, solid) and their targets x0 − c_i (dashed)")
@@ -265,6 +283,8 @@ def figures_for(series: dict[str, Array]) -> dict[str, Figure]:
     an estimate), the navigation's, one per hardware series and one per declared diagnostic."""
     estimates = bool(np.isfinite(series["theta_hat"]).any())
     out: dict[str, Figure] = {k: f for k, f in FIGURES.items() if estimates or k not in ESTIMATE_FIGURES}
+    if "coordinate_names" in series:  # a chain's: its joints, not attitudes
+        out = {("joints" if k == "attitudes" else k): f for k, f in out.items()}
     for name, (key, *_) in NAVIGATION_FIGURES.items():
         if key in series:
             out[name] = partial(navigation_figure, name=name)

@@ -9,8 +9,13 @@ as it comes (to the ``rr.save`` file, flushed, or to a viewer), so a killed run 
 its last block and the recording holds nothing of the run in memory.
 
 Every entity path a recording can hold is declared once, in ENTITIES (templates with the PLACEHOLDERS
-{k}, {axis}, ...), with what it shows; the Recorder and the blueprint write those paths, and
-docs/recordings.md's table is generated from them (docs/gen_recording_entities.py).
+{k}, {axis}, ...), with what it shows, and CHAIN_ENTITIES for a chain's scene; the Recorder and the blueprint
+write those paths, and docs/recordings.md's table is generated from them (docs/gen_recording_entities.py).
+
+A chain's recording (``ChainRecorder``) draws each arm from its MJCF's visual geoms at every body's pose, which
+MuJoCo's forward kinematics gives from the logged joint positions (the copies placed as the physics places
+them), beside a translucent amber arm at its target x0 - c_i; its series are per joint where a spacecraft's are
+per axis, its estimates under the chain's parameter names.
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ from ..loop.navigation import NAV_SERIES
 from ..maths.attitude import Array, mrp_to_quat, wxyz_to_xyzw
 from ..maths.formation import target_attitude
 from ..maths.model import MODEL_PATH, THETA_NAMES
+from ..physics.chains import build_chain_spec
 from ..physics.plant import ring_positions
 
 APP_ID = "ppc_mj"
@@ -69,11 +75,13 @@ class Entity:
         return self.path.rpartition("/")[0].format(**names)
 
 
-PLACEHOLDERS = {"k": "a spacecraft's number, 1 to N", "axis": "x, y or z",
+PLACEHOLDERS = {"k": "an agent's number, 1 to N", "axis": "x, y or z (a chain's: its joints' names)",
                 "sign": "`+` or `-` (Rerun stores `x+` as `x\\+`)",
-                "p": "an inertia parameter: " + ", ".join(THETA_NAMES),
-                "geom": "a visual geom of models/spacecraft.xml", "series": "one of the series in the rows after it",
-                "m": "the series' component, from 0"}
+                "p": "an inertia parameter: " + ", ".join(THETA_NAMES) + " (a chain's: its parameters' names, e.g. "
+                     "`fore.m`)",
+                "geom": "a visual geom of models/spacecraft.xml (a chain's: of its MJCF)",
+                "body": "a body of the chain's MJCF (`base` for the root it replicates)",
+                "series": "one of the series in the rows after it", "m": "the series' component, from 0"}
 
 
 def _body(path: str, what: str, geoms: str) -> tuple[Entity, Entity, Entity]:
@@ -104,6 +112,14 @@ METRICS = Entity("metrics", "metrics.json as a table (static)")
 PROPERTIES = Entity("__properties", "the recording's name, which is the scenario's (Rerun's own entity)")
 ENTITIES = (WORLD, SPACECRAFT, SPACECRAFT_GEOM, SPACECRAFT_AXES, LEADER, LEADER_GEOM, LEADER_AXES, TARGET,
             TARGET_GEOM, TARGET_AXES, ERROR, ENVELOPE, THETA_HAT, TORQUE, SERIES, TRUTH, EVENTS, METRICS, PROPERTIES)
+# A chain's scene, in place of the spacecraft's (its series are those above, per joint).
+ARM = Entity("world/arm{k}/{body}", "chain k's body at its pose, from the logged joint positions by MuJoCo's forward "
+                                    "kinematics (the copies side by side along y, as the physics places them)")
+ARM_GEOM = Entity("world/arm{k}/{body}/{geom}", "its MJCF visual geoms (static)")
+ARM_TARGET = Entity("world/arm_target{k}/{body}", "chain k's target x₀ − c_k (eq. 5): a translucent amber arm in "
+                                                  "its place")
+ARM_TARGET_GEOM = Entity("world/arm_target{k}/{body}/{geom}", "its geoms, translucent amber (static)")
+CHAIN_ENTITIES = (ARM, ARM_GEOM, ARM_TARGET, ARM_TARGET_GEOM)
 # The series written under SERIES besides a controller's declared diagnostics (every per-agent series a run can
 # have that is not in SHOWN), and the title of their panels.
 SERIES_TITLES = {"reported_xi": "ξ_i as the controller reports it (NaN where it reports none)",
@@ -169,7 +185,16 @@ def spacecraft_geometry(rr: Any, rgba: Sequence[int] | None = None, label: str |
     import mujoco
 
     model = mujoco.MjModel.from_xml_path(str(MODEL_PATH))
-    body = model.body("spacecraft").id
+    return body_geometry(rr, model, model.body("spacecraft").id, MODEL_PATH, rgba, label, "bus")
+
+
+def body_geometry(rr: Any, model: Any, body: int, where: Any, rgba: Sequence[int] | None = None,
+                  label: str | None = None, labelled: str | None = None) -> list[tuple[str, Any]]:
+    """The visual geoms of ``body`` in a compiled MuJoCo ``model`` (from the MJCF ``where``) as Rerun archetypes in
+    the body frame, (name, archetype) pairs; ``rgba`` replaces every colour, ``label`` names the geom ``labelled``
+    (None: the first)."""
+    import mujoco
+
     out = []
     solid = rr.components.FillMode.Solid
     for g in np.flatnonzero(model.geom_bodyid == body):
@@ -177,7 +202,7 @@ def spacecraft_geometry(rr: Any, rgba: Sequence[int] | None = None, label: str |
         size, centre = geom.size, [geom.pos]
         colour = [rgba] if rgba is not None else [np.round(255 * geom.rgba).astype(int)]
         quat = [wxyz_to_xyzw(geom.quat)]
-        labels = [label] if label and geom.name == "bus" else None
+        labels = [label] if label and (geom.name == labelled or (labelled is None and not out)) else None
         kind = mujoco.mjtGeom(geom.type[0])
         if kind == mujoco.mjtGeom.mjGEOM_BOX:
             arch = rr.Boxes3D(half_sizes=[size], centers=centre, quaternions=quat, colors=colour, fill_mode=solid,
@@ -188,37 +213,51 @@ def spacecraft_geometry(rr: Any, rgba: Sequence[int] | None = None, label: str |
         elif kind == mujoco.mjtGeom.mjGEOM_SPHERE:
             arch = rr.Ellipsoids3D(half_sizes=[[size[0]] * 3], centers=centre, colors=colour, fill_mode=solid,
                                    labels=labels)
+        elif kind == mujoco.mjtGeom.mjGEOM_CAPSULE:  # Rerun's starts at its origin and runs along local +z
+            rot = np.empty(9)
+            mujoco.mju_quat2Mat(rot, geom.quat)
+            start = geom.pos - rot.reshape(3, 3)[:, 2] * size[1]
+            arch = rr.Capsules3D(lengths=[2 * size[1]], radii=[size[0]], translations=[start], quaternions=quat,
+                                 colors=colour, fill_mode=solid, labels=labels)
         else:
-            raise PPCError(f"{MODEL_PATH}: geom '{geom.name}' has a type ({kind.name}) the recording cannot draw; "
-                           "use box, cylinder or sphere geoms")
+            raise PPCError(f"{where}: geom '{geom.name}' has a type ({kind.name}) the recording cannot draw; "
+                           "use box, cylinder, sphere or capsule geoms")
         out.append((geom.name or f"geom{g}", arch))
     return out
 
 
-def blueprint(n: int, failed: bool = False, hardware: Sequence[str] = ()) -> Any:
+def blueprint(n: int, failed: bool = False, hardware: Sequence[str] = (), chain: Any = None) -> Any:
     """Default layout: the formation (3D) with events/metrics tabs beside stacked grids of per-agent
     errors with envelopes, per-parameter estimates against the truth, and per-agent torques (with the
-    ``hardware`` series, e.g. wheel speeds, in tabs beside the torques)."""
+    ``hardware`` series, e.g. wheel speeds, in tabs beside the torques); ``chain``: the kind of a chain's run
+    (its joints and parameters name the panels)."""
     import rerun.blueprint as rrb
 
     cols = min(n, 3)
     agents = range(1, n + 1)
     legend = rrb.PlotLegend(visible=False)  # legends would cover small panels: the titles name the colours
+    if chain is None:
+        who, names, errs, us = "sc", THETA_NAMES, "e_x e_y e_z (r g b)", "u_x u_y u_z (r g b)"
+        scene_name = "Formation (leader: green ghost; each spacecraft's target attitude: amber ghost above it)"
+    else:
+        joints = chain.joint_names
+        who, names = "arm", chain.theta_names
+        errs, us = " ".join(f"e_{j}" for j in joints), " ".join(f"u_{j}" for j in joints)
+        scene_name = "Formation (each arm's target x0 - c_i: amber ghost arm)"
     errors = [rrb.TimeSeriesView(origin="/" + ERROR.parent(k=k).rpartition("/")[0],
                                  contents=[f"/{ERROR.parent(k=k)}/**", f"/{ENVELOPE.parent(k=k)}/**"],
-                                 name=f"sc{k}: e_x e_y e_z (r g b), ±ρ (grey)", plot_legend=legend) for k in agents]
+                                 name=f"{who}{k}: {errs}, ±ρ (grey)", plot_legend=legend) for k in agents]
     estimates = [rrb.TimeSeriesView(origin="/", contents=[f"/{THETA_HAT.at(k=k, p=p)}" for k in agents]
                                     + [f"/{TRUTH.at(p=p)}"], name=f"{p}: θ̂ per agent, true (light grey)",
-                                    plot_legend=legend) for p in THETA_NAMES]
-    torques = [rrb.TimeSeriesView(origin=f"/{TORQUE.parent(k=k)}", name=f"sc{k}: u_x u_y u_z (r g b) [N m]",
+                                    plot_legend=legend) for p in names]
+    torques = [rrb.TimeSeriesView(origin=f"/{TORQUE.parent(k=k)}", name=f"{who}{k}: {us} [N m]",
                                   plot_legend=legend) for k in agents]
     text = rrb.Tabs(rrb.TextLogView(origin=f"/{EVENTS.path}", name="Events"),
                     rrb.TextDocumentView(origin=f"/{METRICS.path}", name="Metrics"), active_tab=0 if failed else 1)
-    scene = rrb.Spatial3DView(origin=f"/{WORLD.path}", name="Formation (leader: green ghost; each spacecraft's "
-                                                            "target attitude: amber ghost above it)")
+    scene = rrb.Spatial3DView(origin=f"/{WORLD.path}", name=scene_name)
     left = rrb.Vertical(scene, text, row_shares=[3, 1])
     right = rrb.Vertical(rrb.Grid(*errors, grid_columns=cols, name="Neighbourhood errors and envelopes"),
-                         rrb.Grid(*estimates, grid_columns=3, name="Parameter estimates"),
+                         rrb.Grid(*estimates, grid_columns=3 if len(names) <= 6 else 6, name="Parameter estimates"),
                          _with_hardware(rrb.Grid(*torques, grid_columns=cols, name="Torques"), n, hardware, legend),
                          row_shares=[2, 1.5, 1.5])
     return rrb.Blueprint(rrb.Horizontal(left, right, column_shares=[2, 3]),
@@ -239,6 +278,11 @@ def _with_hardware(torques: Any, n: int, hardware: Sequence[str], legend: Any) -
     return rrb.Tabs(torques, *grids)
 
 
+def chain_of(scn: Any) -> Any:
+    """The chain kind of a scenario whose agents are chains (None for spacecraft)."""
+    return scn.kind if getattr(scn, "is_chain", False) else None
+
+
 def hardware_series(scn: Any) -> list[str]:
     """The hardware series a scenario's runs log, in HARDWARE_SERIES order, then the navigation's."""
     hw = scn.hardware
@@ -250,11 +294,14 @@ def hardware_series(scn: Any) -> list[str]:
 # Series with views of their own (e and rho are the referee's, from the true state); every other per-agent
 # series (the hardware's, the controller's reported xi, its declared diagnostics) is plotted per agent and
 # component under its name.
-SHOWN = {"q", "omega", "u", "e", "rho", "xi", "theta_hat", "reported_e", "reported_rho", "tau"}
+SHOWN = {"q", "omega", "q_dot", "u", "e", "rho", "xi", "theta_hat", "reported_e", "reported_rho", "tau"}
 
 
 class Recorder:
     """Writes one run to a Rerun stream: the static scene and styles once, then rows as columns."""
+
+    components: tuple[str, ...] = AXES  # x's coordinates, as the series' paths name them
+    theta_names: tuple[str, ...] = THETA_NAMES
 
     def __init__(self, rec: Any, n: int, theta: Array, formation: Array | None = None) -> None:
         self.rr, self.rec, self.n, self.theta = _rr(), rec, n, np.asarray(theta, dtype=float)
@@ -265,30 +312,41 @@ class Recorder:
         self.rr.set_log_time_enabled(False, recording=rec)  # sim_time is the only timeline
         self.rr.set_log_tick_enabled(False, recording=rec)
 
+    def colour(self, j: int) -> Any:
+        """The colour of x's coordinate j: the axes' red, green, blue, else the agents' palette."""
+        return AXIS_COLOURS[j] if self.components == AXES else AGENT_COLOURS[j % len(AGENT_COLOURS)]
+
     def send_static(self, name: str) -> None:
         """Scene geometry, body axes, the series' names and colours (static, sent once)."""
         rr, log = self.rr, self.rec.log
         self.rec.send_recording_name(name)
         log(WORLD.path, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        axes = rr.Arrows3D(vectors=AXIS_LENGTH * np.eye(3), colors=AXIS_COLOURS)
         for k in range(1, self.n + 1):
-            for part, arch in spacecraft_geometry(rr, label=f"sc{k}"):
-                log(SPACECRAFT_GEOM.at(k=k, geom=part), arch, static=True)
-            log(SPACECRAFT_AXES.at(k=k), axes, static=True)
-            for j, ax in enumerate(AXES):
-                log(ERROR.at(k=k, axis=ax), rr.SeriesLines(colors=AXIS_COLOURS[j], names=f"e_{ax}", widths=1.5),
+            for j, ax in enumerate(self.components):
+                log(ERROR.at(k=k, axis=ax), rr.SeriesLines(colors=self.colour(j), names=f"e_{ax}", widths=1.5),
                     static=True)
                 for sign in "+-":
                     log(ENVELOPE.at(k=k, axis=ax, sign=sign), rr.SeriesLines(colors=ENVELOPE_COLOUR,
                                                                              names=f"{sign}ρ_{ax}", widths=1.0),
                         static=True)
-                log(TORQUE.at(k=k, axis=ax), rr.SeriesLines(colors=AXIS_COLOURS[j], names=f"u_{ax}", widths=1.5),
+                log(TORQUE.at(k=k, axis=ax), rr.SeriesLines(colors=self.colour(j), names=f"u_{ax}", widths=1.5),
                     static=True)
             colour = AGENT_COLOURS[(k - 1) % len(AGENT_COLOURS)]
-            for p in THETA_NAMES:
-                log(THETA_HAT.at(k=k, p=p), rr.SeriesLines(colors=colour, names=f"sc{k}", widths=1.5), static=True)
-        for p in THETA_NAMES:
+            for p in self.theta_names:
+                log(THETA_HAT.at(k=k, p=p), rr.SeriesLines(colors=colour, names=f"agent {k}", widths=1.5),
+                    static=True)
+        for p in self.theta_names:
             log(TRUTH.at(p=p), rr.SeriesLines(colors=TRUTH_COLOUR, names="true", widths=1.0), static=True)
+        self.send_scene()
+
+    def send_scene(self) -> None:
+        """The 3D scene's static parts: each spacecraft's geoms and body axes, the leader's and the targets'."""
+        rr, log = self.rr, self.rec.log
+        axes = rr.Arrows3D(vectors=AXIS_LENGTH * np.eye(3), colors=AXIS_COLOURS)
+        for k in range(1, self.n + 1):
+            for part, arch in spacecraft_geometry(rr, label=f"sc{k}"):
+                log(SPACECRAFT_GEOM.at(k=k, geom=part), arch, static=True)
+            log(SPACECRAFT_AXES.at(k=k), axes, static=True)
         for part, arch in spacecraft_geometry(rr, rgba=LEADER_RGBA, label="leader"):
             log(LEADER_GEOM.at(geom=part), arch, static=True)
         log(LEADER_AXES.path, axes, static=True)
@@ -320,13 +378,12 @@ class Recorder:
             return
         for i in range(self.n):
             k = i + 1
-            self._pose(SPACECRAFT.at(k=k), t, self.ring[i], quat[:, i])
-            for j, ax in enumerate(AXES):
+            for j, ax in enumerate(self.components):
                 self._scalars(ERROR.at(k=k, axis=ax), t, e[:, i, j])
                 self._scalars(ENVELOPE.at(k=k, axis=ax, sign="+"), t, rho[:, i, j])
                 self._scalars(ENVELOPE.at(k=k, axis=ax, sign="-"), t, -rho[:, i, j])
                 self._scalars(TORQUE.at(k=k, axis=ax), t, u[:, i, j])
-            for m, p in enumerate(THETA_NAMES):
+            for m, p in enumerate(self.theta_names):
                 self._scalars(THETA_HAT.at(k=k, p=p), t, theta_hat[:, i, m])
             for name, values in (hardware or {}).items():
                 for m in range(values.shape[2]):
@@ -335,19 +392,30 @@ class Recorder:
             self._truth(t[:1])
             self.t_first = float(t[0])
         self.t_last = float(t[-1])
+        self.send_poses(t, quat, q_leader)
+
+    def send_poses(self, t: Array, quat: Array, q_leader: Array) -> None:
+        """The scene's poses at the instants t: each spacecraft's attitude (N, 4 wxyz) on the ring, the leader's
+        from its MRP, each target's x0 - c_i."""
+        for i in range(self.n):
+            self._pose(SPACECRAFT.at(k=i + 1), t, self.ring[i], quat[:, i])
         self._pose(LEADER.path, t, np.array([0.0, 0.0, LEADER_HEIGHT]), mrp_to_quat(q_leader))
         target = mrp_to_quat(target_attitude(q_leader, self.formation))
         for i in range(self.n):
             self._pose(TARGET.at(k=i + 1), t, self.ring[i] + [0.0, 0.0, TARGET_HEIGHT], target[:, i])
 
     def _truth(self, t: Array) -> None:
-        for m, p in enumerate(THETA_NAMES):
+        for m, p in enumerate(self.theta_names):
             self._scalars(TRUTH.at(p=p), t, np.full(len(t), self.theta[m]))
+
+    def state(self, q: Array) -> Array:
+        """The logged x (rows, N, P) as ``send_poses`` takes it: a spacecraft's attitude quaternions (wxyz)."""
+        return mrp_to_quat(q)
 
     def send_series(self, series: dict[str, Array]) -> None:
         """All rows of a finished run's series (runner.simulate's RunResult.series)."""
         s = series
-        self.send_rows(s["t"], mrp_to_quat(s["q"]), s["q_leader"], s["e"], s["rho"], s["u"], s["theta_hat"],
+        self.send_rows(s["t"], self.state(s["q"]), s["q_leader"], s["e"], s["rho"], s["u"], s["theta_hat"],
                        {k: s[k] for k in s if k not in SHOWN and np.ndim(s[k]) == 3})
 
     def send_start(self, feas: Any) -> None:
@@ -373,6 +441,77 @@ class Recorder:
                      static=True)
 
 
+class ChainRecorder(Recorder):
+    """A chain's run: each arm drawn from its MJCF's visual geoms at every body's pose, which MuJoCo's forward
+    kinematics gives from the logged joint positions (N copies side by side, as the physics places them),
+    beside a translucent amber arm at its target x0 - c_i; series per joint, estimates by parameter name."""
+
+    def __init__(self, rec: Any, scn: Any) -> None:
+        import mujoco
+
+        super().__init__(rec, scn.n, scn.theta, scn.graph.formation_offsets())
+        kind = scn.kind
+        self.kind, self.components, self.theta_names = kind, tuple(kind.joint_names), tuple(kind.theta_names)
+        self.model = build_chain_spec(kind, scn.n, spacing=kind.spacing).compile()
+        self.data = mujoco.MjData(self.model)
+        # Each agent's bodies with geoms (its root is ``armK``, the rest ``armK/<body>``), by entity part name.
+        self.bodies = []
+        for b in range(1, self.model.nbody):
+            name = self.model.body(b).name
+            k, _, part = name.partition("/")
+            if np.any(self.model.geom_bodyid == b):
+                self.bodies.append((int(k.removeprefix("arm")), part or "base", b))
+
+    def send_scene(self) -> None:
+        """Every arm's and every target arm's geoms in their bodies' frames (static)."""
+        rr, log = self.rr, self.rec.log
+        for k, part, b in self.bodies:
+            for geom, arch in body_geometry(rr, self.model, b, self.kind.mjcf, label=f"arm{k}" if part == "base"
+                                            else None, labelled=None if part == "base" else ""):
+                log(ARM_GEOM.at(k=k, body=part, geom=geom.rpartition("/")[2]), arch, static=True)  # armK/<geom>
+            for geom, arch in body_geometry(rr, self.model, b, self.kind.mjcf, rgba=TARGET_RGBA, labelled=""):
+                log(ARM_TARGET_GEOM.at(k=k, body=part, geom=geom.rpartition("/")[2]), arch, static=True)
+
+    def state(self, q: Array) -> Array:
+        """The logged joint positions as they are."""
+        return np.asarray(q, dtype=float)
+
+    def _kinematics(self, q: Array) -> tuple[Array, Array]:
+        """Every body's world position (rows, nbody, 3) and quaternion (wxyz) at the joint positions q (rows, N,
+        P), by MuJoCo's forward kinematics; a sample that is not finite gives NaN (nothing to show)."""
+        import mujoco
+
+        rows = len(q)
+        pos, quat = np.full((rows, self.model.nbody, 3), np.nan), np.full((rows, self.model.nbody, 4), np.nan)
+        for r in range(rows):
+            if np.all(np.isfinite(q[r])):
+                self.data.qpos[:] = q[r].ravel()
+                mujoco.mj_kinematics(self.model, self.data)
+                pos[r], quat[r] = self.data.xpos, self.data.xquat
+        return pos, quat
+
+    def send_poses(self, t: Array, quat: Array, q_leader: Array) -> None:
+        """Every body's pose of every arm at its logged joint positions (``quat`` here: (rows, N, P)), and of
+        every target arm at x0 - c_i."""
+        for entity, q in ((ARM, quat), (ARM_TARGET, q_leader[:, None, :] - self.formation)):
+            pos, rot = self._kinematics(q)
+            for k, part, b in self.bodies:
+                ok = np.all(np.isfinite(rot[:, b]), axis=-1)
+                if ok.any():
+                    self.rec.send_columns(entity.at(k=k, body=part),
+                                          indexes=[self.rr.TimeColumn(TIMELINE, duration=t[ok])],
+                                          columns=self.rr.Transform3D.columns(translation=pos[ok, b],
+                                                                              quaternion=wxyz_to_xyzw(rot[ok, b])))
+
+
+def recorder_for(rec: Any, scn: Any) -> Recorder:
+    """The recorder of a scenario's runs: a chain's (``ChainRecorder``) or a spacecraft's, its static scene sent."""
+    recorder = ChainRecorder(rec, scn) if getattr(scn, "is_chain", False) else Recorder(
+        rec, scn.n, scn.theta, scn.graph.formation_offsets())
+    recorder.send_static(scn.name)
+    return recorder
+
+
 def metrics_markdown(metrics: dict[str, Any]) -> str:
     """metrics.json's scalar entries as a Markdown table."""
     rows = [f"| {k} | {_fmt(v)} |" for k, v in metrics.items() if not isinstance(v, dict | list)]
@@ -395,13 +534,12 @@ class RecordingFile:
     def __init__(self, scn: Any, path: Path, feasibility: Any) -> None:
         rr = _rr()
         path.parent.mkdir(parents=True, exist_ok=True)
-        self.n = scn.n
+        self.n, self.chain = scn.n, chain_of(scn)
         self.rec = rr.RecordingStream(APP_ID)
         self.hardware = hardware_series(scn)
-        self.rec.save(path, default_blueprint=blueprint(scn.n, hardware=self.hardware),
+        self.rec.save(path, default_blueprint=blueprint(scn.n, hardware=self.hardware, chain=self.chain),
                       write_footer=scn.duration <= FOOTER_MAX_DURATION)
-        self.recorder = Recorder(self.rec, scn.n, scn.theta, scn.graph.formation_offsets())
-        self.recorder.send_static(scn.name)
+        self.recorder = recorder_for(self.rec, scn)
         self.recorder.send_start(feasibility)
         self.rec.flush()
 
@@ -415,8 +553,8 @@ class RecordingFile:
         try:
             self.recorder.send_end(result)
             if result.status != "completed":
-                self.rec.send_blueprint(blueprint(self.n, failed=True, hardware=self.hardware), make_active=True,
-                                        make_default=True)
+                self.rec.send_blueprint(blueprint(self.n, failed=True, hardware=self.hardware, chain=self.chain),
+                                        make_active=True, make_default=True)
             self.rec.flush()
         finally:
             self.rec.disconnect()
@@ -442,8 +580,7 @@ class LiveStream:
 
     def __init__(self, rec: Any, scn: Any, label: str) -> None:
         self.rec, self.label = rec, label
-        self.recorder = Recorder(rec, scn.n, scn.theta, scn.graph.formation_offsets())
-        self.recorder.send_static(scn.name)
+        self.recorder = recorder_for(rec, scn)
         self.failed: str | None = None
 
     def append(self, block: dict[str, Array]) -> None:
@@ -491,7 +628,7 @@ def open_live(scn: Any, spawn: bool, connect: str | None) -> LiveStream:
                        f"(`python -m rerun_cli --port {port}`, or `--serve-grpc` to relay), or drop {flag} and "
                        "open the recording afterwards with `ppc-mj view DIR`")
     rec = rr.RecordingStream(APP_ID)
-    rec.connect_grpc(url, default_blueprint=blueprint(scn.n, hardware=hardware_series(scn)))
+    rec.connect_grpc(url, default_blueprint=blueprint(scn.n, hardware=hardware_series(scn), chain=chain_of(scn)))
     return LiveStream(rec, scn, url)
 
 
