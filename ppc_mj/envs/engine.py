@@ -173,6 +173,10 @@ class Engine:
                  bound: float | None = None, reward: Reward | None = None, terminate_on_exit: bool = True,
                  log_rows: int = 0) -> None:
         """``log_rows``: keep each step's log rows for a recording (one copy only; 0: no log)."""
+        if scn.is_chain:  # the engine steps the compiled period, which is a spacecraft's
+            raise ScenarioError(f"agents.kind: {scn.name}'s agents are {scn.agents_text}; the learning environment "
+                                "steps spacecraft (observations of attitudes and body rates, the compiled control "
+                                "period): give a spacecraft scenario, or run the chains with `ppc-mj run`")
         if isinstance(copies, bool) or not isinstance(copies, int) or copies < 1:
             raise ScenarioError(f"copies: need a whole number >= 1, got {copies!r}")
         self.decision = _decisions(scn) if decision_periods is None else decision_periods

@@ -40,7 +40,7 @@ from ..api import load_scenario, scenario_from_dict
 from ..controllers import controller_class, controller_setup
 from ..controllers.agent import AgentController
 from ..controllers.base import Controller, ControllerSetup, Declared, LeaderView, Measurement
-from ..errors import EXIT_CHECK_FAILED, EXIT_OK, ControllerError
+from ..errors import EXIT_CHECK_FAILED, EXIT_OK, ControllerError, ScenarioError
 from ..loop.log import scenario_layout
 from ..loop.probe import (
     PROBE_PERIODS,
@@ -118,7 +118,12 @@ def contract_scenario(type_name: str, raw: Mapping[str, Any] | None = None,
     (the rule of ``--set controller.type``, compare and sweep --controllers)."""
     if is_file_reference(type_name):
         type_name = resolve_file(type_name, None)
-    return scenario_from_dict(controller_variant(copy.deepcopy(dict(raw or DEFAULT_SCENARIO)), type_name), source_dir)
+    scn = scenario_from_dict(controller_variant(copy.deepcopy(dict(raw or DEFAULT_SCENARIO)), type_name), source_dir)
+    if scn.is_chain:  # the probe points perturb attitudes and body rates
+        raise ScenarioError(f"--scenario: {scn.name}'s agents are {scn.agents_text}; the contract's checks probe a "
+                            "spacecraft's states (MRP and body rates), so check-controller takes a spacecraft "
+                            "scenario: give one (or none, for the paper's scenario 2)")
+    return scn
 
 
 def perturbed(scn: Scenario, seed: int = SEED) -> Scenario:
