@@ -207,7 +207,10 @@ CHAIN_KEYS = ("model", "count", "root", "spacing", "parameters", "initial_state"
 
 class Agents(Section):
     """What the followers are: the spacecraft of the ``spacecraft`` section (kind 'spacecraft', the default) or N
-    copies of a fixed-base kinematic chain from an MJCF file (kind 'chain': P joints, x their positions)."""
+    copies of a fixed-base kinematic chain from an MJCF file (kind 'chain': P joints, x their positions). A
+    chain's run is deterministic given the scenario file alone (an independent implementation can reproduce it)
+    with controller.initial_estimate.relative_error: 0 (the estimate is the true parameters), controller.gains.Gamma:
+    0 (no adaptation) and an explicit agents.initial_state.x (and x_dot): scenarios/arms/arm2_scenario1_exact.yaml."""
 
     kind: Choice(AGENT_KIND_NAMES) = Field(AGENT_KIND_NAMES[0], description=(
         "'spacecraft': the spacecraft section's free bodies (x: MRP); 'chain': a fixed-base chain of hinge and slide "
