@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import hashlib
 import importlib
-import importlib.machinery
 import importlib.util
 import inspect
 import json
@@ -143,9 +142,8 @@ def not_found_again(cls: type) -> str | None:
     if cls.__module__.startswith(USER_MODULE_PREFIX):
         return None if file and Path(file).is_file() else f"its file {file} is gone"
     top = cls.__module__.partition(".")[0]
-    found = importlib.machinery.PathFinder.find_spec(top, list(fresh_path()))
-    if found is None or _where(found.origin, found.submodule_search_locations) != _where(
-            getattr(sys.modules.get(top), "__file__", None), getattr(sys.modules.get(top), "__path__", None)):
+    if fresh_place(top) != _where(getattr(sys.modules.get(top), "__file__", None),
+                                  getattr(sys.modules.get(top), "__path__", None)):
         folder = Path(file).parent if file else "a folder"
         return (f"module '{cls.__module__}' was imported from {folder}, which this process added to sys.path "
                 "and a new one does not have; install it, add the folder to PYTHONPATH, or name the file "
@@ -160,16 +158,23 @@ def _where(file: str | None, path: Any) -> tuple[str, ...]:
     return tuple(sorted(str(Path(p).resolve()) for p in (path or ())))
 
 
+FIND = ("import importlib.util, json, sys; del sys.path[0]; s = importlib.util.find_spec(sys.argv[1]); "
+        "print(json.dumps(None if s is None else [s.origin, list(s.submodule_search_locations or ())]))")
+
+
 @cache
-def fresh_path() -> tuple[str, ...]:
-    """The module search path of a new process of this interpreter and environment (``ppc-mj`` does not
-    search the working directory)."""
+def fresh_place(top: str) -> tuple[str, ...] | None:
+    """Where a new process of this interpreter and environment would find the top-level module ``top`` (as
+    ``_where`` says it), None if nowhere: asked of such a process, so that what finds it there (the path, an
+    editable install's finder) is what finds it for a rerun (``ppc-mj`` does not search the working
+    directory)."""
     try:
-        out = subprocess.run([sys.executable, "-c", "import sys, json; print(json.dumps(sys.path[1:]))"],
-                             capture_output=True, text=True, timeout=30, check=True).stdout
-        return tuple(json.loads(out))
+        out = subprocess.run([sys.executable, "-c", FIND, top], capture_output=True, text=True, timeout=30,
+                             check=True).stdout
+        found = json.loads(out)
     except (OSError, subprocess.SubprocessError, ValueError):
-        return tuple(p for p in sys.path if p)
+        return None
+    return None if found is None else _where(*found)
 
 
 def check_class(obj: Any, type_name: str) -> type[Controller]:
