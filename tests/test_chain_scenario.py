@@ -56,6 +56,8 @@ def build(doc: dict) -> ppc_mj.Scenario:
     ({"agents__count": None}, r"agents\.count: required key is missing"),
     ({"agents__initial_state": {"x": [[0.1, 0.2]] * 5}}, r"agents\.initial_state\.x: 5 rows for 6 agents"),
     ({"agents__initial_state": {"x": [[0.1, 0.2, 0.3]] * 6}}, r"agents\.initial_state\.x\.0: 3 values"),
+    ({"agents__initial_state": {"x": [[1e30, 0.2]] + [[0.1, 0.2]] * 5}}, r"agents\.initial_state\.x\.0\.0: "),
+    ({"graph__formation": {"3": [0.1, 1e30]}}, r"graph\.formation\.3\.1: "),
     ({"spacecraft": {"count": 6, "inertia": {k: 1.0 for k in ("xx", "yy", "zz", "xy", "xz", "yz")}}},
      r"spacecraft: a scenario of agents\.kind: chain has no spacecraft section"),
     ({"controller__initial_estimate": {"values": [1.0] * 6}},

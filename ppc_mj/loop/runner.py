@@ -333,7 +333,7 @@ def controller_for(scn: Scenario, controller: Controller | None, envelope: Envel
     constructor or reset() is a ControllerError naming the user's file and line."""
     cls, setup = controller_of(scn, controller, envelope)
     if isolated(scn, cls):
-        return Isolated(cls, setup, scn.graph, name, controller, scn.controller.deadline, probe)
+        return Isolated(cls, setup, scn.graph, name, controller, scn.controller.deadline, probe, scn.kind.name, scn.p)
     if controller is None:
         return build(cls, setup, name)
     guarded("reset()", cls, controller.reset, name=name)  # an instance runs from the state it was built with

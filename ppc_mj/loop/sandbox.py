@@ -441,19 +441,21 @@ class Isolated(Controller):
     process, behind the ``Controller`` interface; the loop reads its declarations from ``cls``. ``name`` is
     the controller as the user wrote it; ``deadline`` [s] bounds the wait for a reply; ``probe``, the locality
     probe of a vectorised controller, runs in the worker too (``self.probe`` is the testbed's side of it).
-    ``close()`` ends the worker."""
+    ``close()`` ends the worker. ``kind`` and ``p``: the agents' kind and width (the command's field and shape:
+    a spacecraft's u_B (N, 3), a chain's tau (N, P))."""
 
     def __init__(self, cls: type[Declared], setup: ControllerSetup, graph: Graph, name: str,
                  instance: Controller | None = None, deadline: float | None = None,
-                 probe: LocalityProbe | None = None) -> None:
+                 probe: LocalityProbe | None = None, kind: str = "spacecraft", p: int = 3) -> None:
         super().__init__(setup)
-        self.cls, self.name, self.deadline = cls, name, deadline
+        self.cls, self.name, self.deadline, self.kind = cls, name, deadline, kind
         self.rounds, self.backend, self.diagnostics = cls.rounds, cls.backend, cls.diagnostics
         self.default_broadcast = cls.broadcast in (Controller.broadcast, AgentController.broadcast)
         self.spent = 0.0  # [s] the controller's own time in its last call
         self.mem, self.head, to_worker, to_testbed = mapping(graph.n, len(graph.src))
         self.channel = Channel(to_worker, to_testbed, PLAN)
-        served = Served(cls, setup, graph, instance, name, self.head, Channel(to_testbed, to_worker, OUT_PLAN), probe)
+        served = Served(cls, setup, graph, instance, name, self.head, Channel(to_testbed, to_worker, OUT_PLAN), probe,
+                        kind, p)
         self.worker = fork(served.serve)
         self._finalizer = weakref.finalize(self, self.worker.stop)
         self._poll = select.poll()
@@ -485,7 +487,7 @@ class Isolated(Controller):
     def command(self, t: float, meas: Measurement, inbox: Inbox, leader: LeaderView) -> Command:
         out = self._call(COMMAND, -1, t, (meas, inbox, leader), "command")
         u = out.pop("u_B")  # the kind's command field (a spacecraft's u_B, a chain's tau)
-        return Command(**{command_field(self.setup.kind): u}, diagnostics=out)
+        return Command(**{command_field(self.kind): u}, diagnostics=out)
 
     def reset(self) -> None:
         self._call(RESET, -2, 0.0, (), "reset()")
@@ -588,8 +590,10 @@ class Served:
     """The worker's side: the controller, and a loop answering the testbed's calls until it quits."""
 
     def __init__(self, cls: type[Declared], setup: ControllerSetup, graph: Graph, instance: Controller | None,
-                 name: str, head: np.ndarray, channel: Channel, probe: LocalityProbe | None = None) -> None:
+                 name: str, head: np.ndarray, channel: Channel, probe: LocalityProbe | None = None,
+                 kind: str = "spacecraft", p: int = 3) -> None:
         self.cls, self.setup, self.instance, self.name, self.n = cls, setup, instance, name, graph.n
+        self.kind, self.p = kind, p
         self.head, self.channel, self.probe = head, channel, probe
         self.network = Network(graph, name=name)  # its checks of a broadcast's form, as in the loop
 
@@ -639,7 +643,7 @@ class Served:
                     last = args
                     cmd = guarded("command", cls, ctrl.command, t, *args, name=name, t=t)
                     self.head[SPENT] = time.perf_counter() - start
-                    out = {"u_B": command_torque(cmd, self.n, name, self.setup.kind, self.setup.model.P),
+                    out = {"u_B": command_torque(cmd, self.n, name, self.kind, self.p),
                            **diagnostics(cmd, layout)}
                 elif tag == PROBE:
                     if snap is not None:

@@ -102,7 +102,7 @@ ERROR = Entity("agents/sc{k}/error/{axis}", "neighbourhood error e_i, the refere
 ENVELOPE = Entity("agents/sc{k}/envelope/{axis}{sign}", "±ρ_i, the scenario's envelope")
 THETA_HAT = Entity("agents/sc{k}/theta_hat/{p}", "estimates θ̂_i as the controller reports them (NaN where it "
                    "reports none)")
-TORQUE = Entity("agents/sc{k}/torque/{axis}", "body torque u_i [N m]")
+TORQUE = Entity("agents/sc{k}/torque/{axis}", "body torque u_i [N m] (a chain's: its joint torques)")
 SERIES = Entity("agents/sc{k}/{series}/{m}", "every other per-agent series the run has, one line per component: "
                 "those below when the run has them, and each diagnostic the controller declares, under its name")
 TRUTH = Entity("truth/theta/{p}", "the true inertia, a line from the first sample to the last")

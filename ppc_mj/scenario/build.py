@@ -216,6 +216,9 @@ def build(doc: schema.Scenario, raw: dict, source_dir: Path | None = None) -> Sc
     return scn
 
 
+JOINT_RANGE = {"min": -schema.MAX_JOINT, "max": schema.MAX_JOINT}  # a chain's joint positions and offsets
+
+
 def _graph(g: schema.Graph, n: int, kind: AgentKind) -> Graph:
     """The graph of ``graph.neighbors`` with the offsets of ``graph.offsets`` or ``graph.formation`` (not both),
     each of the agents' width."""
@@ -228,7 +231,7 @@ def _graph(g: schema.Graph, n: int, kind: AgentKind) -> Graph:
         offsets = formation_edge_offsets(_formation(g.formation, n, kind), neighbors)
     elif isinstance(kind, ChainKind):
         for (i, j), value in offsets.items():
-            width(value, f"graph.offsets.{i},{j}", kind)
+            numbers(width(value, f"graph.offsets.{i},{j}", kind), f"graph.offsets.{i},{j}", JOINT_RANGE)
     return Graph.from_neighbors(neighbors, n, offsets, where="graph", p=kind.P)
 
 
@@ -289,7 +292,7 @@ def _chain_state(spec: schema.ChainInitialState, n: int, kind: ChainKind, leader
     x0(0) - c_i plus U(-spread, spread) per joint (through the seed); at rest unless x_dot is given."""
     where, p = "agents.initial_state", kind.P
     if spec.x is not None:
-        x = _rows(spec.x, f"{where}.x", n, kind)
+        x = _rows(spec.x, f"{where}.x", n, kind, meta=JOINT_RANGE)
     else:
         place = leader.evaluate(0.0)[0] - graph.formation_offsets()
         x = place + rng.uniform(-spec.random.spread, spec.random.spread, size=(n, p))
@@ -438,7 +441,7 @@ def _formation(value: Any, n: int, kind: AgentKind) -> Array:
         if not 1 <= i <= n:
             raise ScenarioError(f"{key}: no agent {i} (agents are 1..{n})")
         if isinstance(kind, ChainKind):
-            c[i - 1] = width(v, key, kind)
+            c[i - 1] = numbers(width(v, key, kind), key, JOINT_RANGE)
             continue
         try:
             vec = np.asarray(v, dtype=float) if isinstance(v, list | tuple) else np.empty(0)

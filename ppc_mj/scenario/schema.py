@@ -52,6 +52,7 @@ MASS = {"min": 1e-3, "max": 1e6}  # [kg] (MuJoCo refuses bodies lighter than its
 MAX_INERTIA = 1e6  # [kg m^2], each entry
 MAX_RATE = 1e3  # [rad/s], initial body rates (and a chain's joint rates)
 MAX_SPREAD = 10.0  # [rad] (or [m]) of a chain's random initial joint positions about their targets
+MAX_JOINT = 1e3  # [rad] (or [m]) of a chain's initial joint positions and formation offsets, each
 MAX_PARAMETER = 1e6  # of a chain's true parameter (kg, kg m, kg m^2, N m s)
 CHAIN_SPACING = {"min": 0.0, "max": 1e3}  # [m] between neighbouring chains' bases
 MAX_RELATIVE_ERROR = 1.0  # the initial estimates stay within (0, 2 theta) on the diagonal
