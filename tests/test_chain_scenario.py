@@ -89,7 +89,7 @@ def test_parameter_overrides_are_the_truth_the_physics_simulates():
     matrix is Pinocchio's with that theta: ChainPlant checks it), never the controller's model."""
     from ppc_mj.loop.runner import loop_parts
 
-    scn = build(raw(agents__parameters={"fore.m": 0.9, "shoulder.damping": 0.7}))
+    scn = build(raw(agents__parameters={"fore.m": 0.9, "shoulder": {"damping": 0.7}}))  # nested as --set writes it
     names = list(scn.kind.theta_names)
     assert scn.theta[names.index("fore.m")] == 0.9 and scn.theta[names.index("shoulder.damping")] == 0.7
     plant = loop_parts(scn)[0]

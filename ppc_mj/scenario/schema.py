@@ -195,12 +195,19 @@ class ChainInitialState(Section):
 
 
 def _parameters(v: Any) -> dict[str, float]:
+    """{name: value}; a body's or joint's parameters may nest under its name ({fore: {m: 0.9}} is fore.m, as
+    ``--set agents.parameters.fore.m=0.9`` and a sweep's or falsification's key paths write it)."""
     v = {} if v is None else v
     if not isinstance(v, dict):
         fail("", f"expected a mapping of parameter name -> value, e.g. {{fore.m: 0.9}}, got {kind_of(v)}")
+    flat = {}
     for k, value in v.items():
-        number(value, str(k), min_=-MAX_PARAMETER, max_=MAX_PARAMETER)
-    return {str(k): float(value) for k, value in v.items()}
+        inner = value.items() if isinstance(value, dict) else [(None, value)]
+        for k2, x in inner:
+            name = str(k) if k2 is None else f"{k}.{k2}"
+            number(x, name, min_=-MAX_PARAMETER, max_=MAX_PARAMETER)
+            flat[name] = float(x)
+    return flat
 
 
 CHAIN_KEYS = ("model", "count", "root", "spacing", "parameters", "initial_state")  # those of agents.kind: chain
@@ -226,7 +233,8 @@ class Agents(Section):
         "arm", description="The MJCF body replicated N times, with everything below it")
     spacing: Number(**CHAIN_SPACING) = Field(1.5, description="[m] between neighbouring chains' bases, along y")
     parameters: Annotated[dict[str, float], *checked(_parameters, {
-        "type": ["object", "null"], "additionalProperties": {"type": "number"}})] = Field(
+        "type": ["object", "null"], "additionalProperties": {"anyOf": [
+            {"type": "number"}, {"type": "object", "additionalProperties": {"type": "number"}}]}})] = Field(
         {}, description="The true parameters where they differ from the MJCF's, by name (e.g. fore.m: 0.9; "
                         "'ppc-mj validate' lists them)")
     initial_state: ChainInitialState = Field(ChainInitialState(random=ChainRandomState()), description=(
