@@ -139,6 +139,17 @@ def test_the_planar_arms_keep_the_envelope_at_the_rules_rate(arm2_run):
     np.testing.assert_array_equal(s["u"], s["tau"])  # a chain's command is its joint torque
 
 
+def test_at_a_rate_the_rule_rejects_the_envelope_is_lost_after_the_predicted_time():
+    """At 500 Hz the rule predicts that the sampled loop of the planar arms loses stability at t_f (2.70 s); the
+    referee finds the envelope breached after t_f and within 1 s of it (measured 3.33 s), on a joint."""
+    scn = ppc_mj.load_scenario(ARM2, ["control_rate=500", "duration=4"])
+    feas = feasibility(scn)
+    assert not feas.feasible and feas.predicted_failure_time is not None
+    r = ppc_mj.simulate(scn, quiet=True, feas=feas)
+    assert r.status == "breach" and "joint" in r.message
+    assert feas.predicted_failure_time < r.metrics["end_time"] < feas.predicted_failure_time + 1.0
+
+
 def test_the_spatial_arms_keep_the_envelope_on_scenario_2s_ring():
     """arm3_scenario2 (three joints, the directed ring, the faster leader) at 5 kHz for 0.5 s: the rule holds
     and the referee finds no breach (measured max |xi| 0.50)."""
