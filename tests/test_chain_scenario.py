@@ -6,6 +6,7 @@ loop's energy identity. Full horizons: ``ppc-mj run scenarios/arms/...``."""
 from __future__ import annotations
 
 import copy
+import json
 from pathlib import Path
 
 import numpy as np
@@ -238,3 +239,18 @@ def test_the_contract_check_and_the_learning_environment_refuse_chains_with_what
     assert "check-controller takes a spacecraft scenario" in capsys.readouterr().err
     with pytest.raises(ScenarioError, match=r"agents\.kind: .* the learning environment steps spacecraft"):
         Engine(ppc_mj.load_scenario(ARM2))
+
+
+def test_a_sweep_varies_a_chains_true_parameters_by_name(tmp_path):
+    """A sweep over the truth of the planar arms (the forearm's mass, by its name) and the seed: every sample
+    runs through the runner, and each sample's scenario holds the mass it drew."""
+    from ppc_mj.studies.sweep import make_sweep, run_sweep
+
+    base = ppc_mj.load_scenario(ARM2, ["duration=0.05"]).raw
+    sweep = make_sweep(base, 2, 3, ["seed", "agents.parameters.fore.m=uniform(0.5, 1.0)"], source=str(ARM2))
+    report = run_sweep(sweep, tmp_path, "local", workers=1, quiet=True)
+    assert report.ran == 2
+    masses = [yaml.safe_load(p.read_text())["agents"]["parameters"]["fore"]["m"]
+              for p in sorted(tmp_path.glob("samples/*/scenario.yaml"))]
+    assert len(masses) == 2 and all(0.5 <= m <= 1.0 for m in masses) and masses[0] != masses[1]
+    assert all(json.loads(p.read_text())["status"] == "completed" for p in tmp_path.glob("samples/*/result.json"))
