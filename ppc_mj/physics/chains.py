@@ -18,16 +18,14 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..agents.chain import ChainKind
+from ..agents.chain import DEFAULT_SPACING, ChainKind
 from ..errors import ModelError
 from ..maths.attitude import Array
 from .plant import DEFAULT_INTEGRATOR, DEFAULT_TIMESTEP, INTEGRATORS
 
-CHAIN_SPACING = 1.5  # [m] between neighbouring chains' bases
-
 
 def build_chain_spec(kind: ChainKind, n: int, timestep: float = DEFAULT_TIMESTEP,
-                     integrator: str = DEFAULT_INTEGRATOR, spacing: float = CHAIN_SPACING,
+                     integrator: str = DEFAULT_INTEGRATOR, spacing: float = DEFAULT_SPACING,
                      theta: ArrayLike | None = None, torque_limit: float | None = None) -> mujoco.MjSpec:
     """MjSpec of n copies ``arm1..armN`` of the chain's root body (joints ``armK/<joint>``, motors
     ``armK/<motor>``), ``spacing`` apart along y and centred on the origin; with the parameters ``theta``
@@ -88,7 +86,7 @@ class ChainPlant:
 
     @classmethod
     def build(cls, kind: ChainKind, n: int, *, timestep: float = DEFAULT_TIMESTEP,
-              integrator: str = DEFAULT_INTEGRATOR, spacing: float = CHAIN_SPACING, theta: ArrayLike | None = None,
+              integrator: str = DEFAULT_INTEGRATOR, spacing: float = DEFAULT_SPACING, theta: ArrayLike | None = None,
               torque_limit: float | None = None) -> ChainPlant:
         """Build and compile the plant (``build_chain_spec``), checking that its joints and motors are laid out
         as the kind declares: P one-degree-of-freedom joints per agent, one motor per joint in joint order with
@@ -179,4 +177,4 @@ class ChainPlant:
         mujoco.mj_step(self.model, self.data, nstep=nstep)
 
 
-__all__ = ["CHAIN_SPACING", "ChainPlant", "build_chain_spec"]
+__all__ = ["ChainPlant", "build_chain_spec"]

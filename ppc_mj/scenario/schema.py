@@ -10,6 +10,7 @@ from typing import Annotated, Any, ClassVar, Literal
 
 from pydantic import ConfigDict, Field, model_validator
 
+from ..agents.chain import DEFAULT_ROOT, DEFAULT_SPACING
 from ..errors import ScenarioError
 from ..maths.envelope import DEFAULT_RHO0_FACTOR, DEFAULT_RHO0_FLOOR
 from ..maths.leader import LEADERS
@@ -230,8 +231,9 @@ class Agents(Section):
     count: Integer(min=1, max=MAX_SPACECRAFT) | None = Field(None, description="Number of followers N (agents 1..N)")
     root: Annotated[str, *checked(lambda v: v if isinstance(v, str) and v.strip() else fail(
         "", f"expected a body name, got {kind_of(v)} {short(v)}"), {"type": "string", "minLength": 1})] = Field(
-        "arm", description="The MJCF body replicated N times, with everything below it")
-    spacing: Number(**CHAIN_SPACING) = Field(1.5, description="[m] between neighbouring chains' bases, along y")
+        DEFAULT_ROOT, description="The MJCF body replicated N times, with everything below it")
+    spacing: Number(**CHAIN_SPACING) = Field(DEFAULT_SPACING, description="[m] between neighbouring chains' bases, "
+                                                                          "along y")
     parameters: Annotated[dict[str, float], *checked(_parameters, {
         "type": ["object", "null"], "additionalProperties": {"anyOf": [
             {"type": "number"}, {"type": "object", "additionalProperties": {"type": "number"}}]}})] = Field(
