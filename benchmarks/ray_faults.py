@@ -31,6 +31,7 @@ import psutil
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from ppc_mj.errors import EXIT_INCOMPLETE  # noqa: E402
 from ppc_mj.studies.sweep import read_results  # noqa: E402
 
 BASE = ROOT / "scenarios" / "scenario2_1khz.yaml"
@@ -191,17 +192,19 @@ def check(name: str, out: Path, reference: Path, before: dict[str, int], samples
     return ok
 
 
-def interrupt(out: Path, address: str, args: argparse.Namespace, action, what: str) -> None:
+def interrupt(out: Path, address: str, args: argparse.Namespace, action, what: str, expected: int) -> bool:
     """Start the sweep, and once a third of its samples are recorded do ``action(driver)``; print how the
-    driver ended."""
+    driver ended, and return whether with exit code ``expected``."""
     driver = start_driver(sweep_command(out, address, args.samples, args.duration))
     wait_for(out, args.samples // 3, driver)
     t0 = time.monotonic()
     action(driver)
     done = len(recorded(out))
     text = driver.communicate()[0]
+    ok = driver.returncode == expected
     print(f"  {what} after {done} samples: driver exit {driver.returncode} {time.monotonic() - t0:.1f} s "
-          f"later\n{tail(text, 3)}")
+          f"later (expected {expected}): {'OK' if ok else 'FAILED'}\n{tail(text, 3)}")
+    return ok
 
 
 def rerun(name: str, out: Path, reference: Path, address: str, args: argparse.Namespace) -> bool:
@@ -251,13 +254,15 @@ def main() -> int:
         if "sigterm" in args.cases:
             print("SIGTERM to the driver mid-study")
             out = work / "sigterm"
-            interrupt(out, cluster.address, args, lambda driver: driver.send_signal(signal.SIGTERM), "SIGTERM")
+            results.append(interrupt(out, cluster.address, args, lambda driver: driver.send_signal(signal.SIGTERM),
+                                     "SIGTERM", 128 + signal.SIGTERM))
             results.append(rerun("SIGTERM to the driver", out, reference, cluster.address, args))
 
         if "stopped" in args.cases:
             print("the cluster stopped mid-study (as `ray stop`), the rerun on a fresh cluster")
             out = work / "cluster_stopped"
-            interrupt(out, cluster.address, args, lambda driver: cluster.stop(), "cluster stopped")
+            results.append(interrupt(out, cluster.address, args, lambda driver: cluster.stop(), "cluster stopped",
+                                     EXIT_INCOMPLETE))
             cluster = Cluster()
             results.append(rerun("cluster stopped", out, reference, cluster.address, args))
     finally:

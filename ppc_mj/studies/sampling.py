@@ -283,9 +283,9 @@ def run_sample(raw: dict, judge: Judge | None = None) -> dict[str, Any]:
         row.update(judge(scn, result) if judge is not None else {})
     except Exception as exc:  # an invalid sample or a crash in its set-up: recorded, the study goes on
         row = {"status": "error", "error": f"{type(exc).__name__}: {exc}"}
-    except BaseException as exc:  # SystemExit or the like raised by user code: the sample's error, not the study's
-        row = {"status": "error", "error": f"the run raised {type(exc).__name__}({short(str(exc))}) from the "
-               "controller's code"}
+    # A SystemExit or KeyboardInterrupt that a controller raises ends its run as an error inside simulate; one
+    # that reaches here is the worker's own (Ray turns the SIGTERM of a stopping cluster into SystemExit), an
+    # infrastructure failure that must leave the sample unrecorded for the backend to retry or a resume to run.
     row["wall_time_s"] = time.perf_counter() - wall0
     row["cpu_time_s"] = time.process_time() - cpu0  # what the run costs, whatever else shares the machine
     return row
