@@ -279,3 +279,26 @@ def test_an_address_nothing_answers_at_is_refused_within_seconds(monkeypatch):
             check_address(bad)
     with pytest.raises(PPCError, match="needs --backend ray"), open_backend("local", 1, "127.0.0.1:6379"):
         pass
+
+
+def test_a_workers_own_system_exit_leaves_its_sample_unrecorded(monkeypatch, tmp_path):
+    """Ray turns the SIGTERM of a stopping cluster into SystemExit in its workers: a sample's run that ends so
+    is not a result (the backend retries it or leaves it for a resume), while a controller's own sys.exit ends
+    its run as an error row, inside the run."""
+    from conftest import paper_raw
+
+    from ppc_mj.studies import sampling
+
+    def stopped(*args, **kwargs):
+        raise SystemExit(1)
+
+    raw = paper_raw(1, {"duration": 0.02})
+    monkeypatch.setattr(sampling, "simulate", stopped)
+    with pytest.raises(SystemExit):
+        sampling.run_sample(raw)
+    monkeypatch.undo()
+    (tmp_path / "quits.py").write_text("import sys\nfrom ppc_mj import Controller\n\n\nclass Quits(Controller):\n"
+                                       "    def command(self, t, meas, inbox, leader):\n        sys.exit(0)\n")
+    raw["controller"] = {"type": f"{tmp_path / 'quits.py'}:Quits", "gains": {}}
+    row = sampling.run_sample(raw)
+    assert row["status"] == "error" and "raised SystemExit" in row["error"]
