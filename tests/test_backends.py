@@ -287,6 +287,7 @@ def test_a_workers_own_system_exit_leaves_its_sample_unrecorded(monkeypatch, tmp
     its run as an error row, inside the run."""
     from conftest import paper_raw
 
+    import ppc_mj
     from ppc_mj.studies import sampling
 
     def stopped(*args, **kwargs):
@@ -294,11 +295,15 @@ def test_a_workers_own_system_exit_leaves_its_sample_unrecorded(monkeypatch, tmp
 
     raw = paper_raw(1, {"duration": 0.02})
     monkeypatch.setattr(sampling, "simulate", stopped)
+    # run_sample ignores SIGINT as a worker should; this process must get its handler back, or every later
+    # subprocess would inherit SIGINT ignored.
+    monkeypatch.setattr(sampling.signal, "signal", lambda *args: None)
     with pytest.raises(SystemExit):
         sampling.run_sample(raw)
-    monkeypatch.undo()
+    monkeypatch.setattr(sampling, "simulate", ppc_mj.simulate)
     (tmp_path / "quits.py").write_text("import sys\nfrom ppc_mj import Controller\n\n\nclass Quits(Controller):\n"
                                        "    def command(self, t, meas, inbox, leader):\n        sys.exit(0)\n")
     raw["controller"] = {"type": f"{tmp_path / 'quits.py'}:Quits", "gains": {}}
     row = sampling.run_sample(raw)
     assert row["status"] == "error" and "raised SystemExit" in row["error"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
