@@ -231,8 +231,11 @@ def test_sweep_files_take_the_same_reading_path(tmp_path: Path):
 def _scenario_file(tmp_path: Path, duration: float) -> Path:
     import yaml
 
+    # A slow envelope: at 1 kHz scenario 1's own (decay 0.16, rho_inf 0.01) is left near t = 15 s, which a slow
+    # machine reaches before the signal; with decay 0.01 the run keeps it for hundreds of seconds.
     path = tmp_path / "long.yaml"
-    path.write_text(yaml.safe_dump(paper_raw(1, {"duration": duration, "name": "long"})))
+    path.write_text(yaml.safe_dump(paper_raw(1, {"duration": duration, "name": "long",
+                                                 "controller.performance.decay": 0.01})))
     return path
 
 
