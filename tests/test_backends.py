@@ -294,6 +294,7 @@ def test_a_workers_own_system_exit_leaves_its_sample_unrecorded(monkeypatch, tmp
         raise SystemExit(1)
 
     raw = paper_raw(1, {"duration": 0.02})
+    before = signal.getsignal(signal.SIGINT)  # the default, or ignored where the suite was started in the background
     monkeypatch.setattr(sampling, "simulate", stopped)
     # run_sample ignores SIGINT as a worker should; this process must get its handler back, or every later
     # subprocess would inherit SIGINT ignored.
@@ -306,4 +307,4 @@ def test_a_workers_own_system_exit_leaves_its_sample_unrecorded(monkeypatch, tmp
     raw["controller"] = {"type": f"{tmp_path / 'quits.py'}:Quits", "gains": {}}
     row = sampling.run_sample(raw)
     assert row["status"] == "error" and "raised SystemExit" in row["error"]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before
