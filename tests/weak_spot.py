@@ -71,7 +71,10 @@ def scenario(duration: float = 0.1) -> dict:
                        "initial_rate": {"zeros": True}},
         "leader": {"type": "constant"},
         "graph": {"neighbors": {1: [0, 2, 3], 2: [1, 3], 3: [1, 2]}},
-        "controller": {"type": f"{__file__}:WeakSpot", "performance": {"rho0": 1.0, "rho_inf": 1.0, "decay": 0.0}},
+        # In the testbed's process: a search runs hundreds of these 0.1 s runs, and a worker process per run
+        # would double their cost (the process boundary has tests of its own).
+        "controller": {"type": f"{__file__}:WeakSpot", "isolation": "none",
+                       "performance": {"rho0": 1.0, "rho_inf": 1.0, "decay": 0.0}},
     }
 
 
