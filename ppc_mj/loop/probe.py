@@ -155,9 +155,11 @@ def undeclared_message(name: str, undeclared: list[str]) -> str:
             f"diagnostics = {{{undeclared[0]!r}: values per agent}}")
 
 
-def command_torque(cmd: Any, n: int, name: str, kind: str = "spacecraft", p: int = 3) -> Array:
+def command_torque(cmd: Any, n: int, name: str, kind: str = "spacecraft", p: int = 3,
+                   coordinates: Sequence[str] = ()) -> Array:
     """The command as (N, P) floats: a spacecraft's body torque ``u_B`` (N, 3), a chain's joint torques ``tau``
-    (``command_field``); anything else is a ControllerError naming ``name`` (the controller.type)."""
+    (``command_field``); anything else is a ControllerError naming ``name`` (the controller.type) and, for a
+    chain, its ``coordinates`` (the joints: "joint shoulder", ...)."""
     if not isinstance(cmd, Command):
         raise ControllerError(f"controller.type '{name}': command() returned {type(cmd).__name__}, not a "
                               "ppc_mj.Command")
@@ -168,7 +170,8 @@ def command_torque(cmd: Any, n: int, name: str, kind: str = "spacecraft", p: int
                               f"{command_hint(kind, p)}")
     u = np.asarray(value, dtype=float)
     if u.shape != (n, p):
-        what = "one body torque per agent" if key == "u_B" else f"one torque per joint, {p} per agent"
+        joints = f": {', '.join(coordinates)}" if coordinates else ""
+        what = "one body torque per agent" if key == "u_B" else f"one torque per joint, P = {p} per agent{joints}"
         raise ControllerError(f"controller.type '{name}': Command.{key} has shape {list(u.shape)}, expected "
                               f"[{n}, {p}] ({what})")
     return np.ascontiguousarray(u)
@@ -219,7 +222,8 @@ def period_of(controller: Controller, cls: type[Declared], graph: Graph, rounds:
         broadcasts.append(network.rows(r, sent))
         inbox = network.exchange(r, broadcasts[-1], None, inbox)
     cmd = guarded("command", cls, controller.command, t, meas, inbox, leader)
-    return Period(meas, broadcasts, cmd, command_torque(cmd, graph.n, name, _kind(controller), meas.x.shape[1]))
+    joints = getattr(getattr(getattr(controller, "setup", None), "model", None), "coordinate_names", ())
+    return Period(meas, broadcasts, cmd, command_torque(cmd, graph.n, name, _kind(controller), meas.x.shape[1], joints))
 
 
 def _kind(controller: Controller) -> str:

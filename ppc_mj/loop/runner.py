@@ -269,7 +269,7 @@ class PythonPeriod:
         into the log row; a controller that returns anything else ends the run with a message naming the
         controller."""
         n, name, layout = self.scn.n, self.name, self.log.diagnostics
-        u_B = command_torque(cmd, n, name, self.scn.kind.name, self.scn.p)
+        u_B = command_torque(cmd, n, name, self.scn.kind.name, self.scn.p, self.scn.kind.coordinate_names)
         undeclared = sorted(set(cmd.diagnostics) - set(layout))
         if undeclared:
             raise ControllerError(undeclared_message(name, undeclared))

@@ -3,13 +3,14 @@ controller a scenario can name, the checks the package applies to its own contro
 control period through ``loop.probe`` (the loop's sensors and network, no physics, no noise, delay or link
 loss), at several instants and states:
 
-shapes       command() returns a Command with u_B (N, 3); every broadcast value is (N, k); each diagnostic is
-             declared (``controllers.base.DIAGNOSTICS`` or the class's ``diagnostics``, as ``run`` requires)
-             and reshapes to (N, width)
-finite       u_B and every broadcast are finite
-determinism  two fresh instances given the same inputs give bit-identical u_B and broadcasts
+shapes       command() returns a Command with the kind's command, a spacecraft's u_B (N, 3) or a chain's joint
+             torques tau (N, P); every broadcast value is (N, k); each diagnostic is declared
+             (``controllers.base.DIAGNOSTICS`` or the class's ``diagnostics``, as ``run`` requires) and reshapes
+             to (N, width)
+finite       the command and every broadcast are finite
+determinism  two fresh instances given the same inputs give a bit-identical command and broadcasts
 locality     perturbing an agent that cannot reach agent i within p times the controller's exchange rounds
-             (not an in-neighbour, for one round and one period) leaves u_B,i bit-identical for p = 1, 2, 3
+             (not an in-neighbour, for one round and one period) leaves agent i's command bit-identical for p = 1, 2, 3
              periods after the move, so that state carried from one period to the next is probed too;
              whether perturbing an in-neighbour changes it is reported, as information
 reset        after one period and reset(), the same period gives a bit-identical command
@@ -18,6 +19,12 @@ The instants are t = 0, on the scenario's initial state plus a seeded random per
 runs at a degenerate zero state), and the middle and the end of the scenario's duration, on the formation's
 place x0(t) - c_i plus a perturbation within the envelope, after warm-up periods that carry the controller's
 state into the check. The leader is in the rows of the agents that see it and NaN in the others.
+
+The states are the agents' own. A spacecraft's: MRPs and body rates (SPREAD at t = 0, NUDGE in the locality
+check). A chain's (``agents.kind: chain``): joint angles [rad] and joint rates [rad/s], read by its joint
+encoders and rate sensors, perturbed at every instant by LATE_SPREAD of the envelope there, min rho(t) (at
+t = 0 the scenario's initial envelope), and moved in the locality check by that same std at each instant: the
+chain's scale, from the scenario, whatever its joints' units.
 
 Each check is printed once: PASS, FAIL, or NOT RUN where an earlier failure kept it from running (the
 failure itself is printed where it happened); the command exits 1 unless every check passed.
@@ -39,8 +46,8 @@ import numpy as np
 from ..api import load_scenario, scenario_from_dict
 from ..controllers import controller_class, controller_setup
 from ..controllers.agent import AgentController
-from ..controllers.base import Controller, ControllerSetup, Declared, LeaderView, Measurement
-from ..errors import EXIT_CHECK_FAILED, EXIT_OK, ControllerError, ScenarioError
+from ..controllers.base import Controller, ControllerSetup, Declared, LeaderView, Measurement, command_field
+from ..errors import EXIT_CHECK_FAILED, EXIT_OK, ControllerError
 from ..loop.log import scenario_layout
 from ..loop.probe import (
     PROBE_PERIODS,
@@ -57,7 +64,7 @@ from ..loop.probe import (
     undeclared_message,
 )
 from ..loop.sandbox import reported
-from ..loop.sensors import Sensors
+from ..loop.sensors import JointSensors, Sensors
 from ..maths.attitude import Array, Z_inv, mrp_to_quat
 from ..scenario.build import Scenario, initial_envelope, is_file_reference, resolve_file
 from .compare import controller_variant
@@ -118,17 +125,24 @@ def contract_scenario(type_name: str, raw: Mapping[str, Any] | None = None,
     (the rule of ``--set controller.type``, compare and sweep --controllers)."""
     if is_file_reference(type_name):
         type_name = resolve_file(type_name, None)
-    scn = scenario_from_dict(controller_variant(copy.deepcopy(dict(raw or DEFAULT_SCENARIO)), type_name), source_dir)
-    if scn.is_chain:  # the probe points perturb attitudes and body rates
-        raise ScenarioError(f"--scenario: {scn.name}'s agents are {scn.agents_text}; the contract's checks probe a "
-                            "spacecraft's states (MRP and body rates), so check-controller takes a spacecraft "
-                            "scenario: give one (or none, for the paper's scenario 2)")
-    return scn
+    return scenario_from_dict(controller_variant(copy.deepcopy(dict(raw or DEFAULT_SCENARIO)), type_name), source_dir)
+
+
+def chain_spread(scn: Scenario) -> float:
+    """A chain's perturbation at t = 0 and its locality nudge [rad, rad/s]: LATE_SPREAD of the scenario's
+    initial envelope, min rho(0)."""
+    return LATE_SPREAD * float(np.min(initial_envelope(scn).rho(0.0)))
 
 
 def perturbed(scn: Scenario, seed: int = SEED) -> Scenario:
-    """``scn`` with its initial attitudes and rates moved by a seeded normal perturbation (SPREAD)."""
+    """``scn`` with its initial state moved by a seeded normal perturbation: a spacecraft's attitudes and rates
+    by SPREAD, a chain's joint angles and rates by ``chain_spread``."""
     rng = np.random.default_rng(seed)
+    if scn.is_chain:
+        spread = chain_spread(scn)
+        x = scn.x_init + spread * rng.normal(size=scn.x_init.shape)
+        x_dot = scn.x_dot_init + spread * rng.normal(size=scn.x_init.shape)
+        return dataclasses.replace(scn, x_init=x, x_dot_init=x_dot)
     x = scn.x_init + SPREAD["attitude"] * rng.normal(size=scn.x_init.shape)
     omega = scn.omega_init + SPREAD["rate"] * rng.normal(size=scn.omega_init.shape)
     return dataclasses.replace(scn, x_init=x, omega_init=omega)
@@ -147,6 +161,7 @@ class Point:
     t: float
     meas: Measurement
     warmup: int
+    spread: float  # LATE_SPREAD min rho(t): a chain's perturbation std there, and its locality nudge
 
 
 def probe_times(scn: Scenario) -> tuple[float, ...]:
@@ -163,16 +178,19 @@ def probe_points(scn: Scenario, seed: int = SEED) -> list[Point]:
     env, c = initial_envelope(scn), scn.graph.formation_offsets()
     points = []
     for t in probe_times(scn):
+        spread = LATE_SPREAD * float(np.min(env.rho(t)))
         if t == 0.0:
-            x, omega = scn.x_init, scn.omega_init
+            x, x_dot, omega = scn.x_init, scn.x_dot_init, scn.omega_init
         else:
             x0, x0_dot, _ = scn.leader.evaluate(t)
-            spread = LATE_SPREAD * float(np.min(env.rho(t)))
             x = x0[None, :] - c + spread * rng.normal(size=c.shape)
             x_dot = np.broadcast_to(x0_dot, c.shape) + spread * rng.normal(size=c.shape)
-            omega = np.einsum("nij,nj->ni", Z_inv(x), x_dot)
-        meas = Sensors(x).read(mrp_to_quat(x), np.ascontiguousarray(omega, dtype=float))
-        points.append(Point(float(t), meas, 0 if t == 0.0 else WARMUP))
+            omega = None if scn.is_chain else np.einsum("nij,nj->ni", Z_inv(x), x_dot)
+        if scn.is_chain:  # joint encoders and rate sensors read x and x_dot as they are
+            meas = JointSensors(scn.n).read(np.array(x, dtype=float), np.array(x_dot, dtype=float))
+        else:
+            meas = Sensors(x).read(mrp_to_quat(x), np.ascontiguousarray(omega, dtype=float))
+        points.append(Point(float(t), meas, 0 if t == 0.0 else WARMUP, spread))
     return points
 
 
@@ -183,6 +201,12 @@ class Probe:
         self.scn, self.cls, self.setup = scn, cls, setup
         self.points = probe_points(scn, seed)
         self.sees = np.array(setup.leader_access, dtype=bool)
+        self.field = command_field(scn.kind.name)  # the command's name: u_B (spacecraft) or tau (chain)
+
+    def nudge(self, point: Point) -> float:
+        """What the locality check adds to the moved agent's state at ``point``: NUDGE to a spacecraft's MRP and
+        rates; the point's spread to a chain's joint angles and rates (a move within its envelope there)."""
+        return point.spread if self.scn.is_chain else NUDGE
 
     def leader(self, t: float) -> LeaderView:
         return leader_view(self.sees, np.concatenate(self.scn.leader.evaluate(t)))
@@ -222,8 +246,8 @@ class Probe:
 
 
 # --- the checks -----------------------------------------------------------------------------------
-def _outputs(period: Period) -> list[tuple[str, Array]]:
-    return [("u_B", period.u_B)] + [(f"broadcast round {r} '{k}'", v) for r, sent in enumerate(period.broadcasts)
+def _outputs(period: Period, command: str) -> list[tuple[str, Array]]:
+    return [(command, period.u_B)] + [(f"broadcast round {r} '{k}'", v) for r, sent in enumerate(period.broadcasts)
                                     for k, v in sent.items()]
 
 
@@ -245,25 +269,25 @@ def check_shapes(p: Probe) -> Check:
     sent = "; ".join(f"round {r}: " + (", ".join(f"{k} {tuple(v.shape)}" for k, v in s.items()) or "nothing")
                      for r, s in enumerate(first.broadcasts)) or "none"
     given = [f"{key} ({n}, {widths[key]})" for key in widths if key in first.command.diagnostics]
-    return Check("shapes", "PASS", f"Command with u_B ({n}, 3); broadcasts {sent}; diagnostics "
+    return Check("shapes", "PASS", f"Command with {p.field} ({n}, {p.scn.p}); broadcasts {sent}; diagnostics "
                  f"{', '.join(given) or 'none'}; at t = {p.times}")
 
 
 def check_finite(p: Probe) -> Check:
     for k, period in enumerate(p.first):
-        bad = [(name, ~np.isfinite(v).reshape(len(v), -1).all(axis=1)) for name, v in _outputs(period)
+        bad = [(name, ~np.isfinite(v).reshape(len(v), -1).all(axis=1)) for name, v in _outputs(period, p.field)
                if not np.isfinite(v).all()]
         if bad:
             text = "; ".join(f"{name} of agent(s) {agents(rows)}" for name, rows in bad)
             rows = np.flatnonzero(np.any([r for _, r in bad], axis=0))
             note = no_leader_note(p.sees, rows, p.scn.controller.leader_access)
             return Check("finite", "FAIL", f"{p.at(k)}not finite: {text}{note}")
-    return Check("finite", "PASS", f"u_B and every broadcast finite at t = {p.times}")
+    return Check("finite", "PASS", f"{p.field} and every broadcast finite at t = {p.times}")
 
 
 def check_determinism(p: Probe) -> Check:
     for k, (a, b) in enumerate(zip(p.first, p.second, strict=True)):
-        first, second = dict(_outputs(a)), dict(_outputs(b))
+        first, second = dict(_outputs(a, p.field)), dict(_outputs(b, p.field))
         if list(first) != list(second):
             return Check("determinism", "FAIL", f"{p.at(k)}two fresh instances given the same inputs broadcast "
                          f"different fields: {list(first)[1:]} and {list(second)[1:]}")
@@ -272,8 +296,8 @@ def check_determinism(p: Probe) -> Check:
         if differ:
             return Check("determinism", "FAIL", f"{p.at(k)}two fresh instances given the same inputs differ: "
                          + "; ".join(differ))
-    return Check("determinism", "PASS", "two fresh instances given the same inputs give bit-identical u_B and "
-                 f"broadcasts at t = {p.times}")
+    return Check("determinism", "PASS", f"two fresh instances given the same inputs give bit-identical {p.field} "
+                 f"and broadcasts at t = {p.times}")
 
 
 def check_locality(p: Probe) -> Check:
@@ -290,7 +314,7 @@ def check_locality(p: Probe) -> Check:
     pairs, felt = 0, None
     for k, point in enumerate(p.points):
         found = locality(lambda point=point: p.warmed(point), p.cls, graph, rounds, point.meas,
-                         p.leader(point.t), point.t, p.scn.control_period, p.scn.controller.type, NUDGE)
+                         p.leader(point.t), point.t, p.scn.control_period, p.scn.controller.type, p.nudge(point))
         if found.skipped:
             raise NotRun(f"{p.at(k)}{found.skipped}")
         felt = found.felt if felt is None else felt
@@ -302,8 +326,8 @@ def check_locality(p: Probe) -> Check:
     info = (f"perturbing an in-neighbour changed the command of {details['in_neighbour_felt']} of the "
             f"{details['agents_with_in_neighbours']} agents that have one (information)")
     how = " (a per-agent law: local by construction, and probed)" if issubclass(p.cls, AgentController) else ""
-    return Check("locality", "PASS", f"u_B,i bit-identical whenever an agent moved that cannot reach agent i in the "
-                 f"time since (not {span} agent i, then {rounds} more exchange round(s) a period, for "
+    return Check("locality", "PASS", f"{p.field},i bit-identical whenever an agent moved that cannot reach agent i in "
+                 f"the time since (not {span} agent i, then {rounds} more exchange round(s) a period, for "
                  f"{PROBE_PERIODS} periods) at t = {p.times}: {pairs} cases on {n} agents{how}; {info}", details)
 
 
@@ -316,7 +340,7 @@ def check_reset(p: Probe) -> Check:
     guarded("reset", p.cls, controller.reset)
     again = p.period(controller, point)
     if not same_bits(first.u_B, again.u_B).all():
-        return Check("reset", "FAIL", "after one period and reset(), the same period's u_B differs for agent(s) "
+        return Check("reset", "FAIL", f"after one period and reset(), the same period's {p.field} differs for agent(s) "
                      f"{agents(~same_bits(first.u_B, again.u_B))}")
     return Check("reset", "PASS", "after one period and reset(), the same period gives a bit-identical command")
 
@@ -358,9 +382,15 @@ def state_line(scn: Scenario, seed: int) -> str:
     later = [f"{t:g}" for t in probe_times(scn)[1:]]
     then = (f"; at t = {', '.join(later)} s: the formation's place x0(t) - c_i plus a perturbation of std "
             f"{LATE_SPREAD:g} rho(t), after {WARMUP} periods there carrying the controller's state") if later else ""
-    return (f"states: at t = 0 s: {scn.name}'s initial state ({scn.n} agents) plus a seeded perturbation (seed "
-            f"{seed}, std {SPREAD['attitude']:g} per MRP component, {SPREAD['rate']:g} rad/s per body rate){then}; "
-            "leader NaN in the rows of agents without access; no noise, delay or link loss")
+    if scn.is_chain:
+        spread = chain_spread(scn)
+        std = (f"std {spread:g} rad per joint angle and {spread:g} rad/s per joint rate, {LATE_SPREAD:g} min rho(0); "
+               f"the locality check moves an agent's joint angles and rates by that std of each instant")
+    else:
+        std = f"std {SPREAD['attitude']:g} per MRP component, {SPREAD['rate']:g} rad/s per body rate"
+    who = scn.agents_text if scn.is_chain else f"{scn.n} agents"
+    return (f"states: at t = 0 s: {scn.name}'s initial state ({who}) plus a seeded perturbation (seed "
+            f"{seed}, {std}){then}; leader NaN in the rows of agents without access; no noise, delay or link loss")
 
 
 # --- command line ---------------------------------------------------------------------------------
