@@ -14,7 +14,12 @@ fit, and says what to change. The figures are estimates:
   timeseries.npz beside it for runs of up to NPZ_MAX_BYTES of series, the recording (about 450 bytes per
   agent and sample: ``benchmarks/bench_recording.py``, scenario 1 at 100 Hz for 60 s is ~16 MB; each
   declared diagnostic value is one more plotted series, at that rate's ~20 bytes a value) and the small
-  files.
+  files. A chain's recording is counted from what it writes (``outputs.recording.sampled_paths``: the
+  entity paths of every sample, the arms' bodies from the MJCF): each path costs
+  RECORDING_BYTES_PER_ENTITY_ROW a sample and RECORDING_BYTES_PER_CHUNK a drained block (a block at least
+  every ``loop.runner.FLUSH_PERIOD`` of the run's wall time, so a slow run's many small blocks weigh), over
+  the static scene and blueprint (fitted with ``rerun rrd stats`` on arm2_scenario1 runs of 200 to 2000
+  samples at 100 Hz and 1 kHz: 1165 bytes a chunk, 22 bytes an entity's sample, 0.86 MB static).
 """
 
 from __future__ import annotations
@@ -28,10 +33,11 @@ from pathlib import Path
 from ..controllers import controller_class
 from ..controllers.base import DIAGNOSTICS
 from ..errors import ResourceError
-from ..loop.log import Log, scenario_layout
-from ..loop.runner import BUFFER_ROWS, log_rows
+from ..loop.log import Log, scenario_layout, series_name
+from ..loop.runner import BUFFER_ROWS, FLUSH_PERIOD, log_rows
 from ..scenario.build import Scenario
 from .files import NPZ_MAX_BYTES
+from .recording import SHOWN, sampled_paths
 
 AGENT_STEP_S = {"Euler": 1.4e-6, "implicitfast": 1.4e-6, "RK4": 5e-6}  # fast backend [s per agent and step]
 OTHER_BACKEND_FACTOR = 10.0
@@ -40,6 +46,10 @@ RECORDING_BYTES_PER_AGENT_SAMPLE = 450
 # A declared diagnostic's value per agent and sample in the recording: one more plotted series, as each of the
 # ~22 values of the 450 bytes above is (poses, e, +-rho, u, theta_hat, reported xi).
 RECORDING_BYTES_PER_VALUE = 20
+# A chain's recording, from its entity paths (module docstring).
+RECORDING_BYTES_PER_ENTITY_ROW = 22
+RECORDING_BYTES_PER_CHUNK = 1165
+RECORDING_STATIC_BYTES = 860_000
 SMALL_FILES_BYTES = 1 << 20  # metrics.json, scenario.yaml, the lock
 MEMORY_FACTOR = 2.0  # the buffer, then a block drained from it
 PROCESS_BYTES = 400 * 2**20  # the interpreter, MuJoCo, Pinocchio, numba and Rerun loaded
@@ -78,10 +88,25 @@ def estimate(scn: Scenario, backend: str, recording: bool = True, in_memory: boo
     per_step = AGENT_STEP_S.get(scn.integrator, max(AGENT_STEP_S.values())) * scn.n
     wall = steps * per_step * (1.0 if backend == "fast" else OTHER_BACKEND_FACTOR) + COMPILE_S
     series = rows * row_bytes
-    rec = rows * scn.n * (RECORDING_BYTES_PER_AGENT_SAMPLE + RECORDING_BYTES_PER_VALUE * declared) if recording else 0
+    if not recording:
+        rec = 0
+    elif scn.is_chain:
+        rec = chain_recording_bytes(scn, rows, layout, wall - COMPILE_S)
+    else:
+        rec = rows * scn.n * (RECORDING_BYTES_PER_AGENT_SAMPLE + RECORDING_BYTES_PER_VALUE * declared)
     memory = int(MEMORY_FACTOR * min(rows, BUFFER_ROWS) * row_bytes) + (series if in_memory else 0) + PROCESS_BYTES
     disk = series + (series if series <= NPZ_MAX_BYTES else 0) + rec + SMALL_FILES_BYTES
     return Budget(steps, rows, row_bytes, wall, memory, disk, rec)
+
+
+def chain_recording_bytes(scn: Scenario, rows: int, layout: dict[str, int], run_s: float) -> int:
+    """The recording of a chain scenario's run of ``rows`` samples taking ``run_s`` of wall time, its
+    controller's diagnostics ``layout``: every sampled entity path's samples and drained blocks (module
+    docstring)."""
+    series = {series_name(d): w for d, w in layout.items() if series_name(d) not in SHOWN}
+    paths = len(sampled_paths(scn, series))
+    blocks = max(math.ceil(rows / BUFFER_ROWS), math.ceil(max(run_s, 0.0) / FLUSH_PERIOD))
+    return RECORDING_STATIC_BYTES + paths * (rows * RECORDING_BYTES_PER_ENTITY_ROW + blocks * RECORDING_BYTES_PER_CHUNK)
 
 
 def problems(budget: Budget, scn: Scenario, out: Path) -> list[str]:

@@ -297,6 +297,40 @@ def hardware_series(scn: Any) -> list[str]:
 SHOWN = {"q", "omega", "q_dot", "u", "e", "rho", "xi", "theta_hat", "reported_e", "reported_rho", "tau"}
 
 
+def chain_bodies(model: Any) -> list[tuple[int, str, int]]:
+    """The bodies with geoms of the replicated chains' MuJoCo model, each as (agent number k, its entity part
+    name, body id): an agent's root is ``armK`` (part ``base``), the rest ``armK/<body>``."""
+    out = []
+    for b in range(1, model.nbody):
+        k, _, part = model.body(b).name.partition("/")
+        if np.any(model.geom_bodyid == b):
+            out.append((int(k.removeprefix("arm")), part or "base", b))
+    return out
+
+
+def sampled_paths(scn: Any, series: dict[str, int]) -> list[str]:
+    """The entity paths a recording of ``scn``'s runs writes at every logged sample (``Recorder.send_rows``
+    and ``send_poses``), from the declarations the recorders write: per agent e, +-rho and the torque per
+    coordinate, theta_hat per parameter, each of ``series`` (name -> width: the per-agent series not SHOWN)
+    per component; the poses of the scene (a spacecraft, its target and the leader; or every body with geoms
+    of an arm and of its target arm)."""
+    chain = chain_of(scn)
+    components = AXES if chain is None else tuple(chain.joint_names)
+    thetas = THETA_NAMES if chain is None else tuple(chain.theta_names)
+    paths = []
+    for k in range(1, scn.n + 1):
+        for ax in components:
+            paths += [ERROR.at(k=k, axis=ax), ENVELOPE.at(k=k, axis=ax, sign="+"), ENVELOPE.at(k=k, axis=ax, sign="-"),
+                      TORQUE.at(k=k, axis=ax)]
+        paths += [THETA_HAT.at(k=k, p=p) for p in thetas]
+        paths += [SERIES.at(k=k, series=name, m=m) for name, width in series.items() for m in range(width)]
+    if chain is None:
+        return paths + [SPACECRAFT.at(k=k) for k in range(1, scn.n + 1)] + [LEADER.path] + \
+            [TARGET.at(k=k) for k in range(1, scn.n + 1)]
+    bodies = chain_bodies(build_chain_spec(chain, scn.n, spacing=chain.spacing).compile())
+    return paths + [entity.at(k=k, body=part) for entity in (ARM, ARM_TARGET) for k, part, _ in bodies]
+
+
 class Recorder:
     """Writes one run to a Rerun stream: the static scene and styles once, then rows as columns."""
 
@@ -454,13 +488,7 @@ class ChainRecorder(Recorder):
         self.kind, self.components, self.theta_names = kind, tuple(kind.joint_names), tuple(kind.theta_names)
         self.model = build_chain_spec(kind, scn.n, spacing=kind.spacing).compile()
         self.data = mujoco.MjData(self.model)
-        # Each agent's bodies with geoms (its root is ``armK``, the rest ``armK/<body>``), by entity part name.
-        self.bodies = []
-        for b in range(1, self.model.nbody):
-            name = self.model.body(b).name
-            k, _, part = name.partition("/")
-            if np.any(self.model.geom_bodyid == b):
-                self.bodies.append((int(k.removeprefix("arm")), part or "base", b))
+        self.bodies = chain_bodies(self.model)  # each agent's bodies with geoms, by entity part name
 
     def send_scene(self) -> None:
         """Every arm's and every target arm's geoms in their bodies' frames (static)."""
