@@ -128,7 +128,9 @@ def summary_lines(metrics: dict) -> list[str]:
             f"  end time {m['end_time']:.3f} s of {m['duration']:g} s, {m['steps']} steps, "
             f"wall {m['wall_time_s']:.1f} s ({g('real_time_factor', '.3g')}x real time)",
             f"  max |xi| {m['max_abs_xi']:.4f}  envelope violated: {m['envelope_violated']}",
-            f"  final max |e| {g('final_max_abs_error', '.3g')}  max |u_B| {m['max_abs_u_B']:.3g}",
+            f"  final max |e| {g('final_max_abs_error', '.3g')}  " + (f"max |tau| {m['max_abs_tau']:.3g}" if
+                                                                      "max_abs_tau" in m else
+                                                                      f"max |u_B| {m['max_abs_u_B']:.3g}"),
             f"  consensus spread {g('consensus_spread', '.3g')}  parameter error {g('parameter_error', '.3g')}",
             *hardware_lines(m)]
 

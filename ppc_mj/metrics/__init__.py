@@ -263,6 +263,38 @@ def _max_norm(r: Run) -> float:
     return _fig(r, "max_norm_u_B")
 
 
+# A chain's command is its joint torques tau: its runs report the torque's figures under tau's names.
+@metric("max_abs_tau", "N m", "control", "a chain's max over the run, agents and joints of |tau| (commanded joint "
+        "torque; a slide joint's force [N])")
+def _max_tau(r: Run) -> float:
+    return _fig(r, "max_abs_u_B")
+
+
+@metric("max_norm_tau", "N m", "control", "a chain's max over the run and agents of |tau_i|")
+def _max_norm_tau(r: Run) -> float:
+    return _fig(r, "max_norm_u_B")
+
+
+TAU_NAMES = {"max_abs_u_B": "max_abs_tau", "max_norm_u_B": "max_norm_tau"}  # a spacecraft's name -> a chain's
+
+
+def named_for(names: tuple[str, ...] | list[str], chain: bool) -> tuple[str, ...]:
+    """Figure ``names`` as the runs of a scenario name them: a chain's torque figures are tau's (TAU_NAMES)."""
+    return tuple(TAU_NAMES.get(k, k) for k in names) if chain else tuple(names)
+
+
+def chain_raw(raw: Mapping[str, Any]) -> bool:
+    """Whether a scenario mapping's agents are chains (``agents.kind: chain``), read without building it."""
+    agents = raw.get("agents")
+    return isinstance(agents, Mapping) and agents.get("kind") == "chain"
+
+
+def torque_figure(metrics: Mapping[str, Any], name: str = "max_abs_u_B") -> Any:
+    """A run's torque figure ``name`` (a spacecraft's) from its metrics, under a chain's name where the run is a
+    chain's: for readers that show either kind's in one column."""
+    return metrics[name] if name in metrics else metrics.get(TAU_NAMES[name])
+
+
 @metric("control_effort", "N^2 m^2 s", "control", "integral of sum_i |u_B,i|^2 dt")
 def _effort(r: Run) -> float:
     return _fig(r, "control_effort")
@@ -430,13 +462,14 @@ HARDWARE_METRICS: dict[str, Callable[[Scenario], bool]] = {
 }
 
 # Figures of the comparison table and the sweep outcomes (not repeated in metrics.json order above).
-IN_METRICS_JSON = [name for name in METRICS.names()
-                   if name not in ("settling_time", "rms_error_after_transient", *HARDWARE_METRICS)]
+IN_METRICS_JSON = [name for name in METRICS.names() if name not in ("settling_time", "rms_error_after_transient",
+                                                                    *HARDWARE_METRICS, *TAU_NAMES.values())]
 
 
 def evaluate(scn: Scenario, result: RunResult, feas: Feasibility, names: list[str] | None = None) -> dict[str, Any]:
     """The named figures of a run (default: those of metrics.json, in their documented order, with the
     hardware figures of the hardware the scenario has)."""
     run = Run(scn, result, feas)
-    names = names or IN_METRICS_JSON + [name for name, has in HARDWARE_METRICS.items() if has(scn)]
+    names = names or list(named_for(IN_METRICS_JSON, scn.is_chain)) + [name for name, has in HARDWARE_METRICS.items()
+                                                                      if has(scn)]
     return {name: METRICS.get(name, "metric").fn(run) for name in names}

@@ -44,7 +44,7 @@ from ..errors import (
     PPCError,
     ScenarioError,
 )
-from ..metrics import METRICS, TRANSIENT, evaluate, rms_after
+from ..metrics import METRICS, TAU_NAMES, TRANSIENT, chain_raw, evaluate, named_for, rms_after, torque_figure
 from ..outputs.files import RUNS, atomic_write_bytes, check_file, output_dir, run_lock, save, write_json
 from ..provenance import provenance
 from ..scenario.build import Scenario
@@ -64,7 +64,7 @@ COLUMNS = (  # (key, header, format) of the printed comparison table
 )
 DEFINITIONS = {"envelope_respected": "the run completed and the true |e_ij(t)| < rho_ij(t) at every control instant",
                **{k: METRICS.get(k, "metric").definition for k in ("first_violation_time", "max_abs_xi",
-                  "settling_time", "rms_error_after_transient", "max_norm_u_B", "control_effort",
+                  "settling_time", "rms_error_after_transient", "max_norm_u_B", "max_norm_tau", "control_effort",
                   "torque_total_variation")}}
 
 
@@ -142,7 +142,7 @@ def comparison_row(scn: Scenario, result: Any, transient: float = TRANSIENT) -> 
         "envelope_respected": result.status == "completed" and not m["envelope_violated"],
         "first_violation_time": m["first_violation_time"], "max_abs_xi": m["max_abs_xi"],
         "settling_time": figures["settling_time"], "rms_error_after_transient": rms_after(result.series, transient),
-        **{k: m[k] for k in ("max_norm_u_B", "control_effort", "torque_total_variation")},
+        **{k: m[k] for k in named_for(("max_norm_u_B", "control_effort", "torque_total_variation"), scn.is_chain)},
         "effort_sampled_at": "control rate", "rho_inf": scn.controller.performance.rho_inf,
         "control_rate_hz": 1.0 / scn.control_period, "timestep": scn.timestep, "integrator": scn.integrator,
         "gains": dict(scn.controller.gains), "options": dict(scn.controller.options),
@@ -158,7 +158,9 @@ def format_table(rows: Sequence[Mapping[str, Any]]) -> str:
             return "yes" if v else "no"
         return format(v, fmt)
 
-    table = [[h for _, h, _ in COLUMNS]] + [[cell(r.get(k), f) for k, _, f in COLUMNS] for r in rows]
+    # a chain's row holds its torque figure under tau's name, in the same column (max|u|)
+    table = [[h for _, h, _ in COLUMNS]] + [[cell(torque_figure(r, k) if k in TAU_NAMES else r.get(k), f)
+                                             for k, _, f in COLUMNS] for r in rows]
     widths = [max(len(line[c]) for line in table) for c in range(len(COLUMNS))]
     lines = ["  ".join(x.rjust(w) if c > 2 else x.ljust(w) for c, (x, w) in enumerate(zip(line, widths, strict=True)))
              for line in table]
@@ -274,14 +276,15 @@ SEARCH_KEYS = ("end_time", "max_abs_xi", "first_violation_time", "control_effort
 
 
 def _figures(scn: Scenario, result: Any) -> dict[str, Any]:
-    return {k: result.metrics[k] for k in SEARCH_KEYS}
+    return {k: result.metrics[k] for k in named_for(SEARCH_KEYS, scn.is_chain)}
 
 
 def tune_sample(raw: dict) -> dict[str, Any]:
     """One search sample in a worker (``sampling.run_sample`` with the search's figures): never raises; a
     sample that did not simulate keeps its status and reason, its figures empty."""
     row = run_sample(raw, _figures)
-    return {"status": row["status"], **{k: row.get(k) for k in SEARCH_KEYS}, "wall_time_s": row["wall_time_s"],
+    keys = named_for(SEARCH_KEYS, chain_raw(raw))
+    return {"status": row["status"], **{k: row.get(k) for k in keys}, "wall_time_s": row["wall_time_s"],
             "error": row["error"]}
 
 
@@ -354,12 +357,13 @@ def write_table(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
 
 def format_search(rows: Sequence[Mapping[str, Any]]) -> str:
     """The search table, best first."""
-    gains = [k for k in rows[0] if k not in ("sample", "rank", "status", *SEARCH_KEYS, "wall_time_s", "error")]
+    gains = [k for k in rows[0] if k not in ("sample", "rank", "status", *SEARCH_KEYS, *named_for(SEARCH_KEYS, True),
+                                             "wall_time_s", "error")]
     head = ["rank", "sample", *gains, "status", "max|e|/rho", "int|u|^2dt", "max|u|"]
     lines = ["  ".join(f"{h:>10}" for h in head)]
     for r in sorted(rows, key=lambda r: r["rank"]):
         vals = [str(r["rank"]), str(r["sample"]), *(f"{r[g]:.3g}" for g in gains), r["status"],
-                _num(r["max_abs_xi"], ".3f"), _num(r["control_effort"]), _num(r["max_norm_u_B"])]
+                _num(r["max_abs_xi"], ".3f"), _num(r["control_effort"]), _num(torque_figure(r, "max_norm_u_B"))]
         lines.append("  ".join(f"{v:>10}" for v in vals))
     return "\n".join(lines)
 

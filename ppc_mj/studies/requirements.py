@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import cached_property
@@ -47,11 +48,19 @@ SIGNALS: dict[str, tuple[str, Callable[[Mapping[str, Array]], Array]]] = {
     "norm_u": ("max over agents of |u_B,i| [N m]", _max_norm("u")),
     "max_abs_omega": ("max over agents and axes of the body rate |omega_B| [rad/s]", _max_abs("omega")),
 }
+# A chain's run: the same envelope and error signals, its command named as the joint torques tau.
+CHAIN_SIGNALS: dict[str, tuple[str, Callable[[Mapping[str, Array]], Array]]] = {
+    **{k: SIGNALS[k] for k in ("max_abs_xi", "max_abs_e", "norm_e", "min_rho")},
+    "max_abs_tau": ("a chain's max over agents and joints of the commanded joint torque |tau| [N m]", _max_abs("u")),
+    "norm_tau": ("a chain's max over agents of |tau_i| [N m]", _max_norm("u")),
+}
+ALL_SIGNALS = {**SIGNALS, **CHAIN_SIGNALS}  # the names a formula may use, before the run's kind is known
 
 
-def signals(series: Mapping[str, Array]) -> dict[str, Array]:
-    """Every signal of SIGNALS from a run's series (rows as logged)."""
-    return {name: np.asarray(fn(series), dtype=float) for name, (_, fn) in SIGNALS.items()}
+def signals(series: Mapping[str, Array], chain: bool = False) -> dict[str, Array]:
+    """Every signal of SIGNALS (``chain``: CHAIN_SIGNALS) from a run's series (rows as logged)."""
+    table = CHAIN_SIGNALS if chain else SIGNALS
+    return {name: np.asarray(fn(series), dtype=float) for name, (_, fn) in table.items()}
 
 
 def _rtamt() -> Any:
@@ -107,12 +116,19 @@ class Requirement:
         series = result.series
         if not len(series["t"]):
             return None
-        return self.evaluate(np.asarray(series["t"], dtype=float), signals(series), 1.0 / scn.log_rate)
+        values = signals(series, scn.is_chain)
+        other = sorted(k for k in ALL_SIGNALS if k not in values and re.search(rf"\b{k}\b", self.text))
+        if other:
+            kind = f"{scn.agents_text}" if scn.is_chain else "spacecraft"
+            raise ScenarioError(f"--requirement {self.text!r}: {', '.join(other)} is not a signal of runs of "
+                                f"{kind}; theirs are {', '.join(values)}")
+        return self.evaluate(np.asarray(series["t"], dtype=float), values, 1.0 / scn.log_rate)
 
     def evaluate(self, t: Array, values: Mapping[str, Array], period: float) -> float:
         """The STL robustness at t[0] of the signals ``values`` sampled at ``t`` (every ``period`` s)."""
         spec = self._spec(period)
         data = {"time": [float(x) for x in t], **{k: [float(x) for x in v] for k, v in values.items()}}
+        data.update({k: [0.0] * len(t) for k in ALL_SIGNALS if k not in data})  # the other kind's: not in the formula
         out = spec.evaluate(data)
         return float(out[0][1])
 
@@ -128,7 +144,7 @@ class Requirement:
     def _parse(self, period: float) -> Any:
         rtamt = _rtamt()
         spec = rtamt.StlDiscreteTimeSpecification()
-        for name in SIGNALS:
+        for name in ALL_SIGNALS:
             spec.declare_var(name, "float")
         spec.spec = self.text
         spec.set_sampling_period(period, "s", 0.1)
@@ -139,7 +155,7 @@ class Requirement:
             spec.parse()
         except KeyError as exc:
             raise ScenarioError(f"--requirement {self.text!r}: unknown signal {exc.args[0]!r}; the run's signals "
-                                f"are {', '.join(SIGNALS)}") from None
+                                f"are {', '.join(SIGNALS)} (a chain's: {', '.join(CHAIN_SIGNALS)})") from None
         except rtamt.RTAMTException as exc:
             where = str(exc).replace("RTAMT Exception: ", "").strip().splitlines()[0].split(" expecting")[0]
             raise ScenarioError(f"--requirement {self.text!r}: does not parse as STL at {where}") from None

@@ -38,7 +38,7 @@ from ..errors import (
     InfrastructureError,
     ScenarioError,
 )
-from ..metrics import evaluate
+from ..metrics import TAU_NAMES, chain_raw, evaluate, named_for
 from ..outputs.files import RUNS, atomic_write_bytes, check_folder, read_json, run_lock, write_json
 from ..scenario import schema
 from ..scenario.build import Scenario
@@ -162,7 +162,7 @@ def check_against_base(sweep: Sweep, variants_from: str = "variants") -> None:
 def outcomes(scn: Scenario, result: Any) -> dict[str, Any]:
     """A sweep's figures of one run that simulated (see COLUMNS)."""
     m = result.metrics
-    row = {k: m.get(k) for k in (*OUTCOMES, "first_violation_time", "end_time", "sigma_min",
+    row = {k: m.get(k) for k in (*named_for(OUTCOMES, scn.is_chain), "first_violation_time", "end_time", "sigma_min",
                                  "required_control_rate_hz") if k != "settling_time"}
     row.update(envelope_respected=bool(result.status == "completed" and not m["envelope_violated"]),
                settling_time=evaluate(scn, result, result.extra["feasibility"], ["settling_time"])["settling_time"])
@@ -261,9 +261,10 @@ def collect(out: Path, runs: Iterable[Run]) -> list[dict[str, Any]]:
 def write_results(out: Path, runs: Sequence[Run]) -> dict[str, Any]:
     """results.parquet (results.csv without pyarrow) and summary.json from the finished runs."""
     rows = collect(out, runs)
-    table = {c: [r.get(c) for r in rows] for c in COLUMNS[:3]}
+    columns = named_for(COLUMNS, any(chain_raw(run.raw) for run in runs))  # a chain's sweep: tau's names
+    table = {c: [r.get(c) for r in rows] for c in columns[:3]}
     table.update(_param_columns(rows))
-    table.update({c: [r.get(c) for r in rows] for c in COLUMNS[3:]})
+    table.update({c: [r.get(c) for r in rows] for c in columns[3:]})
     try:
         import pyarrow as pa
         import pyarrow.parquet as pq
@@ -339,6 +340,7 @@ def summarize(rows: Sequence[dict[str, Any]], total: int) -> dict[str, Any]:
     counts: one that errored, crashed or was stopped by its controller did not keep it), the worst case
     (largest max |xi|) and quantiles of every outcome."""
     out: dict[str, Any] = {"runs": total, "finished": len(rows), "variants": {}}
+    keys = named_for(OUTCOMES, any(TAU_NAMES["max_abs_u_B"] in r for r in rows))  # a chain's sweep: tau's names
     for variant in dict.fromkeys(r["variant"] for r in rows):
         group = [r for r in rows if r["variant"] == variant]
         status = {s: sum(r["status"] == s for r in group) for s in dict.fromkeys(r["status"] for r in group)}
@@ -346,7 +348,7 @@ def summarize(rows: Sequence[dict[str, Any]], total: int) -> dict[str, Any]:
         respected = sum(bool(r["envelope_respected"]) for r in group)
         worst = max(simulated, key=lambda r: r.get("max_abs_xi") or 0.0, default=None)
         quantiles = {}
-        for k in OUTCOMES:
+        for k in keys:
             values = np.array([r[k] for r in simulated if r.get(k) is not None], dtype=float)
             quantiles[k] = {"n": len(values), **({f"q{round(100 * q):02d}": float(np.quantile(values, q))
                                                    for q in QUANTILES} if len(values) else {})}
@@ -368,12 +370,14 @@ def summarize(rows: Sequence[dict[str, Any]], total: int) -> dict[str, Any]:
 
 LABELS = {"max_abs_xi": "max |ξ| (envelope at 1)", "settling_time": "settling time into ρ∞ [s]",
           "max_abs_u_B": "max |u_B| [N·m]", "max_norm_u_B": "max ‖u_B‖ [N·m]",
+          "max_abs_tau": "max |τ| (joint torque) [N·m]", "max_norm_tau": "max ‖τ‖ (joint torques) [N·m]",
           "consensus_spread": "final consensus spread ‖θ̂_i − θ̂_l‖",
           "parameter_error": "final parameter error ‖θ̂_i − θ‖/‖θ‖",
           "estimate_convergence_time": "‖θ̂_i − θ‖/‖θ‖ within 5 % after [s]",
           "estimate_convergence_time_elementwise": "every θ̂_ik within 5 % after [s]",
           "final_max_abs_error": "final max |e|"}
-LOG_AXES = ("max_abs_u_B", "max_norm_u_B", "parameter_error", "consensus_spread", "final_max_abs_error")
+LOG_AXES = ("max_abs_u_B", "max_norm_u_B", "max_abs_tau", "max_norm_tau", "parameter_error", "consensus_spread",
+            "final_max_abs_error")
 
 
 def plot_sweep(out: str | Path) -> list[Path]:
@@ -392,7 +396,7 @@ def plot_sweep(out: str | Path) -> list[Path]:
     title = "; ".join(f"{v or 'all'}: {s['envelope_respected']}/{s['runs']} kept the envelope"
                       for v, s in summary["variants"].items())
     fig, axes = plt.subplots(3, 3, figsize=(15, 10), constrained_layout=True)
-    for ax, key in zip(axes.flat, OUTCOMES, strict=True):
+    for ax, key in zip(axes.flat, named_for(OUTCOMES, TAU_NAMES["max_abs_u_B"] in table), strict=True):
         column = table.get(key) or [None] * len(table["variant"])  # absent from older results
         drawn = False
         for c, variant in enumerate(variants):
