@@ -425,7 +425,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "locality, shapes, finite output, determinism and reset() (exit 1 unless every check passes)")
     p.add_argument("type", metavar="TYPE", help="a registered type (ppc, chung2009, smc), path/to/file.py:Class, "
                    "package.module:Class or an entry-point name")
-    p.add_argument("--scenario", type=Path, help="scenario YAML file whose task (graph, spacecraft, leader) the "
-                   "checks use (default: the paper's scenario 2, a directed ring of six)")
+    p.add_argument("--scenario", type=Path, help="scenario YAML file whose task (graph, agents: spacecraft or "
+                   "chains, leader) the checks use (default: the paper's scenario 2, a directed ring of six)")
     p.add_argument("--seed", type=int, default=SEED, help=f"seed of the states' perturbations (default {SEED})")
     p.set_defaults(func=cmd_check_controller)
