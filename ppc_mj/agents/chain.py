@@ -37,7 +37,8 @@ holds no true parameter, and its regressor, which does not depend on them, is th
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -57,6 +58,10 @@ DEFAULT_ROOT = "arm"
 DEFAULT_SPACING = 1.5  # [m] between neighbouring chains' bases
 MIN_MASS = 1e-9  # [kg] of a body (MuJoCo refuses lighter ones)
 MIN_MOMENT = 1e-12  # [kg m^2] smallest principal moment of a body's inertia about its centre of mass
+# Entries of one call's dense joint-torque regressor over k copies, (k P) x (k 10 bodies), of which only the k
+# diagonal blocks are not zero: Pinocchio fills and returns all of them, so one model of every agent costs N^2;
+# chunks of this size cost least per agent (benchmarks/bench_chain.py prints the sweep).
+REPLICA_ENTRIES = 12_000
 
 
 def _batch(*arrays: ArrayLike) -> list[Array]:
@@ -65,7 +70,9 @@ def _batch(*arrays: ArrayLike) -> list[Array]:
 
 class ChainModel(LagrangianModel):
     """M, C, G, D and the regressor of eqs. (1)-(2) for one fixed-base chain, from Pinocchio on its MJCF, batched
-    over agents (module docstring). One single-chain Pinocchio model serves every agent."""
+    over agents (module docstring). ``pin_model`` is one chain; the batches are evaluated on a Pinocchio model of
+    ``copies`` chains side by side (``_replica``), one call per quantity for up to ``copies`` agents, each agent's
+    block taken from the block-diagonal result."""
 
     def __init__(self, path: str | Path, theta: ArrayLike | None = None) -> None:
         self.path = Path(path)
@@ -89,6 +96,8 @@ class ChainModel(LagrangianModel):
                             + tuple(f"{j}.damping" for j in self.joint_names))
         self._links = 10 * len(self.body_names)  # the regressor's columns from Pinocchio
         self.pin_data = m.createData()
+        self.copies = max(1, math.isqrt(REPLICA_ENTRIES // (self.P * self._links)))
+        self._replicas: dict[int, tuple[pin.Model, pin.Data]] = {}  # copies -> their model and its data
         self.theta_true = self._parameters()
         self.set_parameters(self.theta_true if theta is None else theta)
 
@@ -118,17 +127,63 @@ class ChainModel(LagrangianModel):
         m.armature = theta[self._links:self._links + self.P].copy()
         m.damping = theta[self._links + self.P:].copy()
         self.theta = theta.copy()
+        for k, (replica, _) in self._replicas.items():
+            self._copy_parameters(replica, k)
+
+    def _copy_parameters(self, replica: pin.Model, k: int) -> None:
+        """The single chain's inertias and armatures into each of the k copies of ``replica``."""
+        m, bodies = self.pin_model, len(self.body_names)
+        for i in range(k):
+            for j in range(1, m.njoints):
+                replica.inertias[bodies * i + j] = m.inertias[j]
+        replica.armature = np.tile(m.armature, k)
+
+    def _replica(self, k: int) -> tuple[pin.Model, pin.Data]:
+        """A Pinocchio model of k copies of the chain, each on the world at the single chain's placement (so each
+        copy's arithmetic is the single chain's), with the parameters the model holds, and its data. Copy i's
+        joints are i P .. i P + P - 1 and its bodies' parameters the regressor's columns 10 i bodies onward."""
+        if k not in self._replicas:
+            m, bodies = self.pin_model, len(self.body_names)
+            replica = pin.Model()
+            replica.name, replica.gravity = f"{m.name} x{k}", m.gravity
+            for i in range(k):
+                for j in range(1, m.njoints):
+                    parent = m.parents[j] + bodies * i if m.parents[j] else 0
+                    replica.addJoint(parent, m.joints[j], m.jointPlacements[j], f"{m.names[j]}.{i}")
+            self._copy_parameters(replica, k)
+            self._replicas[k] = replica, replica.createData()
+        return self._replicas[k]
+
+    def _each_agent(self, f: Callable[..., Array], *args: Array) -> Array:
+        """f(model, data, *args) of Pinocchio on the agents' rows of ``args`` (each (N, P)), ``copies`` agents per
+        call, and each agent's block of its block-diagonal result: (N, P) of a vector, (N, P, width) of a matrix
+        (P rows and width columns per copy)."""
+        n, p = len(args[0]), self.P
+        out: Array | None = None
+        for start in range(0, n, self.copies):  # a chunk of agents per call, not one
+            k = min(self.copies, n - start)
+            model, data = self._replica(k)
+            r = f(model, data, *(np.ascontiguousarray(a[start:start + k]).reshape(-1) for a in args))
+            copy = np.arange(k)
+            block = r.reshape(k, p) if r.ndim == 1 else r.reshape(k, p, k, -1)[copy, :, copy, :]
+            if out is None:
+                out = np.empty((n, *block.shape[1:]))
+            out[start:start + k] = block
+        return out
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != "_replicas"}  # rebuilt when first used
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._replicas = {}
 
     # --- eq. (1) ----------------------------------------------------------------------------------------
     def mass_matrix(self, x: ArrayLike) -> Array:
         """M(x) (N, P, P): the links' inertia and the armature, by the composite-rigid-body algorithm."""
         (x,) = _batch(x)
-        m, d = self.pin_model, self.pin_data
-        out = np.empty((len(x), self.P, self.P))
-        for i, q in enumerate(x):  # Pinocchio evaluates one configuration per call
-            M = pin.crba(m, d, q)
-            out[i] = np.triu(M) + np.triu(M, 1).T  # crba's contract is the upper triangle
-        return out
+        M = self._each_agent(pin.crba, x)
+        return np.triu(M) + np.swapaxes(np.triu(M, 1), -1, -2)  # crba's contract is the upper triangle
 
     def coriolis_matrix(self, x: ArrayLike, x_dot: ArrayLike) -> Array:
         """The Christoffel-symbol C(x, x_dot) (N, P, P): column k is the regressor's C(x, x_dot) e_k."""
@@ -141,8 +196,7 @@ class ChainModel(LagrangianModel):
     def gravity(self, x: ArrayLike) -> Array:
         """G(x) (N, P): the joint torques that gravity (the MJCF's option) exerts on the links."""
         (x,) = _batch(x)
-        m, d = self.pin_model, self.pin_data
-        return np.stack([pin.computeGeneralizedGravity(m, d, q) for q in x])
+        return self._each_agent(pin.computeGeneralizedGravity, x)
 
     def friction(self, x_dot: ArrayLike) -> Array:
         """D(x_dot) = diag(damping) x_dot (N, P): the joints' viscous friction."""
@@ -153,22 +207,17 @@ class ChainModel(LagrangianModel):
     def _links_regressor(self, a: Array, b: Array, c: Array, d: Array) -> Array:
         """The links' columns of M(a) d + C(a, b) c (N, P, 10 bodies) by polarisation of Pinocchio's
         joint-torque regressor (its gravity cancels between the two halves)."""
-        m, data, reg = self.pin_model, self.pin_data, pin.computeJointTorqueRegressor
-        out = np.empty((len(a), self.P, self._links))
-        for i in range(len(a)):  # Pinocchio evaluates one state per call
-            out[i] = 0.25 * (reg(m, data, a[i], b[i] + c[i], 2.0 * d[i]) - reg(m, data, a[i], b[i] - c[i], -2.0 * d[i]))
-        return out
+        reg = pin.computeJointTorqueRegressor
+        return 0.25 * (self._each_agent(reg, a, b + c, 2.0 * d) - self._each_agent(reg, a, b - c, -2.0 * d))
 
     def regressor(self, a: ArrayLike, b: ArrayLike, c: ArrayLike, d: ArrayLike) -> Array:
         """Eq. (2): Y(a, b, c, d) (N, P, Q) with Y theta = M(a) d + C(a, b) c + D(b) + G(a)."""
         a, b, c, d = _batch(a, b, c, d)
         n, p, links = len(a), self.P, self._links
-        m, data, reg = self.pin_model, self.pin_data, pin.computeJointTorqueRegressor
-        zero = np.zeros(p)
+        zero = np.zeros_like(a)
         Y = np.zeros((n, p, self.Q))
         Y[:, :, :links] = self._links_regressor(a, b, c, d)
-        for i in range(n):
-            Y[i, :, :links] += reg(m, data, a[i], zero, zero)  # G(a)
+        Y[:, :, :links] += self._each_agent(pin.computeJointTorqueRegressor, a, zero, zero)  # G(a)
         joints = np.arange(p)
         Y[:, joints, links + joints] = d  # the armature's M d
         Y[:, joints, links + p + joints] = b  # D(b)
