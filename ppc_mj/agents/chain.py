@@ -20,10 +20,14 @@ estimator (7d) needs Y^T s, hence C(a, b) c column by column in theta. The space
 The regressor of eq. (2), Y(a, b, c, d) theta = M(a) d + C(a, b) c + D(b) + G(a), from three Pinocchio calls
 R(q, v, acc) theta = M_links acc + h(v) + G per agent:
 Y = (R(a, b + c, 2d) - R(a, b - c, -2d)) / 4 + R(a, 0, 0), then diag(d) for the armature and diag(b) for the
-damping. Parameters theta (``theta_names``): for every moving body Pinocchio's ten, [m, m c_x, m c_y, m c_z,
-I_xx, I_xy, I_yy, I_xz, I_yz, I_zz] (c the centre of mass and I the rotational inertia about the origin of the
-body's joint frame, both in that frame), then each joint's armature, then each joint's damping: Q = 10 bodies
-+ 2 P. Only some combinations of them act on the joints (the base parameters); ``identifiability`` counts
+damping. Every quantity is evaluated for many agents per Pinocchio call, on one model of that many copies of the
+chain, each on the world as the single chain is: the copies share no joint, so M, G and R are block-diagonal in
+them, and each agent's block is the single chain's to the bit (``ChainModel._replica``).
+
+Parameters theta (``theta_names``): for every moving body Pinocchio's ten, [m, m c_x, m c_y, m c_z, I_xx,
+I_xy, I_yy, I_xz, I_yz, I_zz] (c the centre of mass and I the rotational inertia about the origin of the body's
+joint frame, both in that frame), then each joint's armature, then each joint's damping: Q = 10 bodies + 2 P.
+Only some combinations of them act on the joints (the base parameters); ``identifiability`` counts
 them from the regressor's rank over random arguments.
 
 The truth and what a controller knows. The MJCF's inertial elements, dampings and armatures are the chain's
@@ -159,13 +163,14 @@ class ChainModel(LagrangianModel):
         call, and each agent's block of its block-diagonal result: (N, P) of a vector, (N, P, width) of a matrix
         (P rows and width columns per copy)."""
         n, p = len(args[0]), self.P
+        flat = [np.ascontiguousarray(a).reshape(-1) for a in args]  # agent i's rows are P i .. P i + P - 1
         out: Array | None = None
         for start in range(0, n, self.copies):  # a chunk of agents per call, not one
             k = min(self.copies, n - start)
             model, data = self._replica(k)
-            r = f(model, data, *(np.ascontiguousarray(a[start:start + k]).reshape(-1) for a in args))
-            copy = np.arange(k)
-            block = r.reshape(k, p) if r.ndim == 1 else r.reshape(k, p, k, -1)[copy, :, copy, :]
+            r = f(model, data, *(a[p * start:p * (start + k)] for a in flat))
+            # copy i's block of a matrix: its rows P i.., its columns width i.. (the diagonal of (k, P, k, width))
+            block = r.reshape(k, p) if r.ndim == 1 else r.reshape(k, p, k, -1).diagonal(0, 0, 2).transpose(2, 0, 1)
             if out is None:
                 out = np.empty((n, *block.shape[1:]))
             out[start:start + k] = block
