@@ -11,10 +11,10 @@ process, with interleaved rounds (each figure the minimum over them), it prints
 - at N = 60, µs per regressor call against the number of copies per call (the chunk the model picks marked):
   Pinocchio fills and returns the whole dense regressor of the copies, (k P) x (k 10 bodies), so one model of
   every agent costs N^2 and a chunk of them least;
-- the loop's wall time and real-time factor (simulated / wall seconds) of a whole run of both shipped arm
-  scenarios (8 s at 5 kHz), per agent and batched.
+- the loop's wall time, its real-time factor (simulated / wall seconds) and the process's CPU time of whole
+  runs of both shipped arm scenarios (8 s at 5 kHz), per agent and batched, taking turns.
 
-Run: python benchmarks/bench_chain.py [--rounds R] [--sizes 6 60] [--no-runs]
+Run: python benchmarks/bench_chain.py [--rounds R] [--sizes 6 60] [--no-runs] [--run-rounds R]
 """
 
 from __future__ import annotations
@@ -43,6 +43,7 @@ ROOT = Path(__file__).resolve().parents[1]
 ARMS = {"arm2": ROOT / "scenarios" / "arms" / "arm2_scenario1.yaml",
         "arm3": ROOT / "scenarios" / "arms" / "arm3_scenario2.yaml"}
 CALL_SECONDS = 0.2  # wall time of one timed round of one case
+EVALUATIONS = {"per agent": True, "batched": False}  # label -> under ``per_agent``
 SWEEP = (1, 2, 4, 6, 9, 12, 17, 24, 36, 60)  # copies per call at N = 60
 
 
@@ -102,18 +103,19 @@ def regressor_case(scn: Scenario, copies: int | None = None) -> Callable[[], obj
 
 
 def per_call(fn: Callable[[], object]) -> float:
-    """µs per call of ``fn`` over about CALL_SECONDS (calibrated on one call)."""
-    start = time.perf_counter()
+    """CPU µs per call of ``fn`` over about CALL_SECONDS (calibrated on one call): the process's own time, which
+    other work on the shared cores disturbs less than the wall clock."""
+    start = time.process_time()
     fn()
-    reps = max(3, int(CALL_SECONDS / max(time.perf_counter() - start, 1e-6)))
-    start = time.perf_counter()
+    reps = max(3, int(CALL_SECONDS / max(time.process_time() - start, 1e-6)))
+    start = time.process_time()
     for _ in range(reps):
         fn()
-    return 1e6 * (time.perf_counter() - start) / reps
+    return 1e6 * (time.process_time() - start) / reps
 
 
 def timed(cases: dict[str, tuple[Callable[[], object], bool]], rounds: int) -> dict[str, float]:
-    """min over interleaved rounds of µs per call of each case (``True``: under ``per_agent``)."""
+    """min over interleaved rounds of CPU µs per call of each case (``True``: under ``per_agent``)."""
     best = {k: np.inf for k in cases}
     for _ in range(rounds):
         for name, (fn, reference) in cases.items():
@@ -127,10 +129,11 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--sizes", type=int, nargs="*", default=[6, 60])
     parser.add_argument("--no-runs", action="store_true", help="skip the whole scenario runs")
+    parser.add_argument("--run-rounds", type=int, default=2, help="whole runs of each scenario per evaluation")
     args = parser.parse_args()
     print(f"{time.strftime('%Y-%m-%d %H:%M')}; {machine_line()}")
 
-    print("\nµs per call (min of interleaved rounds); per agent / batched")
+    print("\nCPU µs per call (min of interleaved rounds); ratio = per agent / batched")
     print("| arm | N | copies per call | period, per agent | period, batched | ratio | regressor, per agent "
           "| regressor, batched | ratio |")
     print("|---|---|---|---|---|---|---|---|---|")
@@ -146,7 +149,7 @@ def main() -> None:
             print(f"| {name} | {n} | {scn.kind.structure().copies} | {t['pa']:.0f} | {t['b']:.0f} | "
                   f"{t['pa'] / t['b']:.2f}x | {t['rpa']:.0f} | {t['rb']:.0f} | {t['rpa'] / t['rb']:.2f}x ({bits}) |")
 
-    print("\nregressor at N = 60: µs per call against copies per call (* the model's choice)")
+    print("\nregressor at N = 60: CPU µs per call against copies per call (* the model's choice)")
     for name in ARMS:
         scn = arm_scenario(name, 60)
         chosen = scn.kind.structure().copies
@@ -155,20 +158,24 @@ def main() -> None:
 
     if args.no_runs:
         return
-    print("\nwhole runs of the shipped scenarios (wall s, real-time factor = simulated s / wall s)")
+    print(f"\nwhole runs of the shipped scenarios, {args.run_rounds} per evaluation taking turns, the fastest of "
+          "each: the loop's wall s and the process's CPU s, real-time factor = simulated s / loop wall s")
     for path in ARMS.values():
         scn = load_scenario(path)
-        walls = {}
-        for label, ctx in (("per agent", per_agent), ("batched", contextlib.nullcontext)):
-            with ctx():
-                start = time.perf_counter()
-                result = simulate(scn)
-                total = time.perf_counter() - start
-            walls[label] = result.loop["wall_time_s"]
-            print(f"  {path.name} ({scn.duration:g} s, {result.status}) {label}: loop {walls[label]:.2f} s wall, "
-                  f"real-time factor {scn.duration / walls[label]:.2f} (simulate() {total:.2f} s with the "
-                  "set-up and metrics)")
-        print(f"  {path.name}: batched / per agent wall {walls['batched'] / walls['per agent']:.2f}")
+        wall, cpu = {k: np.inf for k in EVALUATIONS}, {k: np.inf for k in EVALUATIONS}
+        for _ in range(args.run_rounds):
+            for label, reference in EVALUATIONS.items():
+                with per_agent() if reference else contextlib.nullcontext():
+                    start = time.process_time()
+                    result = simulate(scn)
+                    cpu[label] = min(cpu[label], time.process_time() - start)
+                wall[label] = min(wall[label], result.loop["wall_time_s"])
+                assert result.status == "completed", result.message
+        for label in EVALUATIONS:
+            print(f"  {path.name} ({scn.duration:g} s) {label}: loop {wall[label]:.2f} s wall, real-time factor "
+                  f"{scn.duration / wall[label]:.2f}; simulate() {cpu[label]:.2f} s CPU")
+        print(f"  {path.name}: per agent / batched: wall {wall['per agent'] / wall['batched']:.2f}x, CPU "
+              f"{cpu['per agent'] / cpu['batched']:.2f}x")
 
 
 if __name__ == "__main__":
