@@ -38,7 +38,7 @@ from ppc_mj.controllers.base import Inbox, LeaderView, Measurement
 from ppc_mj.maths.graph import ring
 from ppc_mj.scenario.build import Scenario
 
-MEASURES = ("benchmarks/bench_chain.py", "ppc_mj", "models", "scenarios/arms")
+MEASURES = ("ppc_mj", "models", "scenarios/arms")
 ROOT = Path(__file__).resolve().parents[1]
 ARMS = {"arm2": ROOT / "scenarios" / "arms" / "arm2_scenario1.yaml",
         "arm3": ROOT / "scenarios" / "arms" / "arm3_scenario2.yaml"}
