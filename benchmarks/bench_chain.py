@@ -153,7 +153,7 @@ def main() -> None:
     for name in ARMS:
         scn = arm_scenario(name, 60)
         chosen = scn.kind.structure().copies
-        sweep = timed({str(k): (regressor_case(scn, k), False) for k in SWEEP}, args.rounds)
+        sweep = timed({str(k): (regressor_case(scn, k), False) for k in sorted({*SWEEP, chosen})}, args.rounds)
         print(f"  {name}: " + ", ".join(f"{k}{'*' * (int(k) == chosen)}: {v:.0f}" for k, v in sweep.items()))
 
     if args.no_runs:
