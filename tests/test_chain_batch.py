@@ -74,11 +74,11 @@ def test_batched_model_is_each_agents_pinocchio_evaluation(kind, copies):
         assert model.mass_matrix(a).shape == (N, P, P)
         assert _rel(model.mass_matrix(a), ref["M"]) <= TOL
         assert _rel(model.gravity(a), ref["G"]) <= TOL
-        assert _rel(model.coriolis_matrix(a, b), ref["C"]) <= 1e3 * TOL  # two algorithms, the same matrix
+        assert _rel(model.coriolis_matrix(a, b), ref["C"]) <= TOL  # two algorithms, the same matrix (~1e-15)
         assert _rel(model.friction(b), theta[-P:] * b) <= TOL
     Y = kind.structure().regressor(a, b, c, d)  # the controller's: its regressor holds no parameter
     Y_theta = np.einsum("npq,nq->np", Y, theta_i)
-    assert _rel(Y_theta, _per_agent(kind, theta_i, a, b, c, d)["tau"]) <= 1e3 * TOL
+    assert _rel(Y_theta, _per_agent(kind, theta_i, a, b, c, d)["tau"]) <= TOL
 
 
 def test_new_parameters_reach_every_copy(kind):
