@@ -37,6 +37,7 @@ holds no true parameter, and its regressor, which does not depend on them, is th
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -261,6 +262,18 @@ def find_model(model: str | Path, search: tuple[Path, ...] = ()) -> Path:
     return found.resolve()
 
 
+def portable_model(model: Path, folder: Path) -> str:
+    """``agents.model`` for a scenario file written in ``folder`` that finds the MJCF file ``model`` (resolved): its
+    name under the shipped models/ folder for a shipped arm, else its path relative to ``folder``, so that the file
+    works in another checkout (its resolved path would tie it to this one)."""
+    folder = folder.resolve()
+    shipped = [str(model.relative_to(MODELS_DIR.parent))] if model.is_relative_to(MODELS_DIR) else []
+    for candidate in (*shipped, os.path.relpath(model, folder)):
+        if find_model(candidate, (folder,)) == model:
+            return candidate
+    return str(model)
+
+
 @dataclass(frozen=True)
 class Identifiability:
     """The regressor's rank over random arguments (``ChainModel.identifiability``): ``rank`` base parameters;
@@ -355,4 +368,4 @@ class ChainKind(AgentKind):
         return _batch(tau)[0].copy()
 
 
-__all__ = ["BODY_PARAMETERS", "ChainKind", "ChainModel", "Identifiability", "find_model"]
+__all__ = ["BODY_PARAMETERS", "ChainKind", "ChainModel", "Identifiability", "find_model", "portable_model"]

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from ..agents.chain import portable_model
 from ..api import as_run, load_scenario, scenario_from_dict, simulate
 from ..controllers import controller_type, registered
 from ..errors import (
@@ -364,10 +365,14 @@ def format_search(rows: Sequence[Mapping[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def tuned_scenario_text(raw: Mapping[str, Any], controller: str, best: Mapping[str, Any], header: str) -> str:
-    """A runnable baseline scenario: ``raw`` with ``controller`` and the best gains, under a comment header."""
+def tuned_scenario_text(raw: Mapping[str, Any], controller: str, best: Mapping[str, Any], header: str,
+                        folder: Path = Path()) -> str:
+    """A runnable baseline scenario to be written in ``folder``: ``raw`` with ``controller`` and the best gains,
+    under a comment header; a chain's MJCF path as ``agents.portable_model`` writes it for that folder."""
     out = _with_gains(raw, {k: best[k] for k in controller_type(controller, "--controller").search_ranges})
     out["name"] = f"{raw['name']}_{folder_name(controller)}"
+    if "model" in (out.get("agents") or {}):
+        out["agents"]["model"] = portable_model(Path(out["agents"]["model"]), folder)
     comment = "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines())
     return comment + yaml.safe_dump(out, sort_keys=False, default_flow_style=None, width=110)
 
@@ -405,7 +410,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
               "PPC envelope).\n"
               f"Best: sample {best['sample']}, max |e|/rho = {best['max_abs_xi']:.4f}, effort = "
               f"{_num(best['control_effort'])}" + ("" if inside else " -- NO SAMPLE STAYED INSIDE THE ENVELOPE"))
-    text = tuned_scenario_text(raw, args.controller, best, header).encode()
+    text = tuned_scenario_text(raw, args.controller, best, header, out.parent).encode()
     atomic_write_bytes(out, lambda fh: fh.write(text))
     if not inside:
         print("warning: no sample kept the envelope; the file holds the least violating one", file=sys.stderr)
