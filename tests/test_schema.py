@@ -21,6 +21,7 @@ from fuzzing import mutated
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from ppc_mj.api import load_scenario
 from ppc_mj.controllers import check_controller
 from ppc_mj.controllers.sections import SCHEMA_FILES
 from ppc_mj.errors import ControllerError, ScenarioError
@@ -194,3 +195,15 @@ def test_the_editor_never_flags_a_file_the_loader_accepts(raw: dict):
         return
     if _finite(raw):  # JSON has no NaN: a YAML .nan is for the loader to refuse
         assert _problems(json.loads(json.dumps(raw))) == []
+
+
+@pytest.mark.parametrize("value", [["0", 0.15], [True, 0.15]])
+def test_a_vector_of_strings_or_booleans_is_refused_as_the_schema_refuses_it(value):
+    """NumPy reads '0' and True as numbers; the loader refuses them in a list of numbers, as the JSON Schema
+    an editor applies does, naming the key."""
+    with pytest.raises(ScenarioError, match=r"leader\.terms\.1\.amplitude: expected numbers of shape \[2\]"):
+        load_scenario(ROOT / "scenarios" / "arms" / "arm2_scenario1.yaml",
+                             [f"leader.terms.1.amplitude={json.dumps(value)}"])
+    raw = yaml.safe_load((ROOT / "scenarios" / "arms" / "arm2_scenario1.yaml").read_text())
+    raw["leader"]["terms"][1]["amplitude"] = value
+    assert _problems(json.loads(json.dumps(raw)))

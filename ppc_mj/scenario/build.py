@@ -34,7 +34,7 @@ from ..maths.leader import LEADERS, MRP, Leader
 from ..maths.model import check_inertia
 from . import schema
 from .faults import FaultContext, Faults
-from .fields import kind_of, matrix, numbers, parse_yaml, read_text, set_path, short, to_params, validate
+from .fields import kind_of, matrix, not_numbers, numbers, parse_yaml, read_text, set_path, short, to_params, validate
 from .hardware import Hardware, build_hardware, check_hardware
 from .sensors import NavigationSpec, build_navigation
 
@@ -240,7 +240,7 @@ def width(value: Any, where: str, kind: AgentKind, count: int | None = None) -> 
     (``AgentKind.describe``) and how many to give."""
     count = kind.P if count is None else count
     try:
-        vec = np.asarray(value, dtype=float) if isinstance(value, list | tuple) else None
+        vec = np.asarray(value, dtype=float) if isinstance(value, list | tuple) and not not_numbers(value) else None
     except (TypeError, ValueError):
         vec = None
     if vec is None or vec.ndim != 1 or not np.all(np.isfinite(vec)):

@@ -144,9 +144,18 @@ def ranges(meta: Mapping[str, Any]) -> dict[str, Any]:
     return {"positive": meta.get("positive", False), "min_": meta.get("min"), "max_": meta.get("max")}
 
 
+def not_numbers(v: Any) -> bool:
+    """Whether a nested list holds a string or a boolean."""
+    if isinstance(v, list | tuple):
+        return any(not_numbers(x) for x in v)
+    return isinstance(v, str | bool)
+
+
 def matrix(v: Any, path: str, shape: tuple[int, ...]) -> Array:
     """A nested list of finite numbers with the given shape."""
     try:
+        if not_numbers(v):  # NumPy would read '0' and True as numbers; the file's schema does not
+            raise TypeError
         a = np.array(v, dtype=float)
     except (TypeError, ValueError):
         fail(path, f"expected numbers of shape {list(shape)}, got {short(v)}")
