@@ -1,0 +1,48 @@
+# yaml-language-server: $schema=../../../ppc_mj/schemas/scenario.schema.json
+# chung2009 gains tuned on scenarios/arms/arm3_scenario2.yaml by `ppc-mj tune scenarios/arms/arm3_scenario2.yaml --controller chung2009 --samples 12 --seed 0`:
+# random search, seed 0, 12 samples log-uniform over {'lam': (0.1, 10.0), 'k1': (0.5, 50.0), 'k2': (0.05, 20.0), 'Gamma': (0.001, 1.0)}.
+# Objective: least integral of sum_i |u_i|^2 dt with every |e_ij| / rho_ij < 1 (the scenario's PPC envelope).
+# Best: sample 0, max |e|/rho = 0.7044, effort = 1599
+name: arm3_scenario2_chung2009
+duration: 8.0
+timestep: 0.0002
+integrator: RK4
+control_rate: 5000.0
+log_rate: 100.0
+seed: 1
+agents:
+  kind: chain
+  model: models/arm3.xml
+  count: 6
+  initial_state:
+    random: {spread: 0.3}
+leader:
+  type: multisine
+  terms:
+  - amplitude: [0.8, 0.3, 0.4]
+    frequency: [0.9, 1.3, 1.7]
+    phase: [0.0, 1.0, 2.0]
+  - amplitude: [0.1, 0.1, 0.15]
+    frequency: [2.3, 2.9, 3.1]
+    phase: [0.5, 0.0, 1.5]
+  offset: [0.0, 0.3, 0.7]
+graph:
+  neighbors:
+    1: [0, 6]
+    2: [1]
+    3: [2]
+    4: [3]
+    5: [4]
+    6: [5]
+  formation:
+    1: [0.15, 0.081, -0.062]
+    2: [0.075, -0.069, -0.149]
+    3: [-0.075, -0.15, -0.087]
+    4: [-0.15, -0.081, 0.062]
+    5: [-0.075, 0.069, 0.149]
+    6: [0.075, 0.15, 0.087]
+controller:
+  type: chung2009
+  performance: {decay: 1.0, rho_inf: 0.05, rho0: auto}
+  initial_estimate: {relative_error: 0.3}
+  gains: {lam: 1.0, k1: 10.0, k2: 1.0, Gamma: 0.06}
