@@ -45,7 +45,7 @@ from ..scenario.sensors import SensorTables
 from . import period as native
 from .observation import Layout
 from .period import BAD_ACTION, DIVERGED, ENV, LEFT, MJ_STEP, NEED_TABLES, RUNNING, Env
-from .policy import DEFAULT_TORQUE_BOUND
+from .policy import DEFAULT_JOINT_TORQUE_BOUND, DEFAULT_TORQUE_BOUND
 
 CHUNK_INSTANTS = 1024  # control instants of fault, sensor and leader tables prepared at a time (whole log periods)
 LEADER_CHUNKS = 8  # chunks of the leader's table kept for copies at the same instants (it depends on no seed)
@@ -89,8 +89,9 @@ class CopyPlant:
 
 
 def torque_bound(scn: Scenario, bound: float | None = None) -> float:
-    """The action bound per body axis [N m]: ``bound`` if given, else the scenario's faults.torque_limit,
-    else its wheels' max_torque, else DEFAULT_TORQUE_BOUND."""
+    """The action bound per body axis (a chain's: per joint) [N m]: ``bound`` if given, else the scenario's
+    faults.torque_limit, else its wheels' max_torque, else DEFAULT_TORQUE_BOUND (a chain's
+    DEFAULT_JOINT_TORQUE_BOUND)."""
     if bound is not None:
         if not (math.isfinite(bound) and bound > 0):
             raise ScenarioError(f"torque_bound: must be a positive number of N m, got {bound!r}")
@@ -99,7 +100,7 @@ def torque_bound(scn: Scenario, bound: float | None = None) -> float:
         return float(scn.faults.torque_limit)
     if scn.hardware.wheels is not None:
         return float(scn.hardware.wheels.max_torque)
-    return DEFAULT_TORQUE_BOUND
+    return DEFAULT_JOINT_TORQUE_BOUND if scn.is_chain else DEFAULT_TORQUE_BOUND
 
 
 def with_seed(scn: Scenario, seed: int) -> Scenario:
@@ -173,10 +174,19 @@ class Engine:
                  bound: float | None = None, reward: Reward | None = None, terminate_on_exit: bool = True,
                  log_rows: int = 0) -> None:
         """``log_rows``: keep each step's log rows for a recording (one copy only; 0: no log)."""
-        if scn.is_chain:  # the engine steps the compiled period, which is a spacecraft's
-            raise ScenarioError(f"agents.kind: {scn.name}'s agents are {scn.agents_text}; the learning environment "
-                                "steps spacecraft (observations of attitudes and body rates, the compiled control "
-                                "period): give a spacecraft scenario, or run the chains with `ppc-mj run`")
+        if scn.is_chain:  # the compiled period is a spacecraft's; chains step through the loop's Python blocks
+            raise ScenarioError(f"agents.kind: {scn.name}'s agents are {scn.agents_text}; the compiled engine steps "
+                                "spacecraft: build envs.chains.ChainEngine (envs.chains.engine_for picks the kind's)")
+        self._configure(scn, copies, decision_periods, bound, reward, terminate_on_exit, log_rows)
+        self.batch = replicate([scn] * copies)
+        self.plant: Plant = loop_parts(self.batch)[0]
+        self.hw = hardware_blocks(self.plant, self.batch)
+        self.layout = Layout.of(scn.graph)
+        self._allocate()
+
+    def _configure(self, scn: Scenario, copies: int, decision_periods: int | None, bound: float | None,
+                   reward: Reward | None, terminate_on_exit: bool, log_rows: int) -> None:
+        """What an engine of either kind of agent is given, checked, and its clocks and records."""
         if isinstance(copies, bool) or not isinstance(copies, int) or copies < 1:
             raise ScenarioError(f"copies: need a whole number >= 1, got {copies!r}")
         self.decision = _decisions(scn) if decision_periods is None else decision_periods
@@ -185,21 +195,16 @@ class Engine:
                                 f"{self.decision!r}")
         if log_rows and copies != 1:
             raise ScenarioError("log_rows: an engine of one copy only keeps a log (a recording is one episode)")
-        self.scn, self.copies, self.n = scn, copies, scn.n
+        self.scn, self.copies, self.n, self.p = scn, copies, scn.n, scn.p
         self.bound, self.reward_spec = torque_bound(scn, bound), reward or Reward()
         self.terminate_on_exit = terminate_on_exit
         self.spc, self.dt = scn.steps_per_control, scn.control_period
         self.instants = -(-scn.steps // self.spc)  # control periods of an episode (the last stepped whole)
         self.per_log = scn.steps_per_log // self.spc
         self.chunk = self.per_log * max(1, CHUNK_INSTANTS // self.per_log)
-        self.batch = replicate([scn] * copies)
-        self.plant: Plant = loop_parts(self.batch)[0]
-        self.hw = hardware_blocks(self.plant, self.batch)
-        self.layout = Layout.of(scn.graph)
         self.logging = log_rows > 0
         self.log_capacity = max(log_rows, self.decision // self.per_log + 2)  # a whole step's rows
-        self._allocate()
-        self.episodes: list[Episode | None] = [None] * copies
+        self.episodes: list[Any] = [None] * copies
         self.seeds = np.zeros(copies, dtype=np.int64)
         self._leaders: dict[int, Array] = {}
         self.warnings: list[str] = []

@@ -27,12 +27,18 @@ from ..errors import PPCError, ScenarioError
 from ..maths.attitude import Array
 from ..scenario.analysis import feasibility
 from ..scenario.build import Scenario, decision_periods, load_scenario
-from .engine import Engine, Reward
+from .chains import engine_for
+from .engine import Reward
 from .period import DIVERGED, LEFT, TRUNCATED
 
 MAX_SEED = 2**63 - 1
 TERMINATED = (LEFT, DIVERGED)
 RENDER_SIZE = (480, 640)  # height, width [px]
+
+
+def agent_names(scn: Scenario) -> list[str]:
+    """The agents' names: ``spacecraft_1`` .. ``spacecraft_N``, or a chain scenario's ``chain_1`` .. ``chain_N``."""
+    return [f"{scn.kind.name}_{i + 1}" for i in range(scn.n)]
 
 
 def scenario_of(scenario: Scenario | str | Path, overrides: Sequence[str] = ()) -> Scenario:
@@ -119,9 +125,9 @@ class FormationAttitudeEnv(ParallelEnv):
             raise ScenarioError(f"render_mode: '{render_mode}' is not one of {self.metadata['render_modes']} or None")
         scn = self.scenario = with_decision(scenario_of(scenario, overrides), decision_period)
         self.record = None if record is None else Path(record)
-        self.engine = Engine(scn, 1, None, torque_bound, reward, terminate_on_exit,
+        self.engine = engine_for(scn, 1, None, torque_bound, reward, terminate_on_exit,
                              log_rows=1024 if self.record is not None else 0)
-        self.possible_agents = [f"spacecraft_{i + 1}" for i in range(scn.n)]
+        self.possible_agents = agent_names(scn)
         self.agents: list[str] = []
         self._live: set[str] = set()
         self.render_mode, self.render_size = render_mode, render_size
@@ -130,14 +136,14 @@ class FormationAttitudeEnv(ParallelEnv):
         self._recording: Any = None
         self._obs_space = gymnasium.spaces.Box(-np.inf, np.inf, (self.engine.size,), np.float64)
         b = self.engine.bound
-        self._act_space = gymnasium.spaces.Box(-b, b, (3,), np.float64)
+        self._act_space = gymnasium.spaces.Box(-b, b, (scn.p,), np.float64)
 
     def observation_space(self, agent: str) -> gymnasium.spaces.Box:
         """Every agent's observation row, the same object every call (``observation_names()`` names its entries)."""
         return self._obs_space
 
     def action_space(self, agent: str) -> gymnasium.spaces.Box:
-        """Every agent's body torque [N m], within the actuators' bound per axis."""
+        """Every agent's body torque (a chain's joint torques) [N m], within the actuators' bound per axis."""
         return self._act_space
 
     def observation_names(self) -> list[str]:
@@ -146,7 +152,7 @@ class FormationAttitudeEnv(ParallelEnv):
 
     @property
     def torque_bound(self) -> float:
-        """The action bound per body axis [N m]."""
+        """The action bound per body axis (a chain's: per joint) [N m]."""
         return self.engine.bound
 
     @property
@@ -157,7 +163,8 @@ class FormationAttitudeEnv(ParallelEnv):
     def reset(self, seed: int | None = None,
               options: Mapping[str, Any] | None = None) -> tuple[dict[str, Array], dict[str, dict]]:
         """A new episode: the scenario drawn from ``seed`` (see ``Seeds``); ``options['state']`` = (MRP (N, 3),
-        body rates (N, 3)) starts it from that state instead; other options are ignored."""
+        body rates (N, 3)), a chain's (joint positions (N, P), joint velocities (N, P)), starts it from that state
+        instead; other options are ignored."""
         self._finish_recording("interrupted")
         options = dict(options or {})  # other keys are ignored, as PettingZoo's API test expects
         obs = self.engine.reset([self.seeds.next(seed)], options.get("state"))
@@ -169,7 +176,7 @@ class FormationAttitudeEnv(ParallelEnv):
 
     def step(self, actions: Mapping[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         """One decision step with every live agent's torque (an agent left out gets zero torque)."""
-        agents = self.agents
+        agents, p = self.agents, self.scenario.p
         if not agents:
             raise ScenarioError("step(): the episode is over; reset() the environment first")
         if len(actions) > len(agents) or not self._live.issuperset(actions):
@@ -177,14 +184,15 @@ class FormationAttitudeEnv(ParallelEnv):
             raise ScenarioError(f"actions: {unknown} are not live agents ({agents[0]} .. {agents[-1]})")
         try:
             u = (np.array([actions[a] for a in agents], dtype=float) if len(actions) == len(agents) else
-                 np.array([actions.get(a, (0.0, 0.0, 0.0)) for a in agents], dtype=float))
+                 np.array([actions.get(a, np.zeros(p)) for a in agents], dtype=float))
         except (TypeError, ValueError):
             u = None
-        if u is not None and u.shape != (len(agents), 3) and u.size == 3 * len(agents) and len(u) == len(agents):
-            u = u.reshape(len(agents), 3)  # e.g. (1, 3) or (3, 1) per agent
-        if u is None or u.shape != (len(agents), 3):
+        if u is not None and u.shape != (len(agents), p) and u.size == p * len(agents) and len(u) == len(agents):
+            u = u.reshape(len(agents), p)  # e.g. (1, 3) or (3, 1) per agent
+        if u is None or u.shape != (len(agents), p):
             shapes = {a: np.shape(v) for a, v in actions.items()}
-            raise ScenarioError(f"actions: expected 3 numbers (a body torque [N m]) per agent, got shapes {shapes}")
+            what = "joint torques [N m]" if self.scenario.is_chain else "a body torque [N m]"
+            raise ScenarioError(f"actions: expected {p} numbers ({what}) per agent, got shapes {shapes}")
         engine = self.engine
         term = trunc = False
         why = None
@@ -253,7 +261,7 @@ class _Ended:
 
 class JointEnv(gymnasium.Env):
     """One agent commanding every spacecraft: the observation is every agent's row side by side (N size,),
-    the action every agent's torque (3 N,), the reward their sum. For single-agent tools and baselines; it
+    the action every agent's torque (P N,), the reward their sum. For single-agent tools and baselines; it
     gives up the locality that ``FormationAttitudeEnv`` keeps."""
 
     metadata = {"render_modes": ["rgb_array"]}
@@ -262,8 +270,9 @@ class JointEnv(gymnasium.Env):
         self.env = FormationAttitudeEnv(scenario, **kwargs)
         self.render_mode = self.env.render_mode
         n, size, b = self.env.scenario.n, self.env.engine.size, self.env.torque_bound
+        self.p = self.env.scenario.p
         self.observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (n * size,), np.float64)
-        self.action_space = gymnasium.spaces.Box(-b, b, (3 * n,), np.float64)
+        self.action_space = gymnasium.spaces.Box(-b, b, (self.p * n,), np.float64)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Array, dict]:
         """A new episode (see FormationAttitudeEnv.reset)."""
@@ -272,8 +281,8 @@ class JointEnv(gymnasium.Env):
         return self._join(obs), infos[self.env.possible_agents[0]]
 
     def step(self, action: Array) -> tuple[Array, float, bool, bool, dict]:
-        """One decision step with all torques (3 N,)."""
-        u = np.asarray(action, dtype=float).reshape(-1, 3)
+        """One decision step with all torques (P N,: 3 per spacecraft, a chain's joints)."""
+        u = np.asarray(action, dtype=float).reshape(-1, self.p)
         agents = self.env.possible_agents
         obs, rewards, term, trunc, infos = self.env.step({a: u[k] for k, a in enumerate(agents)})
         a0 = agents[0]

@@ -1,6 +1,6 @@
-"""A policy as a controller: any callable from observation rows to body torques, behind the ``Controller``
-interface, so ``ppc-mj run``, ``compare``, ``sweep`` and ``check-controller`` treat a learned policy like
-any other law.
+"""A policy as a controller: any callable from observation rows to body torques (a chain's joint torques),
+behind the ``Controller`` interface, so ``ppc-mj run``, ``compare``, ``sweep`` and ``check-controller`` treat a
+learned policy like any other law.
 
     class MyPolicy(PolicyController):
         def __init__(self, setup):
@@ -31,13 +31,16 @@ from .observation import Layout
 
 Policy = Callable[[Array], Any]
 DEFAULT_TORQUE_BOUND = 1.0  # [N m] per body axis, where the scenario sets no actuator limit
+DEFAULT_JOINT_TORQUE_BOUND = 20.0  # [N m] per joint of a chain, where the scenario sets no faults.torque_limit
 
 
 class PolicyController(Controller):
-    """Body torques u_B = clip(policy(obs), -torque_bound, torque_bound), obs the agents' rows; subclass it
-    (passing ``policy`` to ``__init__``) to load a saved policy from a scenario's controller.type."""
+    """Body torques u_B = clip(policy(obs), -torque_bound, torque_bound), obs the agents' rows (a chain's joint
+    torques tau, clipped to joint_torque_bound); subclass it (passing ``policy`` to ``__init__``) to load a saved
+    policy from a scenario's controller.type."""
 
     torque_bound: ClassVar[float] = DEFAULT_TORQUE_BOUND
+    joint_torque_bound: ClassVar[float] = DEFAULT_JOINT_TORQUE_BOUND  # [N m] per joint, on chains
     decision_periods: ClassVar[int | None] = None  # control periods a torque is held (None: the scenario's)
 
     def __init__(self, setup: ControllerSetup, policy: Policy | None = None, torque_bound: float | None = None,
@@ -47,14 +50,17 @@ class PolicyController(Controller):
             raise ControllerError(f"{type(self).__name__}: no policy; pass policy=callable(obs rows) -> torques to "
                                   "PolicyController.__init__ (a subclass loads its saved policy there)")
         self.policy = policy
-        self.bound = float(self.torque_bound if torque_bound is None else torque_bound)
+        self.chain = setup.kind == "chain"
+        default = self.joint_torque_bound if self.chain else self.torque_bound
+        self.bound = float(default if torque_bound is None else torque_bound)
         hold = self.decision_periods if decision_periods is None else decision_periods
         self.hold = int(decision_periods_of(setup.decision_period, setup.control_period) if hold is None else hold)
         if not self.bound > 0 or self.hold < 1:
             raise ControllerError(f"{type(self).__name__}: torque_bound must be positive and decision_periods at "
                                   f"least 1, got {self.bound} and {self.hold}")
-        self.layout = Layout.of(setup.graph)
-        self.calls, self.u_B = 0, np.zeros((setup.n, 3))
+        self.p = setup.model.P  # a spacecraft's 3 body axes, a chain's joints
+        self.layout = Layout.of(setup.graph, gyro=0 if self.chain else 3)
+        self.calls, self.u_B = 0, np.zeros((setup.n, self.p))
 
     @property
     def decision_period(self) -> float:
@@ -63,7 +69,7 @@ class PolicyController(Controller):
 
     def reset(self) -> None:
         """Start again: the held torque and the period count go, the policy stays."""
-        self.calls, self.u_B = 0, np.zeros((self.setup.n, 3))
+        self.calls, self.u_B = 0, np.zeros((self.setup.n, self.p))
 
     def not_reproducible(self) -> str | None:
         """A policy handed to ``__init__`` from outside is not in any file a scenario can name: only a subclass
@@ -82,10 +88,11 @@ class PolicyController(Controller):
         """The policy's torques at decision instants, held in between."""
         if self.calls % self.hold == 0:
             u = np.asarray(self.policy(self.observe(t, meas, inbox, leader)), dtype=float)
-            n = self.setup.n
-            if u.size != 3 * n:
+            n, p = self.setup.n, self.p
+            if u.size != p * n:
+                what = "joint torques" if self.chain else "body torque"
                 raise ControllerError(f"{type(self).__name__}: the policy returned shape {list(u.shape)}, expected "
-                                      f"[{n}, 3] (one body torque per observation row)")
-            self.u_B = np.clip(u.reshape(n, 3), -self.bound, self.bound)
+                                      f"[{n}, {p}] (one {what} per observation row)")
+            self.u_B = np.clip(u.reshape(n, p), -self.bound, self.bound)
         self.calls += 1
-        return Command(self.u_B.copy())
+        return Command(tau=self.u_B.copy()) if self.chain else Command(self.u_B.copy())

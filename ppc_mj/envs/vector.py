@@ -1,6 +1,6 @@
 """``VectorFormationEnv``: B copies of a scenario stepped at once, in one MuJoCo model on the compiled loop's
 blocks (``envs.engine``), for training throughput. Arrays carry the copies first: observations (B, N, size),
-actions (B, N, 3), rewards (B, N).
+actions (B, N, P) (P = 3 for spacecraft, a chain's joints), rewards (B, N).
 
 Each copy has its own clock and its own stream of seeds: copy b of ``reset(seed=s)`` is the episode
 ``FormationAttitudeEnv``'s ``reset(seed=s + b)`` gives, and its later episodes are the ones that environment
@@ -34,8 +34,9 @@ from gymnasium.vector import AutoresetMode
 from ..errors import ScenarioError
 from ..maths.attitude import Array
 from ..scenario.build import Scenario
-from .engine import Engine, Reward
-from .env import Seeds, scenario_of, with_decision
+from .chains import engine_for
+from .engine import Reward
+from .env import Seeds, agent_names, scenario_of, with_decision
 from .period import DIVERGED, LEFT, TRUNCATED
 
 
@@ -54,14 +55,15 @@ class VectorFormationEnv:
             raise ScenarioError(f"autoreset_mode: {autoreset_mode!r} is not one of "
                                 f"{[m.value for m in AutoresetMode]} (gymnasium.vector.AutoresetMode)") from None
         scn = self.scenario = with_decision(scenario_of(scenario, overrides), decision_period)
-        self.engine = Engine(scn, copies, None, torque_bound, reward, terminate_on_exit)
+        self.engine = engine_for(scn, copies, None, torque_bound, reward, terminate_on_exit)
         self.copies, self.n = copies, scn.n
         self.autoreset_mode = mode
         self.metadata = {"autoreset_mode": mode}
-        self.possible_agents = [f"spacecraft_{i + 1}" for i in range(scn.n)]
+        self.p = scn.p
+        self.possible_agents = agent_names(scn)
         b = self.engine.bound
         self.single_observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (self.engine.size,), np.float64)
-        self.single_action_space = gymnasium.spaces.Box(-b, b, (3,), np.float64)
+        self.single_action_space = gymnasium.spaces.Box(-b, b, (scn.p,), np.float64)
         self.seeds = [Seeds(scn.seed + c) for c in range(copies)]
         self.ended = np.zeros(copies, dtype=bool)  # copies whose episode has ended (and, NEXT_STEP, not yet reset)
         self.finished = np.zeros(copies, dtype=bool)  # copies that ended an episode since reset()
@@ -84,21 +86,21 @@ class VectorFormationEnv:
 
     def reset(self, seed: int | None = None, state: tuple[Array, Array] | None = None) -> tuple[Array, dict[str, Any]]:
         """Every copy anew: copy b from seed s + b (s: ``seed``, else the scenario's own the first time, then
-        the next of each copy's stream); ``state`` = (MRP, rates), (B, N, 3) each, starts them from those
-        states. Returns (obs, info)."""
+        the next of each copy's stream); ``state`` = (MRP, rates), (B, N, 3) each (a chain's joint positions
+        and velocities, (B, N, P)), starts them from those states. Returns (obs, info)."""
         if seed is not None:
             seeds = [s.next(int(seed) + c) for c, s in enumerate(self.seeds)]
         else:
             seeds = [s.next(None) for s in self.seeds]
         if state is not None:
-            state = tuple(np.asarray(a, dtype=float).reshape(self.copies * self.n, 3) for a in state)
+            state = tuple(np.asarray(a, dtype=float).reshape(self.copies * self.n, self.p) for a in state)
         obs = self.engine.reset(seeds, state)
         self.ended[:] = self.finished[:] = False
         self.started = True
         return self._shape(obs).copy(), {"seeds": list(seeds), "t": self.engine.times()}
 
     def step(self, actions: Array) -> tuple[Array, Array, Array, Array, dict[str, Any]]:
-        """One decision step of every copy with torques (B, N, 3); returns obs (B, N, size), rewards (B, N),
+        """One decision step of every copy with torques (B, N, P); returns obs (B, N, size), rewards (B, N),
         terminated (B,), truncated (B,) and info (per copy: its time, max |xi| this step, why it terminated,
         the seed of its episode; with SAME_STEP the last observations of the copies reset)."""
         if not self.started:
@@ -106,11 +108,11 @@ class VectorFormationEnv:
         if self.autoreset_mode == AutoresetMode.DISABLED and self.ended.all():
             raise ScenarioError("step(): every copy has ended (autoreset_mode DISABLED); reset() first")
         u = np.asarray(actions, dtype=float)
-        if u.shape != (self.copies, self.n, 3):
-            raise ScenarioError(f"actions: expected shape [{self.copies}, {self.n}, 3] (copies, agents, torque), got "
-                                f"{list(u.shape)}")
+        if u.shape != (self.copies, self.n, self.p):
+            raise ScenarioError(f"actions: expected shape [{self.copies}, {self.n}, {self.p}] (copies, agents, "
+                                f"torque), got {list(u.shape)}")
         engine = self.engine
-        count = engine.step(u.reshape(-1, 3))
+        count = engine.step(u.reshape(-1, self.p))
         obs = self._shape(engine.obs).copy()
         reward = engine.reward.reshape(self.copies, self.n).copy()
         how = engine.ended
