@@ -229,15 +229,17 @@ def test_the_closed_loops_energy_identity():
     assert np.all(np.diff(V) < 0)
 
 
-def test_the_contract_check_and_the_learning_environment_refuse_chains_with_what_to_give(capsys):
-    """check-controller probes spacecraft states and the learning environment steps the spacecraft's compiled
-    period: both refuse a chain scenario with a typed error (the command line's exit 2) that says what to give."""
+def test_the_contract_check_and_the_compiled_engine_refuse_chains_with_what_to_give(capsys):
+    """check-controller probes spacecraft states and the learning environment's compiled engine steps the
+    spacecraft's compiled period: both refuse a chain scenario with a typed error (the command line's exit 2) that
+    says what to give (the environment itself steps chains on ``envs.chains.ChainEngine``)."""
     from ppc_mj.cli import EXIT_BAD_INPUT, main
     from ppc_mj.envs.engine import Engine
 
     assert main(["check-controller", "ppc", "--scenario", str(ARM2)]) == EXIT_BAD_INPUT
     assert "check-controller takes a spacecraft scenario" in capsys.readouterr().err
-    with pytest.raises(ScenarioError, match=r"agents\.kind: .* the learning environment steps spacecraft"):
+    with pytest.raises(ScenarioError, match=r"agents\.kind: .* the compiled engine steps spacecraft: build "
+                       r"envs\.chains\.ChainEngine"):
         Engine(ppc_mj.load_scenario(ARM2))
 
 
