@@ -5,9 +5,12 @@
                                    [--sensors scenarios/navigation/scenario1_1khz_mekf.yaml]
 
 For each scenario (the ideal attitude and rate, then the star tracker, gyro and MEKF of the navigation
-scenario), episodes of ``--seconds`` per environment: one ``FormationAttitudeEnv`` (a PettingZoo step:
+scenario; or a chain scenario's robot arms, ``--scenario scenarios/arms/arm2_scenario1.yaml --sensors none``),
+episodes of ``--seconds`` per environment: one ``FormationAttitudeEnv`` (a PettingZoo step:
 dictionaries in and out) and ``VectorFormationEnv`` with B copies in one model. One env step is one control
-period (1 ms on the default scenarios: RK4, six spacecraft a copy), with a rate-damping action. Printed:
+period (1 ms on the default scenarios: RK4, six spacecraft a copy; 0.2 ms on the arms'), with a rate-damping
+action. A chain's copy has a MuJoCo model of its own (``envs.chains``): its bare physics is ``mj_step`` of each
+copy's model. Printed:
 copy-steps/s (env steps x copies; agent-steps are six times more), the bare physics of the same copies (MuJoCo's
 ``mj_step`` alone for a control period, on a copy of the environment's model and first state, timed
 in bursts of as many control periods between bursts of env steps, so that both see the same load) and the
@@ -30,6 +33,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from ppc_mj import load_scenario
 from ppc_mj.envs import FormationAttitudeEnv, VectorFormationEnv
 
 ROOT = Path(__file__).parents[1]
@@ -70,12 +74,15 @@ class Timing:
         return self.cpu / self.bare_cpu
 
 
-def timed(env_steps: Callable[[int], int], copies: int, model: mujoco.MjModel, state: mujoco.MjData,
-          spc: int) -> Timing:
+def timed(env_steps: Callable[[int], int], copies: int, plants: list[Any], spc: int) -> Timing:
     """An episode of ``env_steps(BURST)`` bursts (each returns how many env steps it took, 0 when the
-    episode is over), each followed by as many control periods of bare physics on a copy of the model."""
-    d = mujoco.MjData(model)
-    d.qpos[:], d.qvel[:], d.ctrl[:] = state.qpos, state.qvel, state.ctrl
+    episode is over), each followed by as many control periods of bare physics on a copy of the models (the
+    environment's ``plants``: one for every copy, or one per copy)."""
+    bare = []
+    for plant in plants:
+        d = mujoco.MjData(plant.model)
+        d.qpos[:], d.qvel[:], d.ctrl[:] = plant.data.qpos, plant.data.qvel, plant.data.ctrl
+        bare.append((plant.model, d))
     out = Timing()
     while True:
         w, c = time.perf_counter(), time.process_time()
@@ -87,7 +94,8 @@ def timed(env_steps: Callable[[int], int], copies: int, model: mujoco.MjModel, s
         out.steps += steps
         out.copy_steps += copies * steps
         w, c = time.perf_counter(), time.process_time()
-        mujoco.mj_step(model, d, nstep=spc * steps)
+        for model, d in bare:
+            mujoco.mj_step(model, d, nstep=spc * steps)
         out.bare_wall += time.perf_counter() - w
         out.bare_cpu += time.process_time() - c
 
@@ -111,20 +119,31 @@ def episodes(env: Any, copies: int, act: Callable[[Any], Any], over: Callable[[]
                 obs = env.step(act(obs))[0]
             return burst
 
-        runs.append(timed(steps, copies, env.engine.plant.model, env.engine.plant.data, env.engine.spc))
+        engine = env.engine
+        runs.append(timed(steps, copies, getattr(engine, "plants", [engine.plant]), engine.spc))
     return median(runs)
+
+
+def damping(env: Any) -> tuple[slice, float]:
+    """Where the rates sit in an observation row and the damping gain: a spacecraft's gyro rate, 0.5 N m s, or a
+    chain's joint rates, 5 N m s."""
+    p = env.scenario.p
+    return (slice(p, 2 * p), 5.0) if env.scenario.is_chain else (slice(6, 9), 0.5)
 
 
 def bench_parallel(scenario: Path, seconds: float, repeat: int = 1) -> Timing:
     """PettingZoo episodes of ``seconds``: of ``repeat``, the median."""
     env = FormationAttitudeEnv(scenario, overrides=[f"duration={seconds}"])
-    return episodes(env, 1, lambda obs: {a: -0.5 * o[6:9] for a, o in obs.items()}, lambda: not env.agents, repeat)
+    rates, gain = damping(env)
+    return episodes(env, 1, lambda obs: {a: -gain * o[rates] for a, o in obs.items()}, lambda: not env.agents,
+                    repeat)
 
 
 def bench_vector(scenario: Path, seconds: float, copies: int, repeat: int = 1) -> Timing:
     """Batched episodes of ``seconds`` (until every copy has ended one): of ``repeat``, the median."""
     env = VectorFormationEnv(scenario, copies, overrides=[f"duration={seconds}"])
-    return episodes(env, copies, lambda obs: -0.5 * obs[:, :, 6:9], lambda: env.done, repeat)
+    rates, gain = damping(env)
+    return episodes(env, copies, lambda obs: -gain * obs[:, :, rates], lambda: env.done, repeat)
 
 
 def machine() -> str:
@@ -135,7 +154,7 @@ def machine() -> str:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--scenario", type=Path, default=DEFAULT, help="without sensors")
-    p.add_argument("--sensors", type=Path, default=SENSORS, help="with spacecraft.sensors and the MEKF")
+    p.add_argument("--sensors", default=str(SENSORS), help="with spacecraft.sensors and the MEKF ('none': skip)")
     p.add_argument("--seconds", type=float, default=1.0, help="simulated seconds per episode")
     p.add_argument("--copies", default="1,8,32", help="comma-separated batch sizes of the vector env")
     p.add_argument("--repeat", type=int, default=3, help="episodes per environment (the median is printed)")
@@ -143,7 +162,9 @@ def main() -> None:
     copies = [int(c) for c in args.copies.split(",")]
     print(f"{date.today()}, {machine()}, load average {os.getloadavg()[0]:.1f} at the start")
     print(f"{'scenario':<18}{'env':<26}{'copy-steps/s':>13}{'bare':>9}{'env/bare':>10}{'(CPU)':>7}{'wall [s]':>10}")
-    for label, path in (("no sensors", args.scenario), ("sensors + MEKF", args.sensors)):
+    first = "chains" if load_scenario(args.scenario).is_chain else "no sensors"
+    cases = [(first, args.scenario)] + ([] if args.sensors == "none" else [("sensors + MEKF", Path(args.sensors))])
+    for label, path in cases:
         bench_parallel(path, 0.01)  # compile and cache outside the timing
         rows = [("FormationAttitudeEnv", 1, bench_parallel(path, args.seconds, args.repeat))]
         rows += [(f"VectorFormationEnv B={b}", b, bench_vector(path, args.seconds, b, args.repeat)) for b in copies]
