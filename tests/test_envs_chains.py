@@ -16,6 +16,7 @@ pytest.importorskip("gymnasium")
 
 from gymnasium.utils.env_checker import check_env
 from pettingzoo.test import parallel_api_test
+from test_envs import Recorded, episode, rows
 
 import ppc_mj
 from ppc_mj.envs import FormationAttitudeEnv, JointEnv, PolicyController, VectorFormationEnv
@@ -31,10 +32,6 @@ NOISY = "faults={sensor_noise: {attitude: 0.002, rate: 0.01}, delay: 0.0006}"  #
 
 def scenario(path: Path, duration: float, *more: str) -> ppc_mj.scenario.build.Scenario:
     return ppc_mj.load_scenario(path, [f"duration={duration}", *more])
-
-
-def rows(obs: dict) -> np.ndarray:
-    return np.stack(list(obs.values()))
 
 
 def linear(p: int, size: int, seed: int = 0):
@@ -54,17 +51,6 @@ def test_single_agent_view_of_arms_passes_gymnasium_check_env():
     check_env(env, skip_render_check=True)
 
 
-class Recorded:
-    """A policy that keeps every observation it is given."""
-
-    def __init__(self, policy) -> None:
-        self.policy, self.seen = policy, []
-
-    def __call__(self, obs):
-        self.seen.append(np.array(obs))
-        return self.policy(obs)
-
-
 @pytest.mark.parametrize("path,hold,more", [(ARM2, 1, NOISY), (ARM3, 3, "seed=4")], ids=["arm2-noise-delay",
                                                                                      "arm3-hold3"])
 def test_an_episode_on_arms_is_the_run_of_its_policy_as_a_controller(path, hold, more):
@@ -73,13 +59,7 @@ def test_an_episode_on_arms_is_the_run_of_its_policy_as_a_controller(path, hold,
     env = FormationAttitudeEnv(scn)
     assert env.decision_periods == hold
     policy = linear(scn.p, env.engine.size)
-    obs, _ = env.reset()
-    seen, torques = [rows(obs)], []
-    while env.agents:
-        u = np.clip(policy(seen[-1]), -env.torque_bound, env.torque_bound)
-        torques.append(u)
-        obs, *_ = env.step(dict(zip(env.possible_agents, u, strict=True)))
-        seen.append(rows(obs))
+    seen, torques = episode(env, policy)
     assert np.abs(np.array(torques)).max() == env.torque_bound  # some torque was clipped
     recorded = Recorded(policy)
     result = run(scn, PolicyController(ppc_mj.controller_setup(scn), recorded))
@@ -121,12 +101,9 @@ def test_copies_of_arms_are_the_episodes_of_their_seeds():
 
 def pushed(copy: int):
     """Joint damping for every copy, and full torque on copy ``copy`` (which then leaves the envelope)."""
-    def act(obs):
-        u = np.clip(-5.0 * obs[..., 2:4], -20, 20)
-        if copy >= 0:
-            u[copy] = 20.0
-        return u
-    return act
+    full = np.zeros((3, 1, 1))
+    full[copy] = 1.0 if copy >= 0 else 0.0
+    return lambda obs: np.where(full > 0, 20.0, np.clip(-5.0 * obs[..., 2:4], -20, 20))
 
 
 def test_an_arm_copy_that_terminates_is_reset_alone_and_the_others_go_on_unchanged():
