@@ -186,3 +186,17 @@ def test_bad_actions_on_arms_are_refused_naming_the_joint():
         venv = VectorFormationEnv(scenario(ARM2, 0.01), 2)
         venv.reset()
         venv.step(np.zeros((2, 6, 3)))
+
+
+def test_an_arm_episode_is_recorded_on_request(tmp_path: Path):
+    from test_recording import read_rrd, verify
+
+    path = tmp_path / "arms.rrd"
+    env = FormationAttitudeEnv(scenario(ARM2, 0.05), record=path)
+    env.reset()
+    while env.agents:
+        env.step({a: np.zeros(2) for a in env.agents})
+    assert verify(path).returncode == 0
+    temporal, _ = read_rrd(path)
+    t = temporal["/agents/sc1/error/elbow"]["sim_time"]
+    np.testing.assert_allclose(t, np.arange(0.0, 0.05, 0.01), atol=1e-9)  # one row per log period, named by joint

@@ -1,8 +1,9 @@
 """Learning environments on the testbed's loop (``pip install ppc_mj[rl]`` for PettingZoo and Gymnasium).
 
 ``FormationAttitudeEnv`` (PettingZoo parallel) and ``JointEnv`` (Gymnasium, one agent for the formation)
-from any scenario, its sensors and MEKF included; ``VectorFormationEnv``: B copies of a scenario in one
-MuJoCo model for throughput, each with its own clock and seeds, reset alone when its episode ends;
+from any scenario, its sensors and MEKF included, or a chain scenario's robot arms (``envs.chains``);
+``VectorFormationEnv``: B copies of a scenario in one MuJoCo model (a chain's: one each) for throughput,
+each with its own clock and seeds, reset alone when its episode ends;
 ``PolicyController``: a callable obs -> torque as a controller that ``ppc-mj run``/``compare``/``sweep``/
 ``check-controller`` run like any other. See docs/learning.md. Nothing else in the package imports this.
 """

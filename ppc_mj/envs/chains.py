@@ -127,8 +127,8 @@ class ChainEngine(Engine):
 
     def _log(self) -> Log:
         """The log a copy's period writes (rows only with logging)."""
-        return Log.allocate(self.log_capacity if self.logging else 1, self.n, diagnostics=diagnostic_layout({}),
-                            p=self.p, chain=True)
+        layout = diagnostic_layout({}, p=self.p, q=len(self.scn.theta))  # the environment reports none: NaN
+        return Log.allocate(self.log_capacity if self.logging else 1, self.n, diagnostics=layout, p=self.p, chain=True)
 
     def _load(self, b: int) -> None:
         """Copy b's next chunk of tables (its faults and the leader at its next control instants)."""

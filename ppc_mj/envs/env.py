@@ -109,8 +109,9 @@ class Renderer:
 
 class FormationAttitudeEnv(ParallelEnv):
     """The scenario's formation as a PettingZoo parallel environment: agents ``spacecraft_1`` ..
-    ``spacecraft_N``; observations ``envs.observation`` rows; actions body torques [N m] in a Box of the
-    actuators' bound (``engine.torque_bound``); rewards ``engine.Reward``; all agents terminate together
+    ``spacecraft_N`` (a chain scenario's ``chain_1`` .. ``chain_N``, stepped by ``envs.chains``); observations
+    ``envs.observation`` rows; actions body torques (a chain's joint torques) [N m] in a Box of the actuators'
+    bound (``engine.torque_bound``); rewards ``engine.Reward``; all agents terminate together
     when some |xi| >= 1 on the true state (``terminate_on_exit``) or the state diverges, and are truncated
     at the scenario's duration. ``decision_period`` [s] overrides the scenario's controller.decision_period
     (``scenario`` then records it). ``record``: write each episode's Rerun recording to that file."""
