@@ -140,6 +140,7 @@ def replicate(copies: Sequence[Scenario]) -> Scenario:
     controller = dataclasses.replace(spec, performance=performance,
                                      theta_hat0=np.concatenate([s.controller.theta_hat0 for s in copies]))
     return dataclasses.replace(first, n=n * count, x_init=stack("x_init"), omega_init=stack("omega_init"),
+                               x_dot_init=None if first.x_dot_init is None else stack("x_dot_init"),
                                graph=block_graph(first.graph, count), controller=controller)
 
 
