@@ -189,14 +189,17 @@ def test_bad_actions_on_arms_are_refused_naming_the_joint():
 
 
 def test_an_arm_episode_is_recorded_on_request(tmp_path: Path):
-    from test_recording import read_rrd, verify
+    from test_recording import read_rrd, scalars, verify
 
     path = tmp_path / "arms.rrd"
     env = FormationAttitudeEnv(scenario(ARM2, 0.05), record=path)
     env.reset()
+    tau = {a: np.array([1.5, -0.5 * k]) for k, a in enumerate(env.possible_agents)}
     while env.agents:
-        env.step({a: np.zeros(2) for a in env.agents})
+        env.step(tau)
     assert verify(path).returncode == 0
     temporal, _ = read_rrd(path)
-    t = temporal["/agents/sc1/error/elbow"]["sim_time"]
-    np.testing.assert_allclose(t, np.arange(0.0, 0.05, 0.01), atol=1e-9)  # one row per log period, named by joint
+    # one row per log period, named by joint, and the torque each arm was given
+    elbow = temporal["/agents/sc3/torque/elbow"]
+    np.testing.assert_allclose(elbow["sim_time"], np.arange(0.0, 0.05, 0.01), atol=1e-9)
+    np.testing.assert_array_equal(scalars(elbow), -1.0)
