@@ -229,12 +229,14 @@ def test_the_closed_loops_energy_identity():
     assert np.all(np.diff(V) < 0)
 
 
-def test_the_learning_environment_refuses_chains_with_what_to_give():
-    """The learning environment steps the spacecraft's compiled period: it refuses a chain scenario with a typed
-    error that says what to give (check-controller takes chains: tests/test_contract_chain.py)."""
+def test_the_compiled_engine_refuses_chains_with_what_to_give():
+    """The learning environment's compiled engine steps the spacecraft's compiled period: it refuses a chain
+    scenario with a typed error that says what to give (the environment itself steps chains on
+    ``envs.chains.ChainEngine``; check-controller takes chains: tests/test_contract_chain.py)."""
     from ppc_mj.envs.engine import Engine
 
-    with pytest.raises(ScenarioError, match=r"agents\.kind: .* the learning environment steps spacecraft"):
+    with pytest.raises(ScenarioError, match=r"agents\.kind: .* the compiled engine steps spacecraft: build "
+                       r"envs\.chains\.ChainEngine"):
         Engine(ppc_mj.load_scenario(ARM2))
 
 
