@@ -115,8 +115,11 @@ def test_an_episode_is_the_run_of_its_policy_as_a_controller(path, hold):
     policy = linear(env.engine.size)
     seen, torques = episode(env, policy)
     recorded = Recorded(policy)
-    result = run(scn, PolicyController(ppc_mj.controller_setup(scn), recorded))
+    # In the testbed's process, so that what the policy observed in the run is here to compare.
+    scn_run = scenario(path, 0.3, f"controller.decision_period={hold * 0.001}", "controller.isolation=none")
+    result = run(scn_run, PolicyController(ppc_mj.controller_setup(scn_run), recorded))
     assert result.status == "completed" and result.loop["decision_period"] == pytest.approx(hold * 0.001)
+    assert result.loop["isolation"] == "none" and len(recorded.seen) == len(torques)
     np.testing.assert_array_equal(np.array(recorded.seen), np.array(seen[:len(recorded.seen)]))  # what it observed
     per_log = scn.steps_per_log // scn.steps_per_control
     u_env = np.repeat(np.array(torques), hold, axis=0)
