@@ -207,3 +207,9 @@ def test_a_vector_of_strings_or_booleans_is_refused_as_the_schema_refuses_it(val
     raw = yaml.safe_load((ROOT / "scenarios" / "arms" / "arm2_scenario1.yaml").read_text())
     raw["leader"]["terms"][1]["amplitude"] = value
     assert _problems(json.loads(json.dumps(raw)))
+    # A spacecraft's formation offset, read by its own branch of the loader.
+    with pytest.raises(ScenarioError, match=r"graph\.formation\.1: "):
+        load_scenario(ROOT / "scenarios" / "formation.yaml", [f"graph.formation.1={json.dumps([*value, 0.0])}"])
+    raw = yaml.safe_load((ROOT / "scenarios" / "formation.yaml").read_text())
+    raw["graph"]["formation"][1] = [*value, 0.0]
+    assert _problems(json.loads(json.dumps(raw)))

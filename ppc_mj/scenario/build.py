@@ -444,7 +444,7 @@ def _formation(value: Any, n: int, kind: AgentKind) -> Array:
             c[i - 1] = numbers(width(v, key, kind), key, JOINT_RANGE)
             continue
         try:
-            vec = np.asarray(v, dtype=float) if isinstance(v, list | tuple) else np.empty(0)
+            vec = np.asarray(v, dtype=float) if isinstance(v, list | tuple) and not not_numbers(v) else np.empty(0)
         except (TypeError, ValueError):
             vec = np.empty(0)
         if vec.shape != (3,) or not np.all(np.isfinite(vec)):
