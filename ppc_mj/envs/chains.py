@@ -38,7 +38,7 @@ from ..scenario.build import Scenario, initial_envelope
 from ..scenario.faults import Impairments
 from .engine import Engine, Reward, with_seed
 from .observation import Layout
-from .period import DIVERGED, LEFT, RUNNING, TRUNCATED
+from .period import RUNNING, charge, ending
 
 
 class Outside:
@@ -182,7 +182,6 @@ class ChainEngine(Engine):
         ep, plant, lo, n = self.episodes[b], self.plants[b], b * self.n, self.n
         u, reward, spec, dt = self.u[lo:lo + n], self.reward[lo:lo + n], self.reward_spec, self.dt
         xi = ep.referee.xi()  # a view: each sense judges into it
-        effort = spec.torque_weight * np.sum(u * u, axis=1)
         state = RUNNING
         for _ in range(self.decision):
             k = int(self.k[b])
@@ -193,20 +192,15 @@ class ChainEngine(Engine):
             if k >= ep.loaded:
                 self._load(b)
             ep.sensed = ep.period.sense(k, k * dt)
-            reward -= (spec.xi_weight * np.sum(xi * xi, axis=1) + effort) * dt
-            top = float(np.max(np.abs(xi)))
+            inside, top = charge(reward, xi, u, spec.xi_weight, spec.torque_weight, dt)
             count = int(plant.data.warning.number.sum())
-            if count != self._counts[b] or not (np.all(np.isfinite(plant.x)) and np.all(np.isfinite(plant.x_dot))):
-                self._counts[b], state = count, DIVERGED
-            elif not top < 1.0 and self.terminate_on_exit:
-                state = LEFT
-            elif k >= self.instants:
-                state = TRUNCATED
+            finite = count == self._counts[b] and bool(np.all(np.isfinite(plant.x)) & np.all(np.isfinite(plant.x_dot)))
+            self._counts[b] = count
+            state = ending(reward, finite, inside, self.terminate_on_exit, k, self.instants, spec.exit_cost,
+                           self.scn.duration, dt)
             if state != RUNNING:
                 break
         self.max_xi[b] = top
-        if state in (LEFT, DIVERGED):
-            reward -= spec.exit_cost * max(0.0, self.scn.duration - self.k[b] * dt)
         self.state[b] = state
         self.ended[b] = state
         self._observe(b)

@@ -182,6 +182,42 @@ def _warnings(E: Array) -> int:
 
 
 @numba.njit(**JIT)
+def charge(reward: Array, xi: Array, u: Array, xi_weight: float, torque_weight: float, dt: float) -> tuple:
+    """One control period of the reward (``engine.Reward``): reward_i -= (xi_weight |xi_i|^2 + torque_weight
+    |u_i|^2) dt; returns (every |xi| < 1, max |xi|)."""
+    inside, top = True, 0.0
+    for i in range(xi.shape[0]):
+        x2, u2 = 0.0, 0.0
+        for c in range(xi.shape[1]):
+            x2 += xi[i, c] * xi[i, c]
+            u2 += u[i, c] * u[i, c]
+            a = abs(xi[i, c])
+            inside = inside and a < 1.0
+            top = max(top, a)
+        reward[i] -= (xi_weight * x2 + torque_weight * u2) * dt
+    return inside, top
+
+
+@numba.njit(**JIT)
+def ending(reward: Array, finite: bool, inside: bool, terminate: bool, k: int, instants: int, exit_cost: float,
+           duration: float, dt: float) -> int:
+    """How a copy's episode stands after its control instant k: diverged, left the envelope (when it terminates
+    on that), at its last instant, or running; an early end is charged exit_cost per second left."""
+    state = RUNNING
+    if not finite:
+        state = DIVERGED
+    elif not inside and terminate:
+        state = LEFT
+    elif k >= instants:
+        state = TRUNCATED
+    if state in (LEFT, DIVERGED):
+        left = max(0.0, duration - k * dt)
+        for i in range(reward.shape[0]):
+            reward[i] -= exit_cost * left
+    return state
+
+
+@numba.njit(**JIT)
 def _judge(E: Array, b: int, qpos: Array, qvel: Array) -> None:
     """After copy b's period: its reward, and whether its episode ends (diverged, left the envelope or at
     its last instant), charged the exit cost per second left when it terminates."""
@@ -189,36 +225,17 @@ def _judge(E: Array, b: int, qpos: Array, qvel: Array) -> None:
     n = h[Env.n]
     L, R = _buffers(E, b)
     s = flat(E, Env.scalars, 8)
-    xi, u = grid(R, Ref.xi, n, 3), grid(L, Loop.u_B, n, 3)
     reward = flat(E, Env.reward, n, b)
-    finite, inside, top = h[Env.warned] == 0, True, 0.0
-    for i in range(n):
-        x2, u2 = 0.0, 0.0
-        for c in range(3):
-            x2 += xi[i, c] * xi[i, c]
-            u2 += u[i, c] * u[i, c]
-            a = abs(xi[i, c])
-            inside = inside and a < 1.0
-            top = max(top, a)
-        reward[i] -= (s[W_XI] * x2 + s[W_U] * u2) * s[W_DT]
-        row = b * n + i
+    inside, top = charge(reward, grid(R, Ref.xi, n, 3), grid(L, Loop.u_B, n, 3), s[W_XI], s[W_U], s[W_DT])
+    finite = h[Env.warned] == 0
+    for row in range(b * n, b * n + n):
         for c in range(qpos.shape[1]):
             finite = finite and abs(qpos[row, c]) < math.inf
         for c in range(qvel.shape[1]):
             finite = finite and abs(qvel[row, c]) < math.inf
     E[h[Env.max_xi] + b] = top
-    k = h[h[Env.k] + b]
-    state = RUNNING
-    if not finite:
-        state = DIVERGED
-    elif not inside and h[Env.terminate] != 0:
-        state = LEFT
-    elif k >= h[Env.instants]:
-        state = TRUNCATED
-    if state in (LEFT, DIVERGED):
-        left = max(0.0, s[W_DURATION] - k * s[W_DT])
-        for i in range(n):
-            reward[i] -= s[W_EXIT] * left
+    state = ending(reward, finite, inside, h[Env.terminate] != 0, h[h[Env.k] + b], h[Env.instants], s[W_EXIT],
+                   s[W_DURATION], s[W_DT])
     h[h[Env.state] + b] = state
     if state != RUNNING:
         h[h[Env.ended] + b] = state
